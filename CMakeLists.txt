@@ -1,0 +1,36 @@
+cmake_minimum_required(VERSION 3.25)
+project(dilute VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_compile_options(-Wall -Wextra -Wno-missing-field-initializers)
+
+option(DILUTE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(DILUTE_BUILD_BENCH "Build the benchmarks" ON)
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_SOURCE_DIR}/cmake)
+include(DiluteShaders)
+
+find_package(Vulkan REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(OpenEXR REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(Threads REQUIRED)
+
+add_subdirectory(shaders)
+add_subdirectory(host)
+add_subdirectory(app)
+
+if(DILUTE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(DILUTE_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,121 @@
+// The `dilute` command line: parses arguments, calls host/ and fit/, maps errors to exit codes.
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <optional>
+
+#include "atomic_file.h"
+#include "errors.h"
+#include "exr_io.h"
+#include "forward_model.h"
+#include "noise.h"
+#include "points_csv.h"
+#include "scene.h"
+#include "vulkan_context.h"
+
+namespace {
+
+using namespace dilute;
+
+struct DeviceOption {
+  int index = -1;
+  std::optional<uint32_t> get() const { return index < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(index)); }
+};
+
+// Refuses an output path that is one of the inputs (inputs are never overwritten).
+void check_not_input(const std::string& out, std::initializer_list<std::string> inputs) {
+  std::error_code ec;
+  for (const auto& in : inputs)
+    if (!in.empty() && std::filesystem::exists(out, ec) && std::filesystem::equivalent(out, in, ec))
+      throw Error(kExitUsage, out + ": is an input of this command; refusing to overwrite it");
+}
+
+Precision parse_precision(const std::string& s) { return s == "fp64" ? Precision::FP64 : Precision::FP32; }
+EvalPath parse_path(const std::string& s) {
+  return s == "radial" ? EvalPath::Radial : s == "pixel" ? EvalPath::Pixel : EvalPath::Auto;
+}
+
+int cmd_devices() {
+  for (const auto& d : vk::list_devices())
+    std::printf("%u: %s (%s; %s; float64 %s; max storage buffer %.0f MiB; subgroup %u)\n", d.index, d.name.c_str(),
+                d.type.c_str(), d.driver.c_str(), d.float64 ? "yes" : "no",
+                double(d.max_storage_buffer_range) / (1 << 20), d.subgroup_size);
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"dilute: scattering properties of liquids from one HDR photograph of a diluted sample"};
+  app.require_subcommand(1);
+  DeviceOption device;
+  std::string precision = "fp32", path = "auto";
+
+  auto* devices = app.add_subcommand("devices", "List the Vulkan devices");
+
+  std::string scene_path, points_path, out_path;
+  auto* model = app.add_subcommand("model", "Evaluate the forward model at listed points");
+  model->add_option("scene", scene_path, "Scene JSON")->required();
+  model->add_option("--points", points_path, "CSV with header x_mm,y_mm")->required();
+  model->add_option("-o,--output", out_path, "Output CSV x_mm,y_mm,R,G,B (stdout without)");
+
+  std::string render_scene, render_out, noise_spec = "none";
+  uint64_t seed = 1;
+  auto* render = app.add_subcommand("render", "Render the camera's image of a scene to OpenEXR");
+  render->add_option("scene", render_scene, "Scene JSON")->required();
+  render->add_option("-o,--output", render_out, "Output EXR (float32 R, G, B)")->required();
+  render->add_option("--noise", noise_spec, "gaussian:STD or poisson:GAIN");
+  render->add_option("--seed", seed, "Noise seed");
+
+  for (auto* sub : {model, render}) {
+    sub->add_option("--precision", precision, "Shader arithmetic")->check(CLI::IsMember({"fp32", "fp64"}));
+    sub->add_option("--path", path, "radial: one profile for symmetric scenes; pixel: every pixel")
+        ->check(CLI::IsMember({"auto", "radial", "pixel"}));
+  }
+  for (auto* sub : {devices, model, render}) sub->add_option("--device", device.index, "Vulkan device index (see `dilute devices`)");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int rc = app.exit(e);
+    return rc == 0 ? 0 : kExitUsage;
+  }
+
+  try {
+    if (devices->parsed()) return cmd_devices();
+    if (model->parsed()) {
+      Scene scene = load_scene(scene_path);
+      auto points = read_points_csv(points_path);
+      if (!out_path.empty()) check_not_input(out_path, {scene_path, points_path});
+      vk::Context ctx(device.get());
+      Precision prec = parse_precision(precision);
+      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+      auto values = fm.radiance_at(points, parse_path(path));
+      std::string csv = format_radiance_csv(points, values);
+      if (out_path.empty()) std::fwrite(csv.data(), 1, csv.size(), stdout);
+      else write_text_atomically(out_path, csv);
+      return kExitOk;
+    }
+    if (render->parsed()) {
+      Scene scene = load_scene(render_scene);
+      NoiseModel noise = parse_noise(noise_spec);
+      check_not_input(render_out, {render_scene});
+      vk::Context ctx(device.get());
+      Precision prec = parse_precision(precision);
+      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+      RgbImage img = fm.render(parse_path(path));
+      add_noise(img, noise, seed);
+      write_rgb_exr(render_out, img);
+      return kExitOk;
+    }
+  } catch (const Error& e) {
+    std::fprintf(stderr, "dilute: %s\n", e.what());
+    return e.code;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "dilute: internal error: %s\n", e.what());
+    return kExitInternal;
+  }
+  return kExitOk;
+}

@@ -1,0 +1,53 @@
+#include "atomic_file.h"
+
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "errors.h"
+
+namespace dilute {
+
+namespace fs = std::filesystem;
+
+void write_atomically(const std::string& path, const std::function<void(const std::string&)>& write) {
+  fs::path target(path);
+  fs::path dir = target.parent_path().empty() ? fs::path(".") : target.parent_path();
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw OutputError(path + ": output directory " + dir.string() + " does not exist");
+  if (fs::is_directory(target, ec)) throw OutputError(path + ": is a directory");
+  if (access(dir.c_str(), W_OK) != 0) throw OutputError(path + ": output directory " + dir.string() + " is not writable");
+  fs::path temp = dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
+  try {
+    write(temp.string());
+  } catch (const Error&) {
+    fs::remove(temp, ec);
+    throw;
+  } catch (const std::exception& e) {
+    fs::remove(temp, ec);
+    throw OutputError(path + ": cannot write (" + e.what() + ")");
+  }
+  if (std::rename(temp.c_str(), target.c_str()) != 0) {
+    int err = errno;
+    fs::remove(temp, ec);
+    throw OutputError(path + ": cannot write (" + std::strerror(err) + ")");
+  }
+}
+
+void write_text_atomically(const std::string& path, const std::string& text) {
+  write_atomically(path, [&](const std::string& temp) {
+    std::FILE* f = std::fopen(temp.c_str(), "wb");
+    if (!f) throw OutputError(path + ": cannot write (" + std::strerror(errno) + ")");
+    size_t n = std::fwrite(text.data(), 1, text.size(), f);
+    bool ok = n == text.size() && std::fflush(f) == 0 && fsync(fileno(f)) == 0;
+    int err = errno;
+    ok = (std::fclose(f) == 0) && ok;
+    if (!ok) throw OutputError(path + ": cannot write (" + std::strerror(err ? err : EIO) + ")");
+  });
+}
+
+}  // namespace dilute

@@ -1,0 +1,15 @@
+// Outputs are written to a temporary file beside the target and renamed into place, so an
+// interrupted run never leaves a half-written result and an existing file is replaced whole.
+#pragma once
+#include <functional>
+#include <string>
+
+namespace dilute {
+
+// Calls write(temp_path), then renames temp_path to path. Throws OutputError naming path
+// (missing directory, not writable, disk full...) and removes the temporary on failure.
+void write_atomically(const std::string& path, const std::function<void(const std::string& temp_path)>& write);
+// Convenience for text outputs.
+void write_text_atomically(const std::string& path, const std::string& text);
+
+}  // namespace dilute

@@ -1,0 +1,343 @@
+#include "forward_model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "../shaders/params.h"
+#include "errors.h"
+#include "gauss_legendre.h"
+
+namespace dilute {
+
+namespace {
+
+struct Push {
+  int32_t width, height, row0, nbins, source_i, source_j, pad0, pad1;
+};
+
+constexpr int kLineStride = 7;  // REALs per line of sight in points.comp's output
+
+int max_panels(const QuadratureSettings& q, int legendre_terms) {
+  // The panel grading bounds the count: log(t1/t0) < 60 for any rho >= 1e-6 mm, the
+  // attenuation part spans at most cutoff e-folds, the Legendre part at most 2 pi N density.
+  double units = 60 + q.cutoff / q.exp_stretch + 2 * std::numbers::pi * legendre_terms * q.legendre_density;
+  return int(std::ceil(units / q.panel_step)) + 16;
+}
+
+void validate_quadrature(const QuadratureSettings& q) {
+  auto bad = [](const std::string& w) { throw Error(kExitUsage, "quadrature: " + w); };
+  if (q.panel_nodes < 1 || q.panel_nodes > 32) bad("panel nodes must be 1..32");
+  if (!(q.panel_step >= 0.02 && q.panel_step <= 8)) bad("panel step must be in [0.02, 8]");
+  if (!(q.exp_stretch > 0 && q.exp_stretch <= 16)) bad("exp stretch must be in (0, 16]");
+  if (!(q.cutoff >= 5 && q.cutoff <= 700)) bad("cutoff must be in [5, 700] e-folds");
+  if (!(q.legendre_density > 0)) bad("Legendre density must be positive");
+  if (!(q.footprint_tol > 0)) bad("footprint tolerance must be positive");
+  if (!(q.far_tol >= 0)) bad("far tolerance must be >= 0");
+  if (q.radial_bins < 16 || q.radial_bins > (1 << 20)) bad("radial bins must be 16..1048576");
+}
+
+}  // namespace
+
+const char* path_name(EvalPath p) {
+  switch (p) {
+    case EvalPath::Auto: return "auto";
+    case EvalPath::Radial: return "radial";
+    case EvalPath::Pixel: return "pixel";
+  }
+  return "?";
+}
+
+QuadratureSettings default_quadrature(Precision p) {
+  QuadratureSettings q;
+  if (p == Precision::FP32) {
+    q.panel_nodes = 6;
+    q.panel_step = 1.0;
+    q.cutoff = 25;
+    q.footprint_tol = 1e-5;
+    q.far_tol = 1e-6;
+    q.radial_bins = 1024;
+  }
+  return q;
+}
+
+double sphere_far_factor(double x) {
+  if (std::abs(x) < 1e-3) return 1 + x * (2.0 / 3 + x * (0.25 + x / 15));
+  return 2 * ((x - 1) * std::exp(x) + 1) / (x * x);
+}
+
+std::vector<double> build_params(const Scene& s, const Medium& m, const QuadratureSettings& q) {
+  std::vector<double> P(P_COUNT, 0.0);
+  const bool sphere = s.source.kind == Source::Kind::Sphere;
+  const double r = s.source.radius_mm;
+  for (int c = 0; c < 3; ++c) {
+    double* ch = &P[P_CHANNEL + c * P_CHANNEL_STRIDE];
+    const double g = m.g[c];
+    ch[PC_SIGMA] = m.extinction[c];
+    ch[PC_BETA] = m.scattering[c];
+    ch[PC_G] = g;
+    ch[PC_ONE_MINUS_G] = 1 - g;
+    ch[PC_ONE_PLUS_G] = 1 + g;
+    ch[PC_INTENSITY] = s.source.intensity[c];
+    ch[PC_GRADE] = std::min((1 - g) / (1 + g), 1.0);
+    ch[PC_FAR_FACTOR] = sphere ? sphere_far_factor(m.extinction[c] * r) : 1.0;
+    // Far-field error ~ (r/d)^2 (1 + (1-|g|)^-2): the lobe must be wide against the cap.
+    const double lobe = 1 - std::abs(g);
+    ch[PC_FAR_RANGE2] = (sphere && s.source.emission.uniform()) ? q.far_tol / (1 + 1 / (lobe * lobe)) : 0.0;
+  }
+  const auto& sp = s.source.position_mm;
+  P[P_SOURCE_X] = sp[0];
+  P[P_SOURCE_Y] = sp[1];
+  P[P_SOURCE_Z] = sp[2];
+  P[P_RADIUS] = r;
+  P[P_DEPTH] = s.tank.size_mm[2];
+  P[P_TANK_W] = s.tank.size_mm[0];
+  P[P_TANK_H] = s.tank.size_mm[1];
+  const double p = s.camera.mm_per_pixel;
+  P[P_MM_PER_PIXEL] = p;
+  const double si = (sp[0] - s.camera.origin_mm[0]) / p, sj = (sp[1] - s.camera.origin_mm[1]) / p;
+  P[P_SOURCE_FRAC_X] = si - std::floor(si);
+  P[P_SOURCE_FRAC_Y] = sj - std::floor(sj);
+  P[P_STEP] = q.panel_step;
+  P[P_EXP_STRETCH] = q.exp_stretch;
+  P[P_CUTOFF] = q.cutoff;
+  P[P_LEGENDRE_DENSITY] = q.legendre_density;
+  P[P_FOOTPRINT_TOL] = q.footprint_tol;
+  P[P_FOOTPRINT_SIGMA] = std::max({m.extinction[0], m.extinction[1], m.extinction[2]});
+  P[P_EXCLUDE_RADIUS] = sphere ? 0.0 : 0.5 * p;
+  for (int a = 0; a < 3; ++a) P[P_EMISSION_AXIS + a] = s.source.emission.axis[a];
+  for (size_t k = 0; k < s.source.emission.coefficients.size() && k < P_EMISSION_TERMS; ++k)
+    P[P_EMISSION_COEF + k] = s.source.emission.coefficients[k];
+
+  QuadratureRule panel = gauss_legendre(q.panel_nodes);
+  for (int i = 0; i < q.panel_nodes; ++i) {
+    P[P_PANEL_RULE + i] = panel.nodes[i];
+    P[P_PANEL_RULE + q.panel_nodes + i] = panel.weights[i];
+  }
+  if (sphere) {
+    // Cap rule in u = (1 - cos theta)/(1 - cos alpha) = 1 - v^2: v removes the square-root
+    // behaviour of the distance to the bulb at the cap's rim (grazing rays).
+    const int n = s.source.samples[0], mm = s.source.samples[1];
+    QuadratureRule cone = gauss_legendre(n);
+    for (int i = 0; i < n; ++i) {
+      double v = 0.5 * (cone.nodes[i] + 1), wv = 0.5 * cone.weights[i];
+      P[P_CONE_RULE + i] = 1 - v * v;
+      P[P_CONE_RULE + n + i] = 2 * v * wv;
+    }
+    for (int j = 0; j < mm; ++j) {
+      double phi = 2 * std::numbers::pi * (j + 0.5) / mm;
+      P[P_CONE_RULE + 64 + j] = std::cos(phi);
+      P[P_CONE_RULE + 64 + 128 + j] = std::sin(phi);
+    }
+  }
+  for (int s_ord = 1; s_ord <= P_FOOTPRINT_MAX; ++s_ord) {
+    QuadratureRule fr = gauss_legendre(s_ord);
+    for (int k = 0; k < s_ord; ++k) {
+      P[P_FOOTPRINT_RULE + s_ord * (s_ord - 1) + k] = 0.5 * fr.nodes[k];
+      P[P_FOOTPRINT_RULE + s_ord * (s_ord - 1) + s_ord + k] = 0.5 * fr.weights[k];
+    }
+  }
+  return P;
+}
+
+ForwardModel::ForwardModel(vk::Context& ctx, const Scene& scene, Precision precision, QuadratureSettings quadrature)
+    : ctx_(ctx), scene_(scene), medium_(scene.require_medium()), precision_(precision), quad_(quadrature) {
+  validate_quadrature(quad_);
+  if (precision_ == Precision::FP64 && !ctx_.info().float64)
+    throw Error(kExitNoDevice, "Vulkan device " + ctx_.info().name + " has no float64 support; use --precision fp32");
+  channels_equal_ = true;
+  for (int c = 1; c < 3; ++c)
+    channels_equal_ = channels_equal_ && medium_.extinction[c] == medium_.extinction[0] && medium_.g[c] == medium_.g[0];
+  params_ = build_params(scene_, medium_, quad_);
+  upload_params();
+}
+
+ForwardModel::~ForwardModel() = default;
+
+void ForwardModel::upload_params() {
+  const size_t elem = precision_ == Precision::FP64 ? 8 : 4;
+  if (!param_buffer_) param_buffer_ = std::make_unique<vk::Buffer>(ctx_, params_.size() * elem);
+  if (precision_ == Precision::FP64) {
+    param_buffer_->write(std::span<const double>(params_));
+  } else {
+    auto dst = param_buffer_->as<float>();
+    for (size_t i = 0; i < params_.size(); ++i) dst[i] = float(params_[i]);
+  }
+}
+
+EvalPath ForwardModel::resolve(EvalPath requested) const {
+  if (requested == EvalPath::Auto) return scene_.symmetric() ? EvalPath::Radial : EvalPath::Pixel;
+  if (requested == EvalPath::Radial && !scene_.symmetric())
+    throw Error(kExitUsage, scene_.origin + ": --path radial needs a radially symmetric scene (the bulb's emission "
+                            "profile breaks the symmetry); use --path pixel or auto");
+  return requested;
+}
+
+vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
+  auto it = pipelines_.find(id);
+  if (it != pipelines_.end()) return *it->second;
+  const bool sphere = scene_.source.kind == Source::Kind::Sphere;
+  const bool legendre = scene_.phase.model == Phase::Model::HGLegendre;
+  std::vector<vk::SpecConstant> sc = {
+      {0, sphere},
+      {1, legendre},
+      {2, legendre ? scene_.phase.terms : 1},
+      {3, quad_.panel_nodes},
+      {4, sphere ? scene_.source.samples[0] : 1},
+      {5, sphere ? scene_.source.samples[1] : 1},
+      {6, scene_.effects.single},
+      {7, scene_.effects.direct},
+      {8, sphere && !scene_.source.emission.uniform()},
+      {9, channels_equal_ ? 1 : 3},
+      {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
+  };
+  const uint32_t buffers = id == ShaderId::Points ? 3 : 5;
+  auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
+  return *pipelines_.emplace(id, std::move(p)).first->second;
+}
+
+std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2>> offsets) {
+  const size_t n = offsets.size();
+  const bool d = precision_ == Precision::FP64;
+  const size_t elem = d ? 8 : 4;
+  vk::Buffer in(ctx_, n * 2 * elem), out(ctx_, n * kLineStride * elem);
+  for (size_t i = 0; i < n; ++i)
+    for (int k = 0; k < 2; ++k) {
+      if (d) in.as<double>()[2 * i + k] = offsets[i][k];
+      else in.as<float>()[2 * i + k] = float(offsets[i][k]);
+    }
+  vk::Pipeline& pipe = pipeline(ShaderId::Points);
+  vk::Buffer* bufs[] = {param_buffer_.get(), &in, &out};
+  pipe.bind(bufs);
+  const size_t per_dispatch = size_t(64) * std::min<uint32_t>(ctx_.info().max_workgroup_count_x, 65535);
+  ctx_.run([&](VkCommandBuffer cb) {
+    for (size_t first = 0; first < n; first += per_dispatch) {
+      Push push{int32_t(n), 1, int32_t(first), 0, 0, 0, 0, 0};
+      size_t count = std::min(per_dispatch, n - first);
+      pipe.record(cb, &push, uint32_t((count + 63) / 64), 1);
+    }
+  });
+  std::vector<LineValues> lines(n);
+  for (size_t i = 0; i < n; ++i) {
+    auto get = [&](int k) { return d ? out.as<double>()[kLineStride * i + k] : double(out.as<float>()[kLineStride * i + k]); };
+    for (int c = 0; c < 3; ++c) {
+      lines[i].q[c] = get(c);
+      lines[i].lq[c] = get(3 + c);
+    }
+    lines[i].z_front = get(6);
+  }
+  return lines;
+}
+
+Rgb ForwardModel::finish(double rho, const LineValues& v) const {
+  const double zs = scene_.source.position_mm[2];
+  const double h0 = std::hypot(rho, zs);
+  Rgb e{};
+  for (int c = 0; c < 3; ++c) {
+    const double sigma = medium_.extinction[c];
+    e[c] = medium_.scattering[c] * scene_.source.intensity[c] * std::exp(-sigma * h0) * v.q[c] / rho;
+    if (v.z_front >= 0) e[c] += v.lq[c] * std::exp(-sigma * v.z_front);
+  }
+  return e;
+}
+
+std::vector<Rgb> ForwardModel::radiance_at(std::span<const std::array<double, 2>> points, EvalPath path) {
+  path = resolve(path);
+  const auto& sp = scene_.source.position_mm;
+  const bool sphere = scene_.source.kind == Source::Kind::Sphere;
+  const double rho_floor = sphere ? 1e-6 * scene_.source.radius_mm : 0.0;
+  std::vector<std::array<double, 2>> offsets(points.size());
+  std::vector<double> rho(points.size());
+  for (size_t i = 0; i < points.size(); ++i) {
+    offsets[i] = {points[i][0] - sp[0], points[i][1] - sp[1]};
+    rho[i] = std::max(std::hypot(offsets[i][0], offsets[i][1]), rho_floor);
+    if (!sphere && !(rho[i] >= 1e-6))
+      throw InputError("point (" + std::to_string(points[i][0]) + ", " + std::to_string(points[i][1]) +
+                       ") mm is on the point source's axis (rho < 1e-6 mm), where the radiance diverges");
+  }
+  std::vector<Rgb> out(points.size());
+  if (path == EvalPath::Pixel) {
+    auto lines = trace(offsets);
+    for (size_t i = 0; i < points.size(); ++i) out[i] = finish(rho[i], lines[i]);
+    return out;
+  }
+  // Radial: one line of sight per distinct rho, along +x from the source.
+  std::vector<double> unique_rho(rho);
+  std::sort(unique_rho.begin(), unique_rho.end());
+  unique_rho.erase(std::unique(unique_rho.begin(), unique_rho.end()), unique_rho.end());
+  std::vector<std::array<double, 2>> radial(unique_rho.size());
+  for (size_t i = 0; i < unique_rho.size(); ++i) radial[i] = {unique_rho[i], 0.0};
+  auto lines = trace(radial);
+  for (size_t i = 0; i < points.size(); ++i) {
+    size_t k = std::lower_bound(unique_rho.begin(), unique_rho.end(), rho[i]) - unique_rho.begin();
+    out[i] = finish(rho[i], lines[k]);
+  }
+  return out;
+}
+
+void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& img) {
+  const auto& cam = scene_.camera;
+  const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
+  img.width = cam.pixels[0];
+  img.height = cam.pixels[1];
+  std::vector<std::unique_ptr<vk::Buffer>> planes;
+  for (int c = 0; c < 3; ++c) planes.push_back(std::make_unique<vk::Buffer>(ctx_, n * sizeof(float)));
+  vk::Pipeline& pipe = pipeline(id);
+  vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes[0].get(), planes[1].get(), planes[2].get()};
+  pipe.bind(bufs);
+  const double p = cam.mm_per_pixel;
+  const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
+  const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
+  const int band = std::max(1, std::min<int>(int(ctx_.info().max_workgroup_count_y), 256));
+  ctx_.run([&](VkCommandBuffer cb) {
+    for (int row0 = 0; row0 < img.height; row0 += band) {
+      Push push{img.width, img.height, row0, bins, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
+      pipe.record(cb, &push, uint32_t((img.width + 63) / 64), uint32_t(std::min(band, img.height - row0)));
+    }
+  });
+  for (int c = 0; c < 3; ++c) {
+    auto src = planes[c]->as<float>();
+    img.channel[c].assign(src.begin(), src.begin() + n);
+  }
+}
+
+RgbImage ForwardModel::render(EvalPath path) {
+  path = resolve(path);
+  RgbImage img;
+  const bool d = precision_ == Precision::FP64;
+  if (path == EvalPath::Pixel) {
+    vk::Buffer unused(ctx_, 16);
+    fill_image(ShaderId::Image, unused, 0, img);
+    return img;
+  }
+  // Radial profile on a log-spaced rho grid covering every footprint sample of the image.
+  const auto& cam = scene_.camera;
+  const auto& sp = scene_.source.position_mm;
+  const bool sphere = scene_.source.kind == Source::Kind::Sphere;
+  const double p = cam.mm_per_pixel;
+  double rho_max = 0;
+  for (double x : {cam.origin_mm[0], cam.origin_mm[0] + cam.pixels[0] * p})
+    for (double y : {cam.origin_mm[1], cam.origin_mm[1] + cam.pixels[1] * p})
+      rho_max = std::max(rho_max, std::hypot(x - sp[0], y - sp[1]));
+  rho_max = std::max(rho_max * 1.001, 1e-3);
+  const double rho_min = sphere ? 1e-3 * std::min(p, scene_.source.radius_mm) : 0.499 * p;
+  const int bins = quad_.radial_bins;
+  const double u0 = std::log(rho_min), du = (std::log(rho_max) - u0) / (bins - 1);
+  params_[P_LOG_RHO0] = u0;
+  params_[P_LOG_RHO_STEP] = du;
+  upload_params();
+  std::vector<std::array<double, 2>> radial(bins);
+  for (int i = 0; i < bins; ++i) radial[i] = {std::exp(u0 + i * du), 0.0};
+  auto lines = trace(radial);
+  const size_t elem = d ? 8 : 4;
+  vk::Buffer profile(ctx_, size_t(bins) * kLineStride * elem);
+  for (int i = 0; i < bins; ++i)
+    for (int c = 0; c < 3; ++c) {
+      if (d) profile.as<double>()[kLineStride * i + c] = lines[i].q[c];
+      else profile.as<float>()[kLineStride * i + c] = float(lines[i].q[c]);
+    }
+  fill_image(ShaderId::Fill, profile, bins, img);
+  return img;
+}
+
+}  // namespace dilute

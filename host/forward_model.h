@@ -1,0 +1,73 @@
+// The GPU forward model: single scattering (and the bulb seen directly) for a scene, evaluated
+// by the Vulkan compute shaders at listed points or over the camera's whole image.
+#pragma once
+#include <array>
+#include <map>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "quadrature_settings.h"
+#include "scene.h"
+#include "shader_library.h"
+#include "vulkan_buffer.h"
+#include "vulkan_context.h"
+#include "vulkan_pipeline.h"
+
+namespace dilute {
+
+enum class EvalPath { Auto, Radial, Pixel };
+const char* path_name(EvalPath p);
+
+struct RgbImage {
+  int width = 0, height = 0;
+  std::vector<float> channel[3];  // row-major, row 0 at the top (y = origin + (j + 1/2) p)
+};
+
+// One line of sight: reduced scattering q, bulb radiance lq before attenuation, hit depth.
+struct LineValues {
+  std::array<double, 3> q{};
+  std::array<double, 3> lq{};
+  double z_front = -1;
+};
+
+class ForwardModel {
+ public:
+  ForwardModel(vk::Context& ctx, const Scene& scene, Precision precision, QuadratureSettings quadrature);
+  ~ForwardModel();
+
+  // Radiance (W mm^-2 sr^-1 per channel) at tank points (x_mm, y_mm).
+  std::vector<Rgb> radiance_at(std::span<const std::array<double, 2>> points_mm, EvalPath path);
+  // The camera's image: each pixel the average radiance over its footprint.
+  RgbImage render(EvalPath path);
+
+  EvalPath resolve(EvalPath requested) const;  // Auto -> Radial when the scene is symmetric
+  const Scene& scene() const { return scene_; }
+  Precision precision() const { return precision_; }
+  // Lines of sight at offsets (dx, dy) from the source (mm), as the shaders return them.
+  std::vector<LineValues> trace(std::span<const std::array<double, 2>> offsets_mm);
+
+ private:
+  vk::Pipeline& pipeline(ShaderId id);
+  void upload_params();
+  Rgb finish(double rho, const LineValues& v) const;
+  void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& out);
+
+  vk::Context& ctx_;
+  Scene scene_;
+  Medium medium_;
+  Precision precision_;
+  QuadratureSettings quad_;
+  std::vector<double> params_;
+  std::unique_ptr<vk::Buffer> param_buffer_;
+  std::map<ShaderId, std::unique_ptr<vk::Pipeline>> pipelines_;
+  bool channels_equal_ = false;
+};
+
+// The parameter buffer (shaders/params.h) for a scene, in float64. Exposed for tests.
+std::vector<double> build_params(const Scene& scene, const Medium& medium, const QuadratureSettings& q);
+// Sphere far field = point source with I0 times this: the mean of e^{sigma r mu} over the
+// bulb's projected disk, 2((x-1)e^x + 1)/x^2 with x = sigma r.
+double sphere_far_factor(double sigma_r);
+
+}  // namespace dilute

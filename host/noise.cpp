@@ -1,0 +1,51 @@
+#include "noise.h"
+
+#include <cmath>
+#include <random>
+
+#include "errors.h"
+
+namespace dilute {
+
+NoiseModel parse_noise(const std::string& spec) {
+  auto colon = spec.find(':');
+  std::string kind = spec.substr(0, colon);
+  NoiseModel m;
+  if (kind == "none" && colon == std::string::npos) return m;
+  if (colon == std::string::npos || (kind != "gaussian" && kind != "poisson"))
+    throw Error(kExitUsage, "--noise: expected gaussian:STD or poisson:GAIN, got \"" + spec + "\"");
+  try {
+    size_t used = 0;
+    m.parameter = std::stod(spec.substr(colon + 1), &used);
+    if (used != spec.size() - colon - 1) throw std::invalid_argument("trailing");
+  } catch (const std::exception&) {
+    throw Error(kExitUsage, "--noise: \"" + spec.substr(colon + 1) + "\" is not a number");
+  }
+  if (!(m.parameter > 0) || !std::isfinite(m.parameter))
+    throw Error(kExitUsage, "--noise: the " + std::string(kind == "gaussian" ? "standard deviation" : "gain") +
+                                " must be positive");
+  m.kind = kind == "gaussian" ? NoiseModel::Kind::Gaussian : NoiseModel::Kind::Poisson;
+  return m;
+}
+
+void add_noise(RgbImage& img, const NoiseModel& noise, uint64_t seed) {
+  if (noise.kind == NoiseModel::Kind::None) return;
+  for (int c = 0; c < 3; ++c) {
+    for (int j = 0; j < img.height; ++j) {
+      std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + uint64_t(c) * 1000003ull + uint64_t(j));
+      float* row = img.channel[c].data() + size_t(j) * img.width;
+      for (int i = 0; i < img.width; ++i) {
+        if (noise.kind == NoiseModel::Kind::Gaussian) {
+          std::normal_distribution<double> n(0.0, noise.parameter);
+          row[i] = float(row[i] + n(rng));
+        } else {
+          double mean = std::max(0.0, double(row[i])) * noise.parameter;
+          std::poisson_distribution<long long> p(mean > 0 ? mean : 1e-300);
+          row[i] = float(mean > 0 ? double(p(rng)) / noise.parameter : 0.0);
+        }
+      }
+    }
+  }
+}
+
+}  // namespace dilute

@@ -1,0 +1,85 @@
+// A pixel's value is the average radiance over its p x p footprint (DESIGN.md §1), by an s x s
+// Gauss-Legendre rule whose order s grows only where the radiance bends within the footprint:
+// near the source (1/rho) and for large sigma p (exponential fall-off).
+const int FOOTPRINT_MAX = P_FOOTPRINT_MAX;
+
+// near_px: distance from the source to the footprint's nearest point, in pixels.
+int footprint_order(REAL near_px) {
+  REAL tol = P[P_FOOTPRINT_TOL];
+  REAL z = REAL(1) + REAL(2) * near_px;               // singularity at rho = 0, in half-widths
+  REAL ellipse2 = (z + sqrt(z * z - REAL(1)));
+  ellipse2 *= ellipse2;
+  REAL x = REAL(0.5) * P[P_FOOTPRINT_SIGMA] * P[P_MM_PER_PIXEL];
+  REAL e_sing = REAL(2), e_exp = REAL(1);
+  for (int s = 1; s < FOOTPRINT_MAX; ++s) {
+    e_sing /= ellipse2;
+    e_exp *= x * x / REAL((2 * s - 1) * (2 * s));
+    if (e_sing <= tol && e_exp <= tol) return s;
+  }
+  return FOOTPRINT_MAX;
+}
+
+REAL footprint_node(int s, int k) { return P[P_FOOTPRINT_RULE + s * (s - 1) + k]; }
+REAL footprint_weight(int s, int k) { return P[P_FOOTPRINT_RULE + s * (s - 1) + s + k]; }
+
+// Pixel (i, j) relative to the source, in pixels, at the centre; and the near distance.
+void pixel_offset(int i, int j, out REAL ox, out REAL oy, out REAL near_px) {
+  ox = REAL(i - pc.source_i) + (REAL(0.5) - P[P_SOURCE_FRAC_X]);
+  oy = REAL(j - pc.source_j) + (REAL(0.5) - P[P_SOURCE_FRAC_Y]);
+  REAL nx = max(abs(ox) - REAL(0.5), REAL(0));
+  REAL ny = max(abs(oy) - REAL(0.5), REAL(0));
+  near_px = sqrt(nx * nx + ny * ny);
+}
+
+// Whether a footprint sample (offset from the source, mm) lies over the tank's x-y face.
+bool over_tank(REAL dx, REAL dy) {
+  REAL x = P[P_SOURCE_X] + dx, y = P[P_SOURCE_Y] + dy;
+  return x >= REAL(0) && x <= P[P_TANK_W] && y >= REAL(0) && y <= P[P_TANK_H];
+}
+
+layout(std430, set = 0, binding = 2) writeonly buffer ImageR { float image_r[]; };
+layout(std430, set = 0, binding = 3) writeonly buffer ImageG { float image_g[]; };
+layout(std430, set = 0, binding = 4) writeonly buffer ImageB { float image_b[]; };
+
+void store_pixel(int index, REAL e[3]) {
+  image_r[index] = float(e[0]);
+  image_g[index] = float(e[1]);
+  image_b[index] = float(e[2]);
+}
+
+// Radiance from a line of sight's reduced values: beta I0 e^{-sigma h0} q / rho + direct.
+void finish_radiance(REAL rho, REAL q[3], REAL lq[3], REAL z_front, inout REAL e[3], REAL weight) {
+  REAL h0 = sqrt(rho * rho + P[P_SOURCE_Z] * P[P_SOURCE_Z]);
+  for (int c = 0; c < 3; ++c) {
+    REAL sigma = channel(c, PC_SIGMA);
+    REAL v = channel(c, PC_BETA) * channel(c, PC_INTENSITY) * exp_r(-sigma * h0) * q[c] / rho;
+    if (z_front >= REAL(0)) v += lq[c] * exp_r(-sigma * z_front);
+    e[c] += weight * v;
+  }
+}
+
+// Each image shader defines how one footprint sample adds to the pixel.
+void accumulate_sample(REAL dx, REAL dy, REAL weight, inout REAL e[3]);
+
+void shade_pixel() {
+  int i = int(gl_GlobalInvocationID.x);
+  int j = pc.row0 + int(gl_GlobalInvocationID.y);
+  if (i >= pc.width || j >= pc.height) return;
+  REAL ox, oy, near_px;
+  pixel_offset(i, j, ox, oy, near_px);
+  REAL e[3];
+  for (int c = 0; c < 3; ++c) e[c] = REAL(0);
+  REAL p = P[P_MM_PER_PIXEL];
+  // A point source's own pixel diverges like 1/rho: it is masked, never evaluated.
+  if (SOURCE_SPHERE || near_px * p >= P[P_EXCLUDE_RADIUS]) {
+    int s = footprint_order(near_px);
+    for (int a = 0; a < s; ++a) {
+      for (int b = 0; b < s; ++b) {
+        REAL dx = (ox + footprint_node(s, a)) * p;
+        REAL dy = (oy + footprint_node(s, b)) * p;
+        if (over_tank(dx, dy)) accumulate_sample(dx, dy, footprint_weight(s, a) * footprint_weight(s, b), e);
+      }
+    }
+  }
+  store_pixel(j * pc.width + i, e);
+}

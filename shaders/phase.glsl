@@ -1,0 +1,40 @@
+// Phase functions (DESIGN.md §1-2): Henyey-Greenstein in its cancellation-free forms, and the
+// paper's truncated Legendre expansion (§4.3). PHASE_LEGENDRE selects one at pipeline creation.
+layout(constant_id = 1) const bool PHASE_LEGENDRE = false;
+layout(constant_id = 2) const int LEGENDRE_TERMS = 1;
+
+REAL channel(int c, int field) { return P[P_CHANNEL + c * P_CHANNEL_STRIDE + field]; }
+
+// (1/4pi) sum_{l<N} (2l+1) g^l P_l(cos a), by the three-term recurrence.
+REAL legendre_phase(int c, REAL cosa) {
+  REAL g = channel(c, PC_G);
+  REAL p_prev = REAL(1), p = cosa, gl = REAL(1);
+  REAL sum = REAL(1);
+  if (LEGENDRE_TERMS > 1) { gl = g; sum += REAL(3) * g * cosa; }
+  for (int l = 1; l < LEGENDRE_TERMS - 1; ++l) {
+    REAL p_next = (REAL(2 * l + 1) * cosa * p - REAL(l) * p_prev) / REAL(l + 1);
+    gl *= g;
+    sum += REAL(2 * l + 3) * gl * p_next;
+    p_prev = p;
+    p = p_next;
+  }
+  return sum * INV_4PI;
+}
+
+// Phase per steradian from the versine 1 - cos a. HG denominator as (1-g)^2 + 2g(1 - cos a).
+REAL phase_from_versine(int c, REAL versine) {
+  if (PHASE_LEGENDRE) return legendre_phase(c, REAL(1) - versine);
+  REAL omg = channel(c, PC_ONE_MINUS_G);
+  REAL den = omg * omg + REAL(2) * channel(c, PC_G) * versine;
+  return omg * channel(c, PC_ONE_PLUS_G) * INV_4PI / (den * sqrt(den));
+}
+
+// P(a) da/dt with t = tan(a/2): for HG, (1-g^2)/(2pi) sqrt(1+t^2) / ((1-g)^2 + (1+g)^2 t^2)^{3/2}.
+REAL phase_dt(int c, REAL t) {
+  REAL t2 = t * t;
+  if (PHASE_LEGENDRE) return legendre_phase(c, (REAL(1) - t2) / (REAL(1) + t2)) * REAL(2) / (REAL(1) + t2);
+  REAL omg = channel(c, PC_ONE_MINUS_G);
+  REAL opg = channel(c, PC_ONE_PLUS_G);
+  REAL den = omg * omg + opg * opg * t2;
+  return omg * opg * INV_2PI * sqrt(REAL(1) + t2) / (den * sqrt(den));
+}

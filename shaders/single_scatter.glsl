@@ -1,0 +1,163 @@
+// Single scattering along one line of sight (DESIGN.md §2-3), for a point or a spherical source.
+//
+// With t = tan(a/2) (a = scattering angle at the source), the line of sight z in [0, D] maps to
+// t in [t0, t1] and
+//     E = beta I0 exp(-sigma h0) / rho * q,   q = integral exp(-sigma rho (t - t0)) Q(t) dt,
+// h0 = |front-face point - source| (the shortest light path), Q = P(a) da/dt for a point source.
+// q is what the shaders compute ("reduced" radiance): bounded, smooth, free of under/overflow;
+// the closed-form factor in front is applied by the caller.
+#include "common.glsl"
+#include "phase.glsl"
+
+layout(constant_id = 0) const bool SOURCE_SPHERE = false;
+layout(constant_id = 3) const int NODES = 8;
+layout(constant_id = 4) const int CONE_N = 1;
+layout(constant_id = 5) const int CONE_M = 1;
+layout(constant_id = 6) const bool EFFECT_SINGLE = true;
+layout(constant_id = 7) const bool EFFECT_DIRECT = false;
+layout(constant_id = 8) const bool EMISSION_PROFILE = false;
+layout(constant_id = 9) const int CHANNELS = 3;   // 1 when the three channels share sigma and g
+layout(constant_id = 10) const int MAX_PANELS = 4096;
+
+// Bulb radiance relative to its mean, at outward surface normal n: 1 + sum_k e_k mu^k.
+REAL emission(REAL nx, REAL ny, REAL nz) {
+  if (!EMISSION_PROFILE) return REAL(1);
+  REAL mu = nx * P[P_EMISSION_AXIS] + ny * P[P_EMISSION_AXIS + 1] + nz * P[P_EMISSION_AXIS + 2];
+  REAL sum = REAL(1), mk = REAL(1);
+  for (int k = 0; k < P_EMISSION_TERMS; ++k) {
+    mk *= mu;
+    sum += P[P_EMISSION_COEF + k] * mk;
+  }
+  return sum;
+}
+
+// Sphere: (d^2 / I0) * integral over the visible cap of L e^{-sigma (t_w - d)} P dw, the
+// replacement for P(a) near the bulb. u = U - S, d = |u|.
+REAL sphere_phase(int c, REAL ux, REAL uy, REAL uz, REAL d) {
+  REAL r = P[P_RADIUS];
+  REAL q2 = (r / d) * (r / d);
+  REAL cos_alpha = sqrt(max(REAL(1) - q2, REAL(0)));
+  REAL cap = q2 / (REAL(1) + cos_alpha);  // 1 - cos(alpha), alpha = cap half-angle
+  REAL vx = -ux / d, vy = -uy / d, vz = -uz / d;  // towards the bulb centre
+  // Orthonormal basis around v (branchless, Duff et al. 2017).
+  REAL sgn = vz >= REAL(0) ? REAL(1) : REAL(-1);
+  REAL ia = REAL(-1) / (sgn + vz);
+  REAL bb = vx * vy * ia;
+  REAL e1x = REAL(1) + sgn * vx * vx * ia, e1y = sgn * bb, e1z = -sgn * vx;
+  REAL e2x = bb, e2y = sgn + vy * vy * ia, e2z = -vy;
+  REAL sigma = channel(c, PC_SIGMA);
+  REAL sum = REAL(0);
+  for (int i = 0; i < CONE_N; ++i) {
+    REAL vers = cap * P[P_CONE_RULE + i];        // 1 - cos(theta)
+    REAL ct = REAL(1) - vers;
+    REAL st = sqrt(vers * (REAL(2) - vers));
+    REAL disc = max(q2 - st * st, REAL(0));
+    REAL tw = d * (ct - sqrt(disc));               // distance to the bulb surface
+    REAL att = exp_r(sigma * (d - tw));            // e^{-sigma (t_w - d)}, t_w <= d
+    REAL ring = REAL(0);
+    for (int j = 0; j < CONE_M; ++j) {
+      REAL cp = P[P_CONE_RULE + 64 + j], sp = P[P_CONE_RULE + 64 + 128 + j];
+      REAL wx = ct * vx + st * (cp * e1x + sp * e2x);
+      REAL wy = ct * vy + st * (cp * e1y + sp * e2y);
+      REAL wz = ct * vz + st * (cp * e1z + sp * e2z);
+      // scattering angle between the light's direction (-w) and the camera's (-z): cos a = w_z
+      REAL vw = wz > REAL(0) ? (wx * wx + wy * wy) / (REAL(1) + wz) : REAL(1) - wz;
+      REAL ph = phase_from_versine(c, vw);
+      if (EMISSION_PROFILE) {
+        REAL rr = REAL(1) / r;
+        ph *= emission((ux + tw * wx) * rr, (uy + tw * wy) * rr, (uz + tw * wz) * rr);
+      }
+      ring += ph;
+    }
+    sum += P[P_CONE_RULE + CONE_N + i] * att * ring;
+  }
+  // (d^2/(pi r^2)) * cap * (2 pi / M) = 2 / (M (1 + cos alpha))
+  return sum * REAL(2) / (REAL(CONE_M) * (REAL(1) + cos_alpha));
+}
+
+// Radiance of the bulb's surface seen along a line of sight that hits it at depth zs - w,
+// before attenuation: L0 * emission, L0 = I0 / (pi r^2) (a Lambertian sphere's far field).
+REAL bulb_radiance(int c, REAL dx, REAL dy, REAL w) {
+  REAL r = P[P_RADIUS];
+  return channel(c, PC_INTENSITY) * INV_PI / (r * r) * emission(dx / r, dy / r, -w / r);
+}
+
+// Q(t) of the header comment.
+REAL single_integrand(int c, REAL t, REAL dx, REAL dy, REAL rho) {
+  if (!SOURCE_SPHERE) return phase_dt(c, t);
+  REAL t2 = t * t;
+  REAL d = rho * (REAL(1) + t2) / (REAL(2) * t);
+  REAL r = P[P_RADIUS];
+  REAL q2 = (r / d) * (r / d);
+  if (q2 < channel(c, PC_FAR_RANGE2)) return channel(c, PC_FAR_FACTOR) * phase_dt(c, t);
+  REAL uz = -rho * (REAL(1) - t2) / (REAL(2) * t);  // z - z_s
+  return sphere_phase(c, dx, dy, uz, d) * REAL(2) / (REAL(1) + t2);
+}
+
+// q for channel c: composite Gauss-Legendre over panels graded so that each spans about
+// P_STEP units of  log(t + grade) + sigma rho t / stretch + legendre oscillations.
+REAL reduced_single(int c, REAL dx, REAL dy, REAL rho, REAL t0, REAL t1) {
+  REAL sr = channel(c, PC_SIGMA) * rho;
+  REAL tmax = t1;
+  if (sr > REAL(0)) tmax = min(t1, t0 + P[P_CUTOFF] / sr);
+  REAL grade = channel(c, PC_GRADE);
+  REAL step = P[P_STEP];
+  REAL exp_density = sr / P[P_EXP_STRETCH];
+  REAL leg_density = PHASE_LEGENDRE ? REAL(2 * LEGENDRE_TERMS) * P[P_LEGENDRE_DENSITY] : REAL(0);
+  REAL sum = REAL(0);
+  REAL a = t0;
+  for (int k = 0; k < MAX_PANELS && a < tmax; ++k) {
+    REAL density = REAL(1) / (a + grade) + exp_density + leg_density / (REAL(1) + a * a);
+    REAL b = a + step / density;
+    if (b > tmax - REAL(0.25) * (b - a)) b = tmax;  // no sliver panel at the end
+    REAL half_width = REAL(0.5) * (b - a);
+    REAL mid = (a - t0) + half_width;  // offsets from t0 keep exp's argument exact near t0
+    REAL panel = REAL(0);
+    for (int n = 0; n < NODES; ++n) {
+      REAL off = mid + half_width * P[P_PANEL_RULE + n];
+      panel += P[P_PANEL_RULE + NODES + n] * exp_r(-sr * off) * single_integrand(c, t0 + off, dx, dy, rho);
+    }
+    sum += half_width * panel;
+    a = b;
+  }
+  return sum;
+}
+
+// One line of sight at (dx, dy) from the source: reduced scattering q[c] and, where the line
+// hits the bulb, its radiance before attenuation lq[c] and the depth of the hit z_front.
+struct LineOfSight {
+  REAL rho;
+  REAL q[3];
+  REAL lq[3];
+  REAL z_front;  // < 0 when the line of sight misses the bulb
+};
+
+LineOfSight trace_line(REAL dx, REAL dy) {
+  LineOfSight los;
+  REAL zs = P[P_SOURCE_Z];
+  REAL rho = sqrt(dx * dx + dy * dy);
+  REAL r = SOURCE_SPHERE ? P[P_RADIUS] : REAL(0);
+  if (SOURCE_SPHERE) rho = max(rho, REAL(1e-6) * r);  // the bulb's axis: smooth there
+  los.rho = rho;
+  REAL t0 = half_angle_tan(rho, zs);
+  REAL t1 = half_angle_tan(rho, zs - P[P_DEPTH]);
+  los.z_front = REAL(-1);
+  REAL w = REAL(0);
+  if (SOURCE_SPHERE && rho < r) {
+    w = sqrt((r - rho) * (r + rho));
+    t1 = rho / (r + w);  // the line of sight ends on the bulb's front surface
+    los.z_front = zs - w;
+  }
+  for (int c = 0; c < 3; ++c) {
+    los.q[c] = REAL(0);
+    los.lq[c] = REAL(0);
+  }
+  if (EFFECT_SINGLE) {
+    for (int c = 0; c < CHANNELS; ++c) los.q[c] = reduced_single(c, dx, dy, rho, t0, t1);
+    for (int c = CHANNELS; c < 3; ++c) los.q[c] = los.q[0];
+  }
+  if (EFFECT_DIRECT && los.z_front >= REAL(0)) {
+    for (int c = 0; c < 3; ++c) los.lq[c] = bulb_radiance(c, dx, dy, w);
+  }
+  return los;
+}
