@@ -69,7 +69,17 @@ int main(int argc, char** argv) {
   render->add_option("--noise", noise_spec, "gaussian:STD or poisson:GAIN");
   render->add_option("--seed", seed, "Noise seed");
 
+  // Accuracy knobs (docs/PERFORMANCE.md); unset ones keep the precision's defaults.
+  std::optional<int> q_nodes, q_bins;
+  std::optional<double> q_step, q_cutoff, q_footprint, q_far, q_legendre;
   for (auto* sub : {model, render}) {
+    sub->add_option("--panel-nodes", q_nodes, "Gauss-Legendre nodes per panel (1..32)")->group("Accuracy");
+    sub->add_option("--panel-step", q_step, "Panel size in grading units (smaller: more accurate)")->group("Accuracy");
+    sub->add_option("--cutoff", q_cutoff, "Stop after this many e-folds of attenuation")->group("Accuracy");
+    sub->add_option("--legendre-density", q_legendre, "Panels per Legendre oscillation scale")->group("Accuracy");
+    sub->add_option("--footprint-tol", q_footprint, "Pixel footprint averaging tolerance")->group("Accuracy");
+    sub->add_option("--far-tol", q_far, "Sphere: far-field switch tolerance (0: always the cap)")->group("Accuracy");
+    sub->add_option("--radial-bins", q_bins, "Radial profile length (radial path)")->group("Accuracy");
     sub->add_option("--precision", precision, "Shader arithmetic")->check(CLI::IsMember({"fp32", "fp64"}));
     sub->add_option("--path", path, "radial: one profile for symmetric scenes; pixel: every pixel")
         ->check(CLI::IsMember({"auto", "radial", "pixel"}));
@@ -83,6 +93,17 @@ int main(int argc, char** argv) {
     return rc == 0 ? 0 : kExitUsage;
   }
 
+  auto quadrature = [&](Precision p) {
+    QuadratureSettings q = default_quadrature(p);
+    if (q_nodes) q.panel_nodes = *q_nodes;
+    if (q_bins) q.radial_bins = *q_bins;
+    if (q_step) q.panel_step = *q_step;
+    if (q_cutoff) q.cutoff = *q_cutoff;
+    if (q_footprint) q.footprint_tol = *q_footprint;
+    if (q_far) q.far_tol = *q_far;
+    if (q_legendre) q.legendre_density = *q_legendre;
+    return q;
+  };
   try {
     if (devices->parsed()) return cmd_devices();
     if (model->parsed()) {
@@ -91,7 +112,8 @@ int main(int argc, char** argv) {
       if (!out_path.empty()) check_not_input(out_path, {scene_path, points_path});
       vk::Context ctx(device.get());
       Precision prec = parse_precision(precision);
-      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+      ForwardModel fm(ctx, scene, prec, quadrature(prec));
+      for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
       auto values = fm.radiance_at(points, parse_path(path));
       std::string csv = format_radiance_csv(points, values);
       if (out_path.empty()) std::fwrite(csv.data(), 1, csv.size(), stdout);
@@ -104,7 +126,8 @@ int main(int argc, char** argv) {
       check_not_input(render_out, {render_scene});
       vk::Context ctx(device.get());
       Precision prec = parse_precision(precision);
-      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+      ForwardModel fm(ctx, scene, prec, quadrature(prec));
+      for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
       RgbImage img = fm.render(parse_path(path));
       add_noise(img, noise, seed);
       write_rgb_exr(render_out, img);

@@ -16,13 +16,15 @@ struct Push {
   int32_t width, height, row0, nbins, source_i, source_j, pad0, pad1;
 };
 
-constexpr int kLineStride = 7;  // REALs per line of sight in points.comp's output
+constexpr int kLineStride = 8;  // REALs per line of sight in points.comp's output
+// Our count leaves out a few short loops (channels, emission terms): keep a margin below 65535.
+constexpr double kLoopBudget = 60000;
 
 int max_panels(const QuadratureSettings& q, int legendre_terms) {
   // The panel grading bounds the count: log(t1/t0) < 60 for any rho >= 1e-6 mm, the
   // attenuation part spans at most cutoff e-folds, the Legendre part at most 2 pi N density.
   double units = 60 + q.cutoff / q.exp_stretch + 2 * std::numbers::pi * legendre_terms * q.legendre_density;
-  return int(std::ceil(units / q.panel_step)) + 16;
+  return 4 * int(std::ceil(units / q.panel_step)) + 16;
 }
 
 void validate_quadrature(const QuadratureSettings& q) {
@@ -50,6 +52,7 @@ const char* path_name(EvalPath p) {
 
 QuadratureSettings default_quadrature(Precision p) {
   QuadratureSettings q;
+  q.panel_step = 0.75;
   if (p == Precision::FP32) {
     q.panel_nodes = 6;
     q.panel_step = 1.0;
@@ -143,6 +146,15 @@ std::vector<double> build_params(const Scene& s, const Medium& m, const Quadratu
 ForwardModel::ForwardModel(vk::Context& ctx, const Scene& scene, Precision precision, QuadratureSettings quadrature)
     : ctx_(ctx), scene_(scene), medium_(scene.require_medium()), precision_(precision), quad_(quadrature) {
   validate_quadrature(quad_);
+  if (precision_ == Precision::FP32 && scene_.phase.model == Phase::Model::HGLegendre && ctx_.info().float64 &&
+      !quad_.allow_fp32_legendre) {
+    // The truncated series rings: its line integrals cancel by up to 1e4 against their terms,
+    // so float32 rounding (even of the node positions) leaves errors up to ~1e-2. Measured in
+    // tests/forward_accuracy_test.cpp; docs/PERFORMANCE.md.
+    precision_ = Precision::FP64;
+    if (quad_ == default_quadrature(Precision::FP32)) quad_ = default_quadrature(Precision::FP64);
+    notes_.push_back("hg-legendre evaluates in float64: in float32 the truncated series' cancellation leaves errors up to 1e-2");
+  }
   if (precision_ == Precision::FP64 && !ctx_.info().float64)
     throw Error(kExitNoDevice, "Vulkan device " + ctx_.info().name + " has no float64 support; use --precision fp32");
   channels_equal_ = true;
@@ -153,6 +165,28 @@ ForwardModel::ForwardModel(vk::Context& ctx, const Scene& scene, Precision preci
 }
 
 ForwardModel::~ForwardModel() = default;
+
+void ForwardModel::set_medium(const Medium& medium) {
+  validate_medium(medium, scene_.origin + ": medium");
+  bool equal = true;
+  for (int c = 1; c < 3; ++c) equal = equal && medium.extinction[c] == medium.extinction[0] && medium.g[c] == medium.g[0];
+  if (equal != channels_equal_) pipelines_.clear();  // CHANNELS is a specialization constant
+  channels_equal_ = equal;
+  medium_ = medium;
+  scene_.medium = medium;
+  const double u0 = params_[P_LOG_RHO0], du = params_[P_LOG_RHO_STEP];
+  params_ = build_params(scene_, medium_, quad_);
+  params_[P_LOG_RHO0] = u0;
+  params_[P_LOG_RHO_STEP] = du;
+  upload_params();
+}
+
+void ForwardModel::check_loop_budget(double loops) const {
+  if (ctx_.info().loop_budget_limited && loops > kLoopBudget)
+    throw Error(kExitUsage, "this evaluation needs " + std::to_string(long(loops)) +
+                                " loop iterations per line of sight, beyond what lavapipe runs in one invocation "
+                                "(65535); use fewer sphere samples or Legendre terms, or a larger --panel-step");
+}
 
 void ForwardModel::upload_params() {
   const size_t elem = precision_ == Precision::FP64 ? 8 : 4;
@@ -191,7 +225,7 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
       {9, channels_equal_ ? 1 : 3},
       {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
   };
-  const uint32_t buffers = id == ShaderId::Points ? 3 : 5;
+  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::Fill ? 5 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
   return *pipelines_.emplace(id, std::move(p)).first->second;
 }
@@ -225,6 +259,8 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
       lines[i].lq[c] = get(3 + c);
     }
     lines[i].z_front = get(6);
+    lines[i].loops = get(7);
+    check_loop_budget(lines[i].loops);
   }
   return lines;
 }
@@ -282,9 +318,12 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   img.height = cam.pixels[1];
   std::vector<std::unique_ptr<vk::Buffer>> planes;
   for (int c = 0; c < 3; ++c) planes.push_back(std::make_unique<vk::Buffer>(ctx_, n * sizeof(float)));
+  const bool listing = id == ShaderId::Image;
+  vk::Buffer status(ctx_, listing ? (n + 2) * sizeof(uint32_t) : 16);
+  std::fill_n(status.as<uint32_t>().data(), listing ? 2 : 4, 0u);
   vk::Pipeline& pipe = pipeline(id);
-  vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes[0].get(), planes[1].get(), planes[2].get()};
-  pipe.bind(bufs);
+  vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes[0].get(), planes[1].get(), planes[2].get(), &status};
+  pipe.bind(std::span<vk::Buffer* const>(bufs, listing ? 6 : 5));
   const double p = cam.mm_per_pixel;
   const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
   const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
@@ -298,6 +337,51 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   for (int c = 0; c < 3; ++c) {
     auto src = planes[c]->as<float>();
     img.channel[c].assign(src.begin(), src.begin() + n);
+  }
+  if (listing) {
+    auto st = status.as<uint32_t>();
+    check_loop_budget(st[1]);
+    supersample_listed_pixels(std::span<const uint32_t>(st.data() + 2, st[0]), img);
+  }
+}
+
+void ForwardModel::supersample_listed_pixels(std::span<const uint32_t> list, RgbImage& img) {
+  if (list.empty()) return;
+  const auto& cam = scene_.camera;
+  const auto& sp = scene_.source.position_mm;
+  const double p = cam.mm_per_pixel;
+  const double W = scene_.tank.size_mm[0], H = scene_.tank.size_mm[1];
+  std::vector<std::array<double, 2>> offsets;
+  std::vector<double> weights;
+  std::vector<uint32_t> owner;  // which listed pixel each sample belongs to
+  for (uint32_t k = 0; k < list.size(); ++k) {
+    const uint32_t index = list[k] & ((1u << 27) - 1);
+    const int s = int(list[k] >> 27);
+    const int i = int(index % uint32_t(img.width)), j = int(index / uint32_t(img.width));
+    const double x0 = cam.origin_mm[0] + i * p - sp[0], y0 = cam.origin_mm[1] + j * p - sp[1];
+    for (int a = 0; a < s; ++a)
+      for (int b = 0; b < s; ++b) {
+        const double* rule = &params_[P_FOOTPRINT_RULE + s * (s - 1)];
+        const double dx = x0 + (0.5 + rule[a]) * p, dy = y0 + (0.5 + rule[b]) * p;
+        const double x = sp[0] + dx, y = sp[1] + dy;
+        if (x < 0 || x > W || y < 0 || y > H) continue;  // this part of the footprint sees no tank
+        offsets.push_back({dx, dy});
+        weights.push_back(rule[s + a] * rule[s + b]);
+        owner.push_back(k);
+      }
+  }
+  auto lines = trace(offsets);
+  const bool sphere = scene_.source.kind == Source::Kind::Sphere;
+  std::vector<Rgb> sum(list.size(), Rgb{0, 0, 0});
+  for (size_t m = 0; m < offsets.size(); ++m) {
+    double rho = std::hypot(offsets[m][0], offsets[m][1]);
+    if (sphere) rho = std::max(rho, 1e-6 * scene_.source.radius_mm);
+    Rgb e = finish(rho, lines[m]);
+    for (int c = 0; c < 3; ++c) sum[owner[m]][c] += weights[m] * e[c];
+  }
+  for (uint32_t k = 0; k < list.size(); ++k) {
+    const uint32_t index = list[k] & ((1u << 27) - 1);
+    for (int c = 0; c < 3; ++c) img.channel[c][index] = float(sum[k][c]);
   }
 }
 

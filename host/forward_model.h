@@ -29,6 +29,7 @@ struct LineValues {
   std::array<double, 3> q{};
   std::array<double, 3> lq{};
   double z_front = -1;
+  double loops = 0;  // loop iterations the shader spent (lavapipe's budget)
 };
 
 class ForwardModel {
@@ -43,7 +44,10 @@ class ForwardModel {
 
   EvalPath resolve(EvalPath requested) const;  // Auto -> Radial when the scene is symmetric
   const Scene& scene() const { return scene_; }
-  Precision precision() const { return precision_; }
+  // A new medium for the same scene (same pipelines when the shader variant stays the same).
+  void set_medium(const Medium& medium);
+  Precision precision() const { return precision_; }  // may differ from the requested one
+  const std::vector<std::string>& notes() const { return notes_; }  // what was changed, and why
   // Lines of sight at offsets (dx, dy) from the source (mm), as the shaders return them.
   std::vector<LineValues> trace(std::span<const std::array<double, 2>> offsets_mm);
 
@@ -52,6 +56,8 @@ class ForwardModel {
   void upload_params();
   Rgb finish(double rho, const LineValues& v) const;
   void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& out);
+  void supersample_listed_pixels(std::span<const uint32_t> list, RgbImage& img);
+  void check_loop_budget(double loops) const;
 
   vk::Context& ctx_;
   Scene scene_;
@@ -62,6 +68,7 @@ class ForwardModel {
   std::unique_ptr<vk::Buffer> param_buffer_;
   std::map<ShaderId, std::unique_ptr<vk::Pipeline>> pipelines_;
   bool channels_equal_ = false;
+  std::vector<std::string> notes_;
 };
 
 // The parameter buffer (shaders/params.h) for a scene, in float64. Exposed for tests.

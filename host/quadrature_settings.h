@@ -13,6 +13,8 @@ struct QuadratureSettings {
   double footprint_tol = 1e-6;    // pixel-footprint averaging tolerance (relative)
   double far_tol = 1e-9;          // sphere: far-field form where its error estimate is below this
   int radial_bins = 2048;         // radial profile length (radial path images)
+  bool allow_fp32_legendre = false;  // keep float32 for hg-legendre (ill-conditioned; tests only)
+  bool operator==(const QuadratureSettings&) const = default;
 };
 
 // Defaults that meet the accuracy floor of each precision (docs/PERFORMANCE.md).

@@ -79,6 +79,7 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   info.subgroup_size = sub.subgroupSize;
   info.max_workgroup_count_x = props.properties.limits.maxComputeWorkGroupCount[0];
   info.max_workgroup_count_y = props.properties.limits.maxComputeWorkGroupCount[1];
+  info.loop_budget_limited = drv.driverID == VK_DRIVER_ID_MESA_LLVMPIPE;
   return info;
 }
 

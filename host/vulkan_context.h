@@ -21,6 +21,8 @@ struct DeviceInfo {
   uint32_t subgroup_size = 0;
   uint32_t max_workgroup_count_x = 0;
   uint32_t max_workgroup_count_y = 0;
+  // lavapipe stops an invocation's loops after 65535 iterations in all (shaders/common.glsl).
+  bool loop_budget_limited = false;
 };
 
 // Throws NoDeviceError when no Vulkan implementation or device is present.

@@ -68,3 +68,9 @@ REAL half_angle_tan(REAL rho, REAL c) {
   REAL h = sqrt(rho * rho + c * c);
   return c >= REAL(0) ? rho / (c + h) : (h - c) / rho;
 }
+
+// lavapipe ends every loop of an invocation once their iterations add up to 65535 (gallivm's
+// loop limiter: one budget per invocation, silently). The long loops count their iterations
+// here so that the host can refuse a result that came near the budget instead of returning a
+// wrong number.
+int loop_count = 0;

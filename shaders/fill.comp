@@ -7,9 +7,9 @@ layout(local_size_x = 64) in;
 #include "single_scatter.glsl"
 #include "footprint.glsl"
 
-layout(std430, set = 0, binding = 1) readonly buffer Profile { REAL profile[]; };  // 7 per bin
+layout(std430, set = 0, binding = 1) readonly buffer Profile { REAL profile[]; };  // 8 per bin
 
-REAL profile_at(int bin, int c) { return profile[7 * bin + c]; }
+REAL profile_at(int bin, int c) { return profile[8 * bin + c]; }
 
 void interpolate(REAL rho, out REAL q[3]) {
   // Index arithmetic in float32: GLSL has no float64 log; a 1e-7 relative error in the

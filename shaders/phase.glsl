@@ -11,13 +11,23 @@ REAL legendre_phase(int c, REAL cosa) {
   REAL p_prev = REAL(1), p = cosa, gl = REAL(1);
   REAL sum = REAL(1);
   if (LEGENDRE_TERMS > 1) { gl = g; sum += REAL(3) * g * cosa; }
-  for (int l = 1; l < LEGENDRE_TERMS - 1; ++l) {
-    REAL p_next = (REAL(2 * l + 1) * cosa * p - REAL(l) * p_prev) / REAL(l + 1);
-    gl *= g;
-    sum += REAL(2 * l + 3) * gl * p_next;
-    p_prev = p;
-    p = p_next;
+  // Four recurrence steps per loop iteration, written out (lavapipe's loop budget, common.glsl).
+#define LEGENDRE_STEP(M)                                                               \
+  if ((M) < LEGENDRE_TERMS - 1) {                                                      \
+    REAL p_next = (REAL(2 * (M) + 1) * cosa * p - REAL(M) * p_prev) / REAL((M) + 1); \
+    gl *= g;                                                                           \
+    sum += REAL(2 * (M) + 3) * gl * p_next;                                            \
+    p_prev = p;                                                                        \
+    p = p_next;                                                                        \
   }
+  for (int l = 1; l < LEGENDRE_TERMS - 1; l += 4) {
+    ++loop_count;
+    LEGENDRE_STEP(l)
+    LEGENDRE_STEP(l + 1)
+    LEGENDRE_STEP(l + 2)
+    LEGENDRE_STEP(l + 3)
+  }
+#undef LEGENDRE_STEP
   return sum * INV_4PI;
 }
 

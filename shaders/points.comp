@@ -2,7 +2,7 @@
 #extension GL_GOOGLE_include_directive : require
 // Lines of sight at listed offsets (dx, dy) from the source. Used for `dilute model --points`
 // (per-pixel path) and for the radial profile (offsets (rho_i, 0)).
-// Output per point: q[0..2], lq[0..2], z_front (7 REALs); the host applies the closed-form
+// Output per point: q[0..2], lq[0..2], z_front, loop count (8 REALs); the host applies the closed-form
 // factors in float64, so a float32 evaluation keeps its accuracy over any dynamic range.
 layout(local_size_x = 64) in;
 #include "single_scatter.glsl"
@@ -15,8 +15,9 @@ void main() {
   if (i >= pc.width) return;
   LineOfSight los = trace_line(offsets[2 * i], offsets[2 * i + 1]);
   for (int c = 0; c < 3; ++c) {
-    lines[7 * i + c] = los.q[c];
-    lines[7 * i + 3 + c] = los.lq[c];
+    lines[8 * i + c] = los.q[c];
+    lines[8 * i + 3 + c] = los.lq[c];
   }
-  lines[7 * i + 6] = los.z_front;
+  lines[8 * i + 6] = los.z_front;
+  lines[8 * i + 7] = REAL(loop_count);
 }

@@ -32,8 +32,8 @@ REAL emission(REAL nx, REAL ny, REAL nz) {
 }
 
 // Sphere: (d^2 / I0) * integral over the visible cap of L e^{-sigma (t_w - d)} P dw, the
-// replacement for P(a) near the bulb. u = U - S, d = |u|.
-REAL sphere_phase(int c, REAL ux, REAL uy, REAL uz, REAL d) {
+// replacement for P(a) near the bulb, for all channels. u = U - S, d = |u|.
+void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
   REAL r = P[P_RADIUS];
   REAL q2 = (r / d) * (r / d);
   REAL cos_alpha = sqrt(max(REAL(1) - q2, REAL(0)));
@@ -45,34 +45,33 @@ REAL sphere_phase(int c, REAL ux, REAL uy, REAL uz, REAL d) {
   REAL bb = vx * vy * ia;
   REAL e1x = REAL(1) + sgn * vx * vx * ia, e1y = sgn * bb, e1z = -sgn * vx;
   REAL e2x = bb, e2y = sgn + vy * vy * ia, e2z = -vy;
-  REAL sigma = channel(c, PC_SIGMA);
-  REAL sum = REAL(0);
-  for (int i = 0; i < CONE_N; ++i) {
+  REAL sum[3];
+  for (int c = 0; c < 3; ++c) sum[c] = REAL(0);
+  // One flat loop over (theta_i, phi_j): fewer loop iterations against lavapipe's budget.
+  for (int ij = 0; ij < CONE_N * CONE_M; ++ij) {
+    ++loop_count;
+    int i = ij / CONE_M, j = ij - i * CONE_M;
     REAL vers = cap * P[P_CONE_RULE + i];        // 1 - cos(theta)
     REAL ct = REAL(1) - vers;
     REAL st = sqrt(vers * (REAL(2) - vers));
     REAL disc = max(q2 - st * st, REAL(0));
     REAL tw = d * (ct - sqrt(disc));               // distance to the bulb surface
-    REAL att = exp_r(sigma * (d - tw));            // e^{-sigma (t_w - d)}, t_w <= d
-    REAL ring = REAL(0);
-    for (int j = 0; j < CONE_M; ++j) {
-      REAL cp = P[P_CONE_RULE + 64 + j], sp = P[P_CONE_RULE + 64 + 128 + j];
-      REAL wx = ct * vx + st * (cp * e1x + sp * e2x);
-      REAL wy = ct * vy + st * (cp * e1y + sp * e2y);
-      REAL wz = ct * vz + st * (cp * e1z + sp * e2z);
-      // scattering angle between the light's direction (-w) and the camera's (-z): cos a = w_z
-      REAL vw = wz > REAL(0) ? (wx * wx + wy * wy) / (REAL(1) + wz) : REAL(1) - wz;
-      REAL ph = phase_from_versine(c, vw);
-      if (EMISSION_PROFILE) {
-        REAL rr = REAL(1) / r;
-        ph *= emission((ux + tw * wx) * rr, (uy + tw * wy) * rr, (uz + tw * wz) * rr);
-      }
-      ring += ph;
+    REAL cp = P[P_CONE_RULE + 64 + j], sp = P[P_CONE_RULE + 64 + 128 + j];
+    REAL wx = ct * vx + st * (cp * e1x + sp * e2x);
+    REAL wy = ct * vy + st * (cp * e1y + sp * e2y);
+    REAL wz = ct * vz + st * (cp * e1z + sp * e2z);
+    // scattering angle between the light's direction (-w) and the camera's (-z): cos a = w_z
+    REAL vw = wz > REAL(0) ? (wx * wx + wy * wy) / (REAL(1) + wz) : REAL(1) - wz;
+    REAL weight = P[P_CONE_RULE + CONE_N + i];
+    if (EMISSION_PROFILE) {
+      REAL rr = REAL(1) / r;
+      weight *= emission((ux + tw * wx) * rr, (uy + tw * wy) * rr, (uz + tw * wz) * rr);
     }
-    sum += P[P_CONE_RULE + CONE_N + i] * att * ring;
+    for (int c = 0; c < CHANNELS; ++c)  // e^{-sigma (t_w - d)}, t_w <= d
+      sum[c] += weight * exp_r(channel(c, PC_SIGMA) * (d - tw)) * phase_from_versine(c, vw);
   }
   // (d^2/(pi r^2)) * cap * (2 pi / M) = 2 / (M (1 + cos alpha))
-  return sum * REAL(2) / (REAL(CONE_M) * (REAL(1) + cos_alpha));
+  for (int c = 0; c < 3; ++c) ph[c] = sum[c] * REAL(2) / (REAL(CONE_M) * (REAL(1) + cos_alpha));
 }
 
 // Radiance of the bulb's surface seen along a line of sight that hits it at depth zs - w,
@@ -82,45 +81,61 @@ REAL bulb_radiance(int c, REAL dx, REAL dy, REAL w) {
   return channel(c, PC_INTENSITY) * INV_PI / (r * r) * emission(dx / r, dy / r, -w / r);
 }
 
-// Q(t) of the header comment.
-REAL single_integrand(int c, REAL t, REAL dx, REAL dy, REAL rho) {
-  if (!SOURCE_SPHERE) return phase_dt(c, t);
-  REAL t2 = t * t;
-  REAL d = rho * (REAL(1) + t2) / (REAL(2) * t);
-  REAL r = P[P_RADIUS];
-  REAL q2 = (r / d) * (r / d);
-  if (q2 < channel(c, PC_FAR_RANGE2)) return channel(c, PC_FAR_FACTOR) * phase_dt(c, t);
-  REAL uz = -rho * (REAL(1) - t2) / (REAL(2) * t);  // z - z_s
-  return sphere_phase(c, dx, dy, uz, d) * REAL(2) / (REAL(1) + t2);
+// Q_c(t) of the header comment, for all channels.
+void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
+  if (SOURCE_SPHERE) {
+    REAL t2 = t * t;
+    REAL d = rho * (REAL(1) + t2) / (REAL(2) * t);
+    REAL r = P[P_RADIUS];
+    REAL q2 = (r / d) * (r / d);
+    bool far = true;
+    for (int c = 0; c < CHANNELS; ++c) far = far && q2 < channel(c, PC_FAR_RANGE2);
+    if (!far) {
+      REAL uz = -rho * (REAL(1) - t2) / (REAL(2) * t);  // z - z_s
+      sphere_phase(dx, dy, uz, d, qt);
+      for (int c = 0; c < CHANNELS; ++c) qt[c] *= REAL(2) / (REAL(1) + t2);
+      return;
+    }
+  }
+  for (int c = 0; c < CHANNELS; ++c)
+    qt[c] = (SOURCE_SPHERE ? channel(c, PC_FAR_FACTOR) : REAL(1)) * phase_dt(c, t);
 }
 
-// q for channel c: composite Gauss-Legendre over panels graded so that each spans about
-// P_STEP units of  log(t + grade) + sigma rho t / stretch + legendre oscillations.
-REAL reduced_single(int c, REAL dx, REAL dy, REAL rho, REAL t0, REAL t1) {
-  REAL sr = channel(c, PC_SIGMA) * rho;
-  REAL tmax = t1;
-  if (sr > REAL(0)) tmax = min(t1, t0 + P[P_CUTOFF] / sr);
-  REAL grade = channel(c, PC_GRADE);
+// q for all channels: composite Gauss-Legendre over panels graded so that each spans about
+// P_STEP units of  log(t + grade) + sigma rho t / stretch + Legendre oscillations, taking for
+// each term the most demanding channel (one grid: the bulb's cap is sampled once per node).
+void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, out REAL q[3]) {
+  REAL tmax = t0, grade = REAL(1), sr_max = REAL(0);
+  REAL sr[3];
+  for (int c = 0; c < CHANNELS; ++c) {
+    sr[c] = channel(c, PC_SIGMA) * rho;
+    sr_max = max(sr_max, sr[c]);
+    grade = min(grade, channel(c, PC_GRADE));
+    tmax = max(tmax, sr[c] > REAL(0) ? min(t1, t0 + P[P_CUTOFF] / sr[c]) : t1);
+  }
   REAL step = P[P_STEP];
-  REAL exp_density = sr / P[P_EXP_STRETCH];
+  REAL exp_density = sr_max / P[P_EXP_STRETCH];
   REAL leg_density = PHASE_LEGENDRE ? REAL(2 * LEGENDRE_TERMS) * P[P_LEGENDRE_DENSITY] : REAL(0);
-  REAL sum = REAL(0);
+  for (int c = 0; c < 3; ++c) q[c] = REAL(0);
   REAL a = t0;
   for (int k = 0; k < MAX_PANELS && a < tmax; ++k) {
+    ++loop_count;
     REAL density = REAL(1) / (a + grade) + exp_density + leg_density / (REAL(1) + a * a);
     REAL b = a + step / density;
     if (b > tmax - REAL(0.25) * (b - a)) b = tmax;  // no sliver panel at the end
     REAL half_width = REAL(0.5) * (b - a);
     REAL mid = (a - t0) + half_width;  // offsets from t0 keep exp's argument exact near t0
-    REAL panel = REAL(0);
     for (int n = 0; n < NODES; ++n) {
+      ++loop_count;
       REAL off = mid + half_width * P[P_PANEL_RULE + n];
-      panel += P[P_PANEL_RULE + NODES + n] * exp_r(-sr * off) * single_integrand(c, t0 + off, dx, dy, rho);
+      REAL w = half_width * P[P_PANEL_RULE + NODES + n];
+      REAL qt[3];
+      single_integrand(t0 + off, dx, dy, rho, qt);
+      for (int c = 0; c < CHANNELS; ++c) q[c] += w * exp_r(-sr[c] * off) * qt[c];
     }
-    sum += half_width * panel;
     a = b;
   }
-  return sum;
+  for (int c = CHANNELS; c < 3; ++c) q[c] = q[0];
 }
 
 // One line of sight at (dx, dy) from the source: reduced scattering q[c] and, where the line
@@ -152,10 +167,7 @@ LineOfSight trace_line(REAL dx, REAL dy) {
     los.q[c] = REAL(0);
     los.lq[c] = REAL(0);
   }
-  if (EFFECT_SINGLE) {
-    for (int c = 0; c < CHANNELS; ++c) los.q[c] = reduced_single(c, dx, dy, rho, t0, t1);
-    for (int c = CHANNELS; c < 3; ++c) los.q[c] = los.q[0];
-  }
+  if (EFFECT_SINGLE) reduced_single(dx, dy, rho, t0, t1, los.q);
   if (EFFECT_DIRECT && los.z_front >= REAL(0)) {
     for (int c = 0; c < 3; ++c) los.lq[c] = bulb_radiance(c, dx, dy, w);
   }

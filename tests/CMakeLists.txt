@@ -1,1 +1,12 @@
+find_package(GTest REQUIRED)
+add_library(dilute_test_support STATIC test_support.cpp)
+target_link_libraries(dilute_test_support PUBLIC dilute_host)
 
+# Each test file is its own binary so ctest can run them in parallel.
+function(dilute_test name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE dilute_test_support GTest::gtest_main)
+  add_test(NAME ${name} COMMAND ${name})
+endfunction()
+
+dilute_test(forward_accuracy_test)
