@@ -225,7 +225,7 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
       {9, channels_equal_ ? 1 : 3},
       {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
   };
-  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::Fill ? 5 : 6;
+  const uint32_t buffers = id == ShaderId::Points ? 3 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
   return *pipelines_.emplace(id, std::move(p)).first->second;
 }
@@ -318,12 +318,21 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   img.height = cam.pixels[1];
   std::vector<std::unique_ptr<vk::Buffer>> planes;
   for (int c = 0; c < 3; ++c) planes.push_back(std::make_unique<vk::Buffer>(ctx_, n * sizeof(float)));
-  const bool listing = id == ShaderId::Image;
-  vk::Buffer status(ctx_, listing ? (n + 2) * sizeof(uint32_t) : 16);
-  std::fill_n(status.as<uint32_t>().data(), listing ? 2 : 4, 0u);
+  // Pixels the shader leaves to the host (per-pixel path: footprints needing s x s > 1 samples;
+  // radial path: a sphere's rim). The radial list is a thin ring, the per-pixel one can be all.
+  const bool sphere = scene_.source.kind == Source::Kind::Sphere;
+  const bool listing = id == ShaderId::Image || sphere;
+  size_t capacity = id == ShaderId::Image ? n : 0;
+  if (id == ShaderId::Fill && sphere) {
+    const double ring = 2 * std::numbers::pi * scene_.source.radius_mm / cam.mm_per_pixel;
+    const double width = 8 * params_[P_LOG_RHO_STEP] * scene_.source.radius_mm / cam.mm_per_pixel + 3;
+    capacity = std::min(n, size_t(4 * (ring + 8) * width + 64));
+  }
+  vk::Buffer status(ctx_, (capacity + 2) * sizeof(uint32_t));
+  std::fill_n(status.as<uint32_t>().data(), 2, 0u);
   vk::Pipeline& pipe = pipeline(id);
   vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes[0].get(), planes[1].get(), planes[2].get(), &status};
-  pipe.bind(std::span<vk::Buffer* const>(bufs, listing ? 6 : 5));
+  pipe.bind(bufs);
   const double p = cam.mm_per_pixel;
   const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
   const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
@@ -340,6 +349,7 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   }
   if (listing) {
     auto st = status.as<uint32_t>();
+    if (st[0] > capacity) throw Error(kExitInternal, "internal: more rim pixels than reserved");
     check_loop_budget(st[1]);
     supersample_listed_pixels(std::span<const uint32_t>(st.data() + 2, st[0]), img);
   }

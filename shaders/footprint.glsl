@@ -58,6 +58,29 @@ void finish_radiance(REAL rho, REAL q[3], REAL lq[3], REAL z_front, inout REAL e
   }
 }
 
+// Pixels a shader leaves to the host: their footprint samples are traced by points.comp.
+// [0]: listed pixels, [1]: largest loop count, [2 + k]: pixel index | (s << 27).
+layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
+
+void list_pixel(int index, int s) {
+  uint slot = atomicAdd(status[0], 1u);
+  status[2 + slot] = uint(index) | (uint(s) << 27);
+}
+
+// Distance from the source to the footprint's farthest point, in pixels.
+REAL far_px(REAL ox, REAL oy) {
+  REAL fx = abs(ox) + REAL(0.5), fy = abs(oy) + REAL(0.5);
+  return sqrt(fx * fx + fy * fy);
+}
+
+// Whether a sphere's footprint meets the bulb's rim, where the profile has a kink (radial
+// interpolation is not trusted within `margin` relative of r).
+bool meets_rim(REAL ox, REAL oy, REAL near_px, REAL margin) {
+  if (!SOURCE_SPHERE) return false;
+  REAL p = P[P_MM_PER_PIXEL], r = P[P_RADIUS];
+  return near_px * p <= r * (REAL(1) + margin) && far_px(ox, oy) * p >= r * (REAL(1) - margin);
+}
+
 // Each image shader defines how one footprint sample adds to the pixel.
 void accumulate_sample(REAL dx, REAL dy, REAL weight, inout REAL e[3]);
 
@@ -73,6 +96,12 @@ void shade_pixel() {
   // A point source's own pixel diverges like 1/rho: it is masked, never evaluated.
   if (SOURCE_SPHERE || near_px * p >= P[P_EXCLUDE_RADIUS]) {
     int s = footprint_order(near_px);
+    // The profile's stencil spans 3 bins: near the rim the host traces the samples instead.
+    if (meets_rim(ox, oy, near_px, REAL(4) * P[P_LOG_RHO_STEP])) {
+      list_pixel(j * pc.width + i, s);
+      store_pixel(j * pc.width + i, e);
+      return;
+    }
     for (int a = 0; a < s; ++a) {
       for (int b = 0; b < s; ++b) {
         REAL dx = (ox + footprint_node(s, a)) * p;

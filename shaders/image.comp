@@ -9,9 +9,6 @@ layout(local_size_x = 64) in;
 #include "single_scatter.glsl"
 #include "footprint.glsl"
 
-// [0]: listed pixels, [1]: largest loop count, [2 + k]: pixel index | (s << 27).
-layout(std430, set = 0, binding = 5) buffer Status { uint status[]; };
-
 void main() {
   int i = int(gl_GlobalInvocationID.x);
   int j = pc.row0 + int(gl_GlobalInvocationID.y);
@@ -26,8 +23,7 @@ void main() {
   if (SOURCE_SPHERE || near_px * p >= P[P_EXCLUDE_RADIUS]) {
     int s = footprint_order(near_px);
     if (s > 1) {
-      uint slot = atomicAdd(status[0], 1u);
-      status[2 + slot] = uint(index) | (uint(s) << 27);
+      list_pixel(index, s);
     } else {
       REAL dx = ox * p, dy = oy * p;
       if (over_tank(dx, dy)) {

@@ -39,12 +39,18 @@ void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
   REAL cos_alpha = sqrt(max(REAL(1) - q2, REAL(0)));
   REAL cap = q2 / (REAL(1) + cos_alpha);  // 1 - cos(alpha), alpha = cap half-angle
   REAL vx = -ux / d, vy = -uy / d, vz = -uz / d;  // towards the bulb centre
-  // Orthonormal basis around v (branchless, Duff et al. 2017).
-  REAL sgn = vz >= REAL(0) ? REAL(1) : REAL(-1);
-  REAL ia = REAL(-1) / (sgn + vz);
-  REAL bb = vx * vy * ia;
-  REAL e1x = REAL(1) + sgn * vx * vx * ia, e1y = sgn * bb, e1z = -sgn * vx;
-  REAL e2x = bb, e2y = sgn + vy * vy * ia, e2z = -vy;
+  // Basis around v with e1 in the plane of v and the camera axis z: the phase then depends on
+  // phi through cos(phi) only, and the samples turn with the line of sight about the bulb's
+  // z axis, so a symmetric scene gives the same value at (rho, 0) as at any (dx, dy).
+  REAL h = sqrt(vx * vx + vy * vy);
+  REAL e1x = REAL(1), e1y = REAL(0), e1z = REAL(0), e2x = REAL(0), e2y = REAL(1), e2z = REAL(0);
+  if (h > REAL(1e-12)) {
+    e1x = -vz * vx / h;
+    e1y = -vz * vy / h;
+    e1z = h;
+    e2x = vy / h;
+    e2y = -vx / h;
+  }
   REAL sum[3];
   for (int c = 0; c < 3; ++c) sum[c] = REAL(0);
   // One flat loop over (theta_i, phi_j): fewer loop iterations against lavapipe's budget.
@@ -104,7 +110,7 @@ void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
 // q for all channels: composite Gauss-Legendre over panels graded so that each spans about
 // P_STEP units of  log(t + grade) + sigma rho t / stretch + Legendre oscillations, taking for
 // each term the most demanding channel (one grid: the bulb's cap is sampled once per node).
-void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, out REAL q[3]) {
+void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_bulb, out REAL q[3]) {
   REAL tmax = t0, grade = REAL(1), sr_max = REAL(0);
   REAL sr[3];
   for (int c = 0; c < CHANNELS; ++c) {
@@ -125,10 +131,18 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, out REAL q[3])
     if (b > tmax - REAL(0.25) * (b - a)) b = tmax;  // no sliver panel at the end
     REAL half_width = REAL(0.5) * (b - a);
     REAL mid = (a - t0) + half_width;  // offsets from t0 keep exp's argument exact near t0
+    // A line of sight that ends on the bulb sees the cap open to a hemisphere there, a
+    // square-root behaviour in t; t = b - (b - a) s^2 makes the last panel smooth again.
+    bool root_end = ends_on_bulb && b >= t1;
     for (int n = 0; n < NODES; ++n) {
       ++loop_count;
       REAL off = mid + half_width * P[P_PANEL_RULE + n];
       REAL w = half_width * P[P_PANEL_RULE + NODES + n];
+      if (root_end) {
+        REAL sn = REAL(0.5) * (P[P_PANEL_RULE + n] + REAL(1));
+        off = (b - t0) - (b - a) * sn * sn;
+        w = (b - a) * sn * P[P_PANEL_RULE + NODES + n];
+      }
       REAL qt[3];
       single_integrand(t0 + off, dx, dy, rho, qt);
       for (int c = 0; c < CHANNELS; ++c) q[c] += w * exp_r(-sr[c] * off) * qt[c];
@@ -167,7 +181,7 @@ LineOfSight trace_line(REAL dx, REAL dy) {
     los.q[c] = REAL(0);
     los.lq[c] = REAL(0);
   }
-  if (EFFECT_SINGLE) reduced_single(dx, dy, rho, t0, t1, los.q);
+  if (EFFECT_SINGLE) reduced_single(dx, dy, rho, t0, t1, los.z_front >= REAL(0), los.q);
   if (EFFECT_DIRECT && los.z_front >= REAL(0)) {
     for (int c = 0; c < 3; ++c) los.lq[c] = bulb_radiance(c, dx, dy, w);
   }
