@@ -65,7 +65,15 @@ QuadratureSettings default_quadrature(Precision p) {
 }
 
 double sphere_far_factor(double x) {
-  if (std::abs(x) < 1e-3) return 1 + x * (2.0 / 3 + x * (0.25 + x / 15));
+  // The closed form cancels like eps / x^2 for small x: sum 2 (k+1) x^k / (k+2)! there.
+  if (std::abs(x) < 1) {
+    double sum = 0, term = 1;  // term = x^k / (k+2)! * 2
+    for (int k = 0; k < 30; ++k) {
+      term = k == 0 ? 1.0 : term * x / (k + 2);
+      sum += (k + 1) * term;
+    }
+    return sum;
+  }
   return 2 * ((x - 1) * std::exp(x) + 1) / (x * x);
 }
 
