@@ -242,7 +242,7 @@ TEST(ForwardModel, SphereTendsToPointFarFromTheBulb) {
   }
   EXPECT_NEAR(sphere_far_factor(0.05), 1 + 2 * 0.05 / 3 + 0.05 * 0.05 / 4, 1e-5);
   EXPECT_NEAR(sphere_far_factor(1e-4), 1 + 2e-4 / 3 + 1e-8 / 4, 1e-12);
-  EXPECT_NEAR(sphere_far_factor(1 + 1e-12), sphere_far_factor(1 - 1e-12), 1e-13);  // series/closed-form seam
+  EXPECT_NEAR(sphere_far_factor(1 + 1e-12), sphere_far_factor(1 - 1e-12), 4e-12);  // series/closed-form seam (slope 1.44)
   EXPECT_NEAR(sphere_far_factor(0.5), 2 * ((0.5 - 1) * std::exp(0.5) + 1) / 0.25, 1e-14);
 }
 
