@@ -12,3 +12,7 @@ endfunction()
 
 dilute_test(forward_accuracy_test)
 dilute_test(forward_model_test)
+dilute_test(scene_test)
+dilute_test(cli_test)
+target_compile_definitions(cli_test PRIVATE DILUTE_BINARY="$<TARGET_FILE:dilute>")
+add_dependencies(cli_test dilute)

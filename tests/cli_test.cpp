@@ -1,0 +1,148 @@
+// The `dilute` command as a user runs it: outputs, exit codes, one-line errors, nothing
+// written on failure, inputs never overwritten.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "exr_io.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+Result run(const std::string& args, const std::string& env = "") {
+  fs::path err = fs::temp_directory_path() / ("dilute_cli_err_" + std::to_string(getpid()));
+  std::string cmd = env + " " DILUTE_BINARY " " + args + " 2>" + err.string();
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  int status = pclose(p);
+  std::ifstream e(err);
+  std::stringstream ss;
+  ss << e.rdbuf();
+  fs::remove(err);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status), out, ss.str()};
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir = fs::temp_directory_path() / ("dilute_cli_" + std::to_string(getpid()));
+    fs::create_directories(dir);
+    write("scene.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.008, "scattering": 0.0072, "g": 0.7},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+    write("points.csv", "x_mm,y_mm\n1.0,150.0\n20.0,150.0\n100.0,150.0\n");
+  }
+  void TearDown() override { fs::remove_all(dir); }
+  void write(const std::string& name, const std::string& text) { std::ofstream(dir / name) << text; }
+  std::string path(const std::string& name) const { return (dir / name).string(); }
+  fs::path dir;
+};
+
+TEST_F(Cli, ModelMatchesTheSharedReferenceValues) {
+  Result r = run("model " + path("scene.json") + " --points " + path("points.csv") + " --precision fp64");
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::istringstream in(r.out);
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "x_mm,y_mm,R,G,B");
+  const double want[3] = {1.427567211528645e-03, 4.185450639447371e-05, 1.059521067925110e-06};
+  for (double w : want) {
+    ASSERT_TRUE(std::getline(in, line));
+    double x, y, rgb[3];
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf", &x, &y, &rgb[0], &rgb[1], &rgb[2]), 5);
+    for (double v : rgb) EXPECT_NEAR(v, w, 1e-9 * w);
+  }
+}
+
+TEST_F(Cli, ModelWritesItsOutputFileAndRefusesToOverwriteAnInput) {
+  Result r = run("model " + path("scene.json") + " --points " + path("points.csv") + " -o " + path("out.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(path("out.csv")));
+  std::string before;
+  { std::ifstream f(path("points.csv")); std::stringstream ss; ss << f.rdbuf(); before = ss.str(); }
+  r = run("model " + path("scene.json") + " --points " + path("points.csv") + " -o " + path("points.csv"));
+  EXPECT_EQ(r.code, 2);
+  std::ifstream f(path("points.csv"));
+  std::stringstream ss;
+  ss << f.rdbuf();
+  EXPECT_EQ(ss.str(), before);
+}
+
+TEST_F(Cli, RenderWritesAFloatExrOfTheCameraSize) {
+  Result r = run("render " + path("scene.json") + " -o " + path("img.exr") + " --noise poisson:1e9 --seed 7");
+  ASSERT_EQ(r.code, 0) << r.err;
+  dilute::RgbImage img = dilute::read_rgb_exr(path("img.exr"));
+  EXPECT_EQ(img.width, 64);
+  EXPECT_EQ(img.height, 48);
+  // Same seed, same image.
+  r = run("render " + path("scene.json") + " -o " + path("img2.exr") + " --noise poisson:1e9 --seed 7");
+  ASSERT_EQ(r.code, 0);
+  dilute::RgbImage b = dilute::read_rgb_exr(path("img2.exr"));
+  EXPECT_EQ(img.channel[1], b.channel[1]);
+}
+
+TEST_F(Cli, BadInputsGiveOneLineNonZeroExitAndNoOutput) {
+  write("bad.json", "{\"tank\": ");
+  write("beta.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.008, "scattering": 0.01, "g": 0.7},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write("nopoints.csv", "x,y\n1,2\n");
+  write("textpoints.csv", "x_mm,y_mm\n1,abc\n");
+  struct Case {
+    std::string args;
+    int code;
+    std::string says;
+  } cases[] = {
+      {"render " + path("missing.json") + " -o " + path("o.exr"), 4, "missing.json: cannot open"},
+      {"render " + path("bad.json") + " -o " + path("o.exr"), 4, "bad.json: not valid JSON"},
+      {"render " + path("beta.json") + " -o " + path("o.exr"), 4, "exceeds extinction"},
+      {"render " + path("scene.json") + " -o " + path("nodir/o.exr"), 5, "does not exist"},
+      {"render " + path("scene.json") + " -o " + path("o.exr") + " --noise laser:3", 2, "--noise"},
+      {"model " + path("scene.json") + " --points " + path("nopoints.csv") + " -o " + path("o.exr"), 4, "header must be x_mm,y_mm"},
+      {"model " + path("scene.json") + " --points " + path("textpoints.csv") + " -o " + path("o.exr"), 4, "is not a number"},
+      {"model " + path("scene.json"), 2, "--points"},
+  };
+  for (auto& c : cases) {
+    Result r = run(c.args);
+    EXPECT_EQ(r.code, c.code) << c.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(c.says), std::string::npos) << c.args << "\n" << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(fs::exists(path("o.exr")));
+  }
+  for (auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos);
+}
+
+TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
+  Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("Vulkan"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_FALSE(fs::exists(path("o.exr")));
+  r = run("devices", "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
+  EXPECT_EQ(r.code, 3);
+}
+
+TEST_F(Cli, DevicesListsAtLeastOne) {
+  Result r = run("devices");
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("0: "), std::string::npos);
+  r = run("render " + path("scene.json") + " -o " + path("o.exr") + " --device 99");
+  EXPECT_EQ(r.code, 3);
+}
+
+}  // namespace
