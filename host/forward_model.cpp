@@ -16,6 +16,9 @@ struct Push {
   int32_t width, height, row0, nbins, source_i, source_j, pad0, pad1;
 };
 
+// Invocations per workgroup. lavapipe pays a fixed cost per workgroup, which dominates light
+// shaders (the radial fill) at 64; 256 amortises it. docs/PERFORMANCE.md.
+constexpr int kWorkgroup = 256;
 constexpr int kLineStride = 8;  // REALs per line of sight in points.comp's output
 // Our count leaves out a few short loops (channels, emission terms): keep a margin below 65535.
 constexpr double kLoopBudget = 60000;
@@ -198,7 +201,8 @@ void ForwardModel::check_loop_budget(double loops) const {
 
 void ForwardModel::upload_params() {
   const size_t elem = precision_ == Precision::FP64 ? 8 : 4;
-  if (!param_buffer_) param_buffer_ = std::make_unique<vk::Buffer>(ctx_, params_.size() * elem);
+  // std140 array of vec4/dvec4: the length rounds up to whole vectors.
+  if (!param_buffer_) param_buffer_ = std::make_unique<vk::Buffer>(ctx_, (params_.size() + 3) / 4 * 4 * elem);
   if (precision_ == Precision::FP64) {
     param_buffer_->write(std::span<const double>(params_));
   } else {
@@ -232,6 +236,7 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
       {8, sphere && !scene_.source.emission.uniform()},
       {9, channels_equal_ ? 1 : 3},
       {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
+      {20, kWorkgroup},
   };
   const uint32_t buffers = id == ShaderId::Points ? 3 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
@@ -251,12 +256,12 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
   vk::Pipeline& pipe = pipeline(ShaderId::Points);
   vk::Buffer* bufs[] = {param_buffer_.get(), &in, &out};
   pipe.bind(bufs);
-  const size_t per_dispatch = size_t(64) * std::min<uint32_t>(ctx_.info().max_workgroup_count_x, 65535);
+  const size_t per_dispatch = size_t(kWorkgroup) * std::min<uint32_t>(ctx_.info().max_workgroup_count_x, 65535);
   ctx_.run([&](VkCommandBuffer cb) {
     for (size_t first = 0; first < n; first += per_dispatch) {
       Push push{int32_t(n), 1, int32_t(first), 0, 0, 0, 0, 0};
       size_t count = std::min(per_dispatch, n - first);
-      pipe.record(cb, &push, uint32_t((count + 63) / 64), 1);
+      pipe.record(cb, &push, uint32_t((count + kWorkgroup - 1) / kWorkgroup), 1);
     }
   });
   std::vector<LineValues> lines(n);
@@ -324,8 +329,10 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
   img.width = cam.pixels[0];
   img.height = cam.pixels[1];
-  std::vector<std::unique_ptr<vk::Buffer>> planes;
-  for (int c = 0; c < 3; ++c) planes.push_back(std::make_unique<vk::Buffer>(ctx_, n * sizeof(float)));
+  // Device images persist across renders: first touch of fresh host-visible memory costs more
+  // than the whole radial fill on lavapipe (page faults, ~170 ms per 100 MB here).
+  if (!planes_[0] || planes_[0]->size() != n * sizeof(float))
+    for (auto& plane : planes_) plane = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
   // Pixels the shader leaves to the host (per-pixel path: footprints needing s x s > 1 samples;
   // radial path: a sphere's rim). The radial list is a thin ring, the per-pixel one can be all.
   const bool sphere = scene_.source.kind == Source::Kind::Sphere;
@@ -336,10 +343,12 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
     const double width = 8 * params_[P_LOG_RHO_STEP] * scene_.source.radius_mm / cam.mm_per_pixel + 3;
     capacity = std::min(n, size_t(4 * (ring + 8) * width + 64));
   }
-  vk::Buffer status(ctx_, (capacity + 2) * sizeof(uint32_t));
+  if (!status_ || status_->size() < (capacity + 2) * sizeof(uint32_t))
+    status_ = std::make_unique<vk::Buffer>(ctx_, (capacity + 2) * sizeof(uint32_t));
+  vk::Buffer& status = *status_;
   std::fill_n(status.as<uint32_t>().data(), 2, 0u);
   vk::Pipeline& pipe = pipeline(id);
-  vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes[0].get(), planes[1].get(), planes[2].get(), &status};
+  vk::Buffer* bufs[] = {param_buffer_.get(), &profile, planes_[0].get(), planes_[1].get(), planes_[2].get(), &status};
   pipe.bind(bufs);
   const double p = cam.mm_per_pixel;
   const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
@@ -348,12 +357,12 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
   ctx_.run([&](VkCommandBuffer cb) {
     for (int row0 = 0; row0 < img.height; row0 += band) {
       Push push{img.width, img.height, row0, bins, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
-      pipe.record(cb, &push, uint32_t((img.width + 63) / 64), uint32_t(std::min(band, img.height - row0)));
+      pipe.record(cb, &push, uint32_t((img.width + kWorkgroup - 1) / kWorkgroup), uint32_t(std::min(band, img.height - row0)));
     }
   });
   for (int c = 0; c < 3; ++c) {
-    auto src = planes[c]->as<float>();
-    img.channel[c].assign(src.begin(), src.begin() + n);
+    auto src = planes_[c]->as<float>();
+    img.channel[c].assign(src.begin(), src.begin() + n);  // reuses img's memory when it fits
   }
   if (listing) {
     auto st = status.as<uint32_t>();
@@ -404,13 +413,18 @@ void ForwardModel::supersample_listed_pixels(std::span<const uint32_t> list, Rgb
 }
 
 RgbImage ForwardModel::render(EvalPath path) {
-  path = resolve(path);
   RgbImage img;
+  render(path, img);
+  return img;
+}
+
+void ForwardModel::render(EvalPath path, RgbImage& img) {
+  path = resolve(path);
   const bool d = precision_ == Precision::FP64;
   if (path == EvalPath::Pixel) {
     vk::Buffer unused(ctx_, 16);
     fill_image(ShaderId::Image, unused, 0, img);
-    return img;
+    return;
   }
   // Radial profile on a log-spaced rho grid covering every footprint sample of the image.
   const auto& cam = scene_.camera;
@@ -439,7 +453,6 @@ RgbImage ForwardModel::render(EvalPath path) {
       else profile.as<float>()[kLineStride * i + c] = float(lines[i].q[c]);
     }
   fill_image(ShaderId::Fill, profile, bins, img);
-  return img;
 }
 
 }  // namespace dilute

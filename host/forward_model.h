@@ -41,6 +41,7 @@ class ForwardModel {
   std::vector<Rgb> radiance_at(std::span<const std::array<double, 2>> points_mm, EvalPath path);
   // The camera's image: each pixel the average radiance over its footprint.
   RgbImage render(EvalPath path);
+  void render(EvalPath path, RgbImage& out);  // reuses out's memory
 
   EvalPath resolve(EvalPath requested) const;  // Auto -> Radial when the scene is symmetric
   const Scene& scene() const { return scene_; }
@@ -66,6 +67,7 @@ class ForwardModel {
   QuadratureSettings quad_;
   std::vector<double> params_;
   std::unique_ptr<vk::Buffer> param_buffer_;
+  std::unique_ptr<vk::Buffer> planes_[3], status_;
   std::map<ShaderId, std::unique_ptr<vk::Pipeline>> pipelines_;
   bool channels_equal_ = false;
   std::vector<std::string> notes_;

@@ -1,6 +1,15 @@
 #include "vulkan_pipeline.h"
 
+#include <algorithm>
+
 namespace dilute::vk {
+
+namespace {
+// Binding 0 holds the parameters as a uniform buffer; the rest are storage buffers.
+VkDescriptorType descriptor_type(uint32_t binding) {
+  return binding == 0 ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+}
+}  // namespace
 
 Pipeline::Pipeline(Context& ctx, std::span<const uint32_t> spirv, uint32_t buffer_count,
                    std::vector<SpecConstant> constants, uint32_t push_bytes)
@@ -13,7 +22,7 @@ Pipeline::Pipeline(Context& ctx, std::span<const uint32_t> spirv, uint32_t buffe
 
   std::vector<VkDescriptorSetLayoutBinding> bindings(buffer_count);
   for (uint32_t i = 0; i < buffer_count; ++i)
-    bindings[i] = {i, VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1, VK_SHADER_STAGE_COMPUTE_BIT, nullptr};
+    bindings[i] = {i, descriptor_type(i), 1, VK_SHADER_STAGE_COMPUTE_BIT, nullptr};
   VkDescriptorSetLayoutCreateInfo dslci{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
   dslci.bindingCount = buffer_count;
   dslci.pBindings = bindings.data();
@@ -43,12 +52,13 @@ Pipeline::Pipeline(Context& ctx, std::span<const uint32_t> spirv, uint32_t buffe
   cpci.layout = layout_;
   check(vkCreateComputePipelines(dev, VK_NULL_HANDLE, 1, &cpci, nullptr, &pipeline_), "vkCreateComputePipelines");
 
-  VkDescriptorPoolSize ps{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, buffer_count};
+  VkDescriptorPoolSize ps[2] = {{VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, 1},
+                                {VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, std::max(buffer_count, 2u) - 1}};
   VkDescriptorPoolCreateInfo dpci{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
   dpci.flags = VK_DESCRIPTOR_POOL_CREATE_FREE_DESCRIPTOR_SET_BIT;
   dpci.maxSets = 1;
-  dpci.poolSizeCount = 1;
-  dpci.pPoolSizes = &ps;
+  dpci.poolSizeCount = 2;
+  dpci.pPoolSizes = ps;
   check(vkCreateDescriptorPool(dev, &dpci, nullptr, &pool_), "vkCreateDescriptorPool");
 }
 
@@ -77,7 +87,7 @@ void Pipeline::bind(std::span<Buffer* const> buffers) {
     writes[i].dstSet = set_;
     writes[i].dstBinding = i;
     writes[i].descriptorCount = 1;
-    writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+    writes[i].descriptorType = descriptor_type(i);
     writes[i].pBufferInfo = &infos[i];
   }
   vkUpdateDescriptorSets(dev, buffer_count_, writes.data(), 0, nullptr);

@@ -10,7 +10,10 @@
 #define REAL4 vec4
 #endif
 
-layout(std430, set = 0, binding = 0) readonly buffer Params { REAL P[]; };
+// A uniform buffer, not a storage buffer: every invocation reads the same parameters, and
+// lavapipe turns uniform-buffer reads into scalar loads (storage reads become 8-wide gathers).
+layout(std140, set = 0, binding = 0) uniform Params { REAL4 P4[(P_COUNT + 3) / 4]; };
+#define P(i) P4[(i) >> 2][(i) & 3]
 
 layout(push_constant) uniform Push {
   int width;      // image columns (image paths) or point count (points path)

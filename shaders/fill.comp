@@ -3,7 +3,7 @@
 // Radial path: symmetric scenes depend on (x, y) only through rho, so the reduced profile q(rho)
 // is integrated once (points.comp on a log-spaced rho grid) and every footprint sample here only
 // interpolates it (4-point Lagrange in log rho) - no line integral per pixel.
-layout(local_size_x = 64) in;
+layout(local_size_x_id = 20) in;  // workgroup size: a specialization constant (host: kWorkgroup)
 #include "single_scatter.glsl"
 #include "footprint.glsl"
 
@@ -14,10 +14,10 @@ REAL profile_at(int bin, int c) { return profile[8 * bin + c]; }
 void interpolate(REAL rho, out REAL q[3]) {
   // Index arithmetic in float32: GLSL has no float64 log; a 1e-7 relative error in the
   // position is far below what a float32 output pixel can show.
-  float x = (log(float(rho)) - float(P[P_LOG_RHO0])) / float(P[P_LOG_RHO_STEP]);
+  float x = (log(float(rho)) - float(P(P_LOG_RHO0))) / float(P(P_LOG_RHO_STEP));
   int n = pc.nbins;
   if (x <= 0.0) {  // below the grid (only the sphere's axis): E is flat there, q ~ rho
-    for (int c = 0; c < 3; ++c) q[c] = profile_at(0, c) * rho / exp_r(P[P_LOG_RHO0]);
+    for (int c = 0; c < 3; ++c) q[c] = profile_at(0, c) * rho / exp_r(P(P_LOG_RHO0));
     return;
   }
   int k = clamp(int(floor(x)) - 1, 0, n - 4);
@@ -31,7 +31,7 @@ void interpolate(REAL rho, out REAL q[3]) {
 }
 
 void accumulate_sample(REAL dx, REAL dy, REAL weight, inout REAL e[3]) {
-  REAL r = SOURCE_SPHERE ? P[P_RADIUS] : REAL(0);
+  REAL r = SOURCE_SPHERE ? P(P_RADIUS) : REAL(0);
   REAL rho = sqrt(dx * dx + dy * dy);
   if (SOURCE_SPHERE) rho = max(rho, REAL(1e-6) * r);
   REAL q[3], lq[3];
@@ -43,7 +43,7 @@ void accumulate_sample(REAL dx, REAL dy, REAL weight, inout REAL e[3]) {
   REAL z_front = REAL(-1);
   if (SOURCE_SPHERE && rho < r) {
     REAL w = sqrt((r - rho) * (r + rho));
-    z_front = P[P_SOURCE_Z] - w;
+    z_front = P(P_SOURCE_Z) - w;
     if (EFFECT_DIRECT)
       for (int c = 0; c < 3; ++c) lq[c] = bulb_radiance(c, dx, dy, w);
   }

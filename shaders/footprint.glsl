@@ -5,11 +5,11 @@ const int FOOTPRINT_MAX = P_FOOTPRINT_MAX;
 
 // near_px: distance from the source to the footprint's nearest point, in pixels.
 int footprint_order(REAL near_px) {
-  REAL tol = P[P_FOOTPRINT_TOL];
+  REAL tol = P(P_FOOTPRINT_TOL);
   REAL z = REAL(1) + REAL(2) * near_px;               // singularity at rho = 0, in half-widths
   REAL ellipse2 = (z + sqrt(z * z - REAL(1)));
   ellipse2 *= ellipse2;
-  REAL x = REAL(0.5) * P[P_FOOTPRINT_SIGMA] * P[P_MM_PER_PIXEL];
+  REAL x = REAL(0.5) * P(P_FOOTPRINT_SIGMA) * P(P_MM_PER_PIXEL);
   REAL e_sing = REAL(2), e_exp = REAL(1);
   for (int s = 1; s < FOOTPRINT_MAX; ++s) {
     e_sing /= ellipse2;
@@ -19,13 +19,13 @@ int footprint_order(REAL near_px) {
   return FOOTPRINT_MAX;
 }
 
-REAL footprint_node(int s, int k) { return P[P_FOOTPRINT_RULE + s * (s - 1) + k]; }
-REAL footprint_weight(int s, int k) { return P[P_FOOTPRINT_RULE + s * (s - 1) + s + k]; }
+REAL footprint_node(int s, int k) { return P(P_FOOTPRINT_RULE + s * (s - 1) + k); }
+REAL footprint_weight(int s, int k) { return P(P_FOOTPRINT_RULE + s * (s - 1) + s + k); }
 
 // Pixel (i, j) relative to the source, in pixels, at the centre; and the near distance.
 void pixel_offset(int i, int j, out REAL ox, out REAL oy, out REAL near_px) {
-  ox = REAL(i - pc.source_i) + (REAL(0.5) - P[P_SOURCE_FRAC_X]);
-  oy = REAL(j - pc.source_j) + (REAL(0.5) - P[P_SOURCE_FRAC_Y]);
+  ox = REAL(i - pc.source_i) + (REAL(0.5) - P(P_SOURCE_FRAC_X));
+  oy = REAL(j - pc.source_j) + (REAL(0.5) - P(P_SOURCE_FRAC_Y));
   REAL nx = max(abs(ox) - REAL(0.5), REAL(0));
   REAL ny = max(abs(oy) - REAL(0.5), REAL(0));
   near_px = sqrt(nx * nx + ny * ny);
@@ -33,8 +33,8 @@ void pixel_offset(int i, int j, out REAL ox, out REAL oy, out REAL near_px) {
 
 // Whether a footprint sample (offset from the source, mm) lies over the tank's x-y face.
 bool over_tank(REAL dx, REAL dy) {
-  REAL x = P[P_SOURCE_X] + dx, y = P[P_SOURCE_Y] + dy;
-  return x >= REAL(0) && x <= P[P_TANK_W] && y >= REAL(0) && y <= P[P_TANK_H];
+  REAL x = P(P_SOURCE_X) + dx, y = P(P_SOURCE_Y) + dy;
+  return x >= REAL(0) && x <= P(P_TANK_W) && y >= REAL(0) && y <= P(P_TANK_H);
 }
 
 layout(std430, set = 0, binding = 2) writeonly buffer ImageR { float image_r[]; };
@@ -49,7 +49,7 @@ void store_pixel(int index, REAL e[3]) {
 
 // Radiance from a line of sight's reduced values: beta I0 e^{-sigma h0} q / rho + direct.
 void finish_radiance(REAL rho, REAL q[3], REAL lq[3], REAL z_front, inout REAL e[3], REAL weight) {
-  REAL h0 = sqrt(rho * rho + P[P_SOURCE_Z] * P[P_SOURCE_Z]);
+  REAL h0 = sqrt(rho * rho + P(P_SOURCE_Z) * P(P_SOURCE_Z));
   for (int c = 0; c < 3; ++c) {
     REAL sigma = channel(c, PC_SIGMA);
     REAL v = channel(c, PC_BETA) * channel(c, PC_INTENSITY) * exp_r(-sigma * h0) * q[c] / rho;
@@ -77,7 +77,7 @@ REAL far_px(REAL ox, REAL oy) {
 // interpolation is not trusted within `margin` relative of r).
 bool meets_rim(REAL ox, REAL oy, REAL near_px, REAL margin) {
   if (!SOURCE_SPHERE) return false;
-  REAL p = P[P_MM_PER_PIXEL], r = P[P_RADIUS];
+  REAL p = P(P_MM_PER_PIXEL), r = P(P_RADIUS);
   return near_px * p <= r * (REAL(1) + margin) && far_px(ox, oy) * p >= r * (REAL(1) - margin);
 }
 
@@ -92,12 +92,12 @@ void shade_pixel() {
   pixel_offset(i, j, ox, oy, near_px);
   REAL e[3];
   for (int c = 0; c < 3; ++c) e[c] = REAL(0);
-  REAL p = P[P_MM_PER_PIXEL];
+  REAL p = P(P_MM_PER_PIXEL);
   // A point source's own pixel diverges like 1/rho: it is masked, never evaluated.
-  if (SOURCE_SPHERE || near_px * p >= P[P_EXCLUDE_RADIUS]) {
+  if (SOURCE_SPHERE || near_px * p >= P(P_EXCLUDE_RADIUS)) {
     int s = footprint_order(near_px);
     // The profile's stencil spans 3 bins: near the rim the host traces the samples instead.
-    if (meets_rim(ox, oy, near_px, REAL(4) * P[P_LOG_RHO_STEP])) {
+    if (meets_rim(ox, oy, near_px, REAL(4) * P(P_LOG_RHO_STEP))) {
       list_pixel(j * pc.width + i, s);
       store_pixel(j * pc.width + i, e);
       return;

@@ -5,7 +5,7 @@
 // (near the source, or large sigma p) are listed instead, and their samples are traced as
 // separate invocations by points.comp: one invocation never carries s^2 line integrals
 // (lavapipe's per-invocation loop budget, common.glsl).
-layout(local_size_x = 64) in;
+layout(local_size_x_id = 20) in;  // workgroup size: a specialization constant (host: kWorkgroup)
 #include "single_scatter.glsl"
 #include "footprint.glsl"
 
@@ -18,9 +18,9 @@ void main() {
   pixel_offset(i, j, ox, oy, near_px);
   REAL e[3];
   for (int c = 0; c < 3; ++c) e[c] = REAL(0);
-  REAL p = P[P_MM_PER_PIXEL];
+  REAL p = P(P_MM_PER_PIXEL);
   // A point source's own pixel diverges like 1/rho: it is masked, never evaluated.
-  if (SOURCE_SPHERE || near_px * p >= P[P_EXCLUDE_RADIUS]) {
+  if (SOURCE_SPHERE || near_px * p >= P(P_EXCLUDE_RADIUS)) {
     int s = footprint_order(near_px);
     if (s > 1) {
       list_pixel(index, s);

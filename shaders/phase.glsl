@@ -3,7 +3,7 @@
 layout(constant_id = 1) const bool PHASE_LEGENDRE = false;
 layout(constant_id = 2) const int LEGENDRE_TERMS = 1;
 
-REAL channel(int c, int field) { return P[P_CHANNEL + c * P_CHANNEL_STRIDE + field]; }
+REAL channel(int c, int field) { return P(P_CHANNEL + c * P_CHANNEL_STRIDE + field); }
 
 // (1/4pi) sum_{l<N} (2l+1) g^l P_l(cos a), by the three-term recurrence.
 REAL legendre_phase(int c, REAL cosa) {

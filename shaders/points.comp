@@ -4,7 +4,7 @@
 // (per-pixel path) and for the radial profile (offsets (rho_i, 0)).
 // Output per point: q[0..2], lq[0..2], z_front, loop count (8 REALs); the host applies the closed-form
 // factors in float64, so a float32 evaluation keeps its accuracy over any dynamic range.
-layout(local_size_x = 64) in;
+layout(local_size_x_id = 20) in;  // workgroup size: a specialization constant (host: kWorkgroup)
 #include "single_scatter.glsl"
 
 layout(std430, set = 0, binding = 1) readonly buffer Offsets { REAL offsets[]; };

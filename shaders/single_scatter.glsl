@@ -22,11 +22,11 @@ layout(constant_id = 10) const int MAX_PANELS = 4096;
 // Bulb radiance relative to its mean, at outward surface normal n: 1 + sum_k e_k mu^k.
 REAL emission(REAL nx, REAL ny, REAL nz) {
   if (!EMISSION_PROFILE) return REAL(1);
-  REAL mu = nx * P[P_EMISSION_AXIS] + ny * P[P_EMISSION_AXIS + 1] + nz * P[P_EMISSION_AXIS + 2];
+  REAL mu = nx * P(P_EMISSION_AXIS) + ny * P(P_EMISSION_AXIS + 1) + nz * P(P_EMISSION_AXIS + 2);
   REAL sum = REAL(1), mk = REAL(1);
   for (int k = 0; k < P_EMISSION_TERMS; ++k) {
     mk *= mu;
-    sum += P[P_EMISSION_COEF + k] * mk;
+    sum += P(P_EMISSION_COEF + k) * mk;
   }
   return sum;
 }
@@ -34,7 +34,7 @@ REAL emission(REAL nx, REAL ny, REAL nz) {
 // Sphere: (d^2 / I0) * integral over the visible cap of L e^{-sigma (t_w - d)} P dw, the
 // replacement for P(a) near the bulb, for all channels. u = U - S, d = |u|.
 void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
-  REAL r = P[P_RADIUS];
+  REAL r = P(P_RADIUS);
   REAL q2 = (r / d) * (r / d);
   REAL cos_alpha = sqrt(max(REAL(1) - q2, REAL(0)));
   REAL cap = q2 / (REAL(1) + cos_alpha);  // 1 - cos(alpha), alpha = cap half-angle
@@ -57,18 +57,18 @@ void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
   for (int ij = 0; ij < CONE_N * CONE_M; ++ij) {
     ++loop_count;
     int i = ij / CONE_M, j = ij - i * CONE_M;
-    REAL vers = cap * P[P_CONE_RULE + i];        // 1 - cos(theta)
+    REAL vers = cap * P(P_CONE_RULE + i);        // 1 - cos(theta)
     REAL ct = REAL(1) - vers;
     REAL st = sqrt(vers * (REAL(2) - vers));
     REAL disc = max(q2 - st * st, REAL(0));
     REAL tw = d * (ct - sqrt(disc));               // distance to the bulb surface
-    REAL cp = P[P_CONE_RULE + 64 + j], sp = P[P_CONE_RULE + 64 + 128 + j];
+    REAL cp = P(P_CONE_RULE + 64 + j), sp = P(P_CONE_RULE + 64 + 128 + j);
     REAL wx = ct * vx + st * (cp * e1x + sp * e2x);
     REAL wy = ct * vy + st * (cp * e1y + sp * e2y);
     REAL wz = ct * vz + st * (cp * e1z + sp * e2z);
     // scattering angle between the light's direction (-w) and the camera's (-z): cos a = w_z
     REAL vw = wz > REAL(0) ? (wx * wx + wy * wy) / (REAL(1) + wz) : REAL(1) - wz;
-    REAL weight = P[P_CONE_RULE + CONE_N + i];
+    REAL weight = P(P_CONE_RULE + CONE_N + i);
     if (EMISSION_PROFILE) {
       REAL rr = REAL(1) / r;
       weight *= emission((ux + tw * wx) * rr, (uy + tw * wy) * rr, (uz + tw * wz) * rr);
@@ -83,7 +83,7 @@ void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
 // Radiance of the bulb's surface seen along a line of sight that hits it at depth zs - w,
 // before attenuation: L0 * emission, L0 = I0 / (pi r^2) (a Lambertian sphere's far field).
 REAL bulb_radiance(int c, REAL dx, REAL dy, REAL w) {
-  REAL r = P[P_RADIUS];
+  REAL r = P(P_RADIUS);
   return channel(c, PC_INTENSITY) * INV_PI / (r * r) * emission(dx / r, dy / r, -w / r);
 }
 
@@ -92,7 +92,7 @@ void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
   if (SOURCE_SPHERE) {
     REAL t2 = t * t;
     REAL d = rho * (REAL(1) + t2) / (REAL(2) * t);
-    REAL r = P[P_RADIUS];
+    REAL r = P(P_RADIUS);
     REAL q2 = (r / d) * (r / d);
     bool far = true;
     for (int c = 0; c < CHANNELS; ++c) far = far && q2 < channel(c, PC_FAR_RANGE2);
@@ -117,11 +117,11 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_b
     sr[c] = channel(c, PC_SIGMA) * rho;
     sr_max = max(sr_max, sr[c]);
     grade = min(grade, channel(c, PC_GRADE));
-    tmax = max(tmax, sr[c] > REAL(0) ? min(t1, t0 + P[P_CUTOFF] / sr[c]) : t1);
+    tmax = max(tmax, sr[c] > REAL(0) ? min(t1, t0 + P(P_CUTOFF) / sr[c]) : t1);
   }
-  REAL step = P[P_STEP];
-  REAL exp_density = sr_max / P[P_EXP_STRETCH];
-  REAL leg_density = PHASE_LEGENDRE ? REAL(2 * LEGENDRE_TERMS) * P[P_LEGENDRE_DENSITY] : REAL(0);
+  REAL step = P(P_STEP);
+  REAL exp_density = sr_max / P(P_EXP_STRETCH);
+  REAL leg_density = PHASE_LEGENDRE ? REAL(2 * LEGENDRE_TERMS) * P(P_LEGENDRE_DENSITY) : REAL(0);
   for (int c = 0; c < 3; ++c) q[c] = REAL(0);
   REAL a = t0;
   for (int k = 0; k < MAX_PANELS && a < tmax; ++k) {
@@ -136,12 +136,12 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_b
     bool root_end = ends_on_bulb && b >= t1;
     for (int n = 0; n < NODES; ++n) {
       ++loop_count;
-      REAL off = mid + half_width * P[P_PANEL_RULE + n];
-      REAL w = half_width * P[P_PANEL_RULE + NODES + n];
+      REAL off = mid + half_width * P(P_PANEL_RULE + n);
+      REAL w = half_width * P(P_PANEL_RULE + NODES + n);
       if (root_end) {
-        REAL sn = REAL(0.5) * (P[P_PANEL_RULE + n] + REAL(1));
+        REAL sn = REAL(0.5) * (P(P_PANEL_RULE + n) + REAL(1));
         off = (b - t0) - (b - a) * sn * sn;
-        w = (b - a) * sn * P[P_PANEL_RULE + NODES + n];
+        w = (b - a) * sn * P(P_PANEL_RULE + NODES + n);
       }
       REAL qt[3];
       single_integrand(t0 + off, dx, dy, rho, qt);
@@ -163,13 +163,13 @@ struct LineOfSight {
 
 LineOfSight trace_line(REAL dx, REAL dy) {
   LineOfSight los;
-  REAL zs = P[P_SOURCE_Z];
+  REAL zs = P(P_SOURCE_Z);
   REAL rho = sqrt(dx * dx + dy * dy);
-  REAL r = SOURCE_SPHERE ? P[P_RADIUS] : REAL(0);
+  REAL r = SOURCE_SPHERE ? P(P_RADIUS) : REAL(0);
   if (SOURCE_SPHERE) rho = max(rho, REAL(1e-6) * r);  // the bulb's axis: smooth there
   los.rho = rho;
   REAL t0 = half_angle_tan(rho, zs);
-  REAL t1 = half_angle_tan(rho, zs - P[P_DEPTH]);
+  REAL t1 = half_angle_tan(rho, zs - P(P_DEPTH));
   los.z_front = REAL(-1);
   REAL w = REAL(0);
   if (SOURCE_SPHERE && rho < r) {

@@ -1,0 +1,82 @@
+// Forward-model throughput: one benchmark per question (STYLE.md).
+//   BM_Render/<path>/<precision>/<W>x<H>  - a whole three-channel image, pixels/s
+//   BM_Lines/<precision>                 - lines of sight, integrand evaluations/s
+// Figures and how to read them: docs/PERFORMANCE.md.
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <random>
+
+#include "forward_model.h"
+#include "vulkan_context.h"
+
+namespace {
+
+using namespace dilute;
+
+vk::Context& context() {
+  static vk::Context ctx;
+  return ctx;
+}
+
+// The paper's tank and a milk-like medium; the camera covers the tank's width.
+Scene tank_scene(int width, int height) {
+  Scene s;
+  s.origin = "bench";
+  s.source.position_mm = {0, 150, 125};
+  s.medium = Medium{{0.0091, 0.0110, 0.0140}, {0.0089, 0.0107, 0.0136}, {0.90, 0.88, 0.85}};
+  s.camera.pixels = {width, height};
+  s.camera.mm_per_pixel = 300.0 / width;
+  s.camera.origin_mm = {0, 150 - 0.5 * height * s.camera.mm_per_pixel};
+  return s;
+}
+
+void BM_Render(benchmark::State& state, EvalPath path, Precision precision, int width, int height) {
+  ForwardModel fm(context(), tank_scene(width, height), precision, default_quadrature(precision));
+  RgbImage img;
+  fm.render(path, img);  // warm-up: pipelines compile at first use, memory is first touched
+  for (auto _ : state) {
+    fm.render(path, img);
+    benchmark::DoNotOptimize(img.channel[0].data());
+  }
+  state.counters["pixels/s"] =
+      benchmark::Counter(double(width) * height * state.iterations(), benchmark::Counter::kIsRate);
+}
+
+void BM_Lines(benchmark::State& state, Precision precision) {
+  ForwardModel fm(context(), tank_scene(512, 512), precision, default_quadrature(precision));
+  std::vector<std::array<double, 2>> offsets(1 << 16);
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (auto& o : offsets) {
+    double rho = std::exp(std::log(0.5) + (std::log(300.0) - std::log(0.5)) * 0.5 * (u(rng) + 1));
+    double a = 3.14159 * u(rng);
+    o = {rho * std::cos(a), rho * std::sin(a)};
+  }
+  fm.trace(offsets);
+  double evaluations = 0;
+  const int nodes = default_quadrature(precision).panel_nodes;
+  for (auto _ : state) {
+    auto lines = fm.trace(offsets);
+    // A point source's loop count is panels * (1 + nodes): the integrand runs nodes times per
+    // panel, once per channel.
+    for (const auto& l : lines) evaluations += 3 * l.loops * nodes / (nodes + 1.0);
+  }
+  state.counters["lines/s"] = benchmark::Counter(double(offsets.size()) * state.iterations(), benchmark::Counter::kIsRate);
+  state.counters["evaluations/s"] = benchmark::Counter(evaluations, benchmark::Counter::kIsRate);
+}
+
+}  // namespace
+
+BENCHMARK_CAPTURE(BM_Lines, fp32, Precision::FP32)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+BENCHMARK_CAPTURE(BM_Lines, fp64, Precision::FP64)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+BENCHMARK_CAPTURE(BM_Render, radial/fp32/512x512, EvalPath::Radial, Precision::FP32, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, radial/fp64/512x512, EvalPath::Radial, Precision::FP64, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, pixel/fp32/512x512, EvalPath::Pixel, Precision::FP32, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, pixel/fp64/512x512, EvalPath::Pixel, Precision::FP64, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, radial/fp32/3504x2336, EvalPath::Radial, Precision::FP32, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, radial/fp64/3504x2336, EvalPath::Radial, Precision::FP64, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Render, pixel/fp32/3504x2336, EvalPath::Pixel, Precision::FP32, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+BENCHMARK_CAPTURE(BM_Render, pixel/fp64/3504x2336, EvalPath::Pixel, Precision::FP64, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+
+BENCHMARK_MAIN();
