@@ -19,7 +19,7 @@ struct Push {
 // Invocations per workgroup. lavapipe pays a fixed cost per workgroup, which dominates light
 // shaders (the radial fill) at 64; 256 amortises it. docs/PERFORMANCE.md.
 constexpr int kWorkgroup = 256;
-constexpr int kLineStride = 8;  // REALs per line of sight in points.comp's output
+constexpr int kLineStride = 14;  // REALs per line of sight in points.comp's output
 // Our count leaves out a few short loops (channels, emission terms): keep a margin below 65535.
 constexpr double kLoopBudget = 60000;
 
@@ -219,8 +219,9 @@ EvalPath ForwardModel::resolve(EvalPath requested) const {
   return requested;
 }
 
-vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
-  auto it = pipelines_.find(id);
+vk::Pipeline& ForwardModel::pipeline(ShaderId id, bool derivatives, int weighting) {
+  auto key = std::make_tuple(id, derivatives, weighting);
+  auto it = pipelines_.find(key);
   if (it != pipelines_.end()) return *it->second;
   const bool sphere = scene_.source.kind == Source::Kind::Sphere;
   const bool legendre = scene_.phase.model == Phase::Model::HGLegendre;
@@ -236,14 +237,16 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id) {
       {8, sphere && !scene_.source.emission.uniform()},
       {9, channels_equal_ ? 1 : 3},
       {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
+      {11, derivatives},
+      {12, weighting},
       {20, kWorkgroup},
   };
-  const uint32_t buffers = id == ShaderId::Points ? 3 : 6;
+  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::FitReduce ? 7 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
-  return *pipelines_.emplace(id, std::move(p)).first->second;
+  return *pipelines_.emplace(key, std::move(p)).first->second;
 }
 
-std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2>> offsets) {
+std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2>> offsets, bool derivatives) {
   const size_t n = offsets.size();
   const bool d = precision_ == Precision::FP64;
   const size_t elem = d ? 8 : 4;
@@ -253,7 +256,7 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
       if (d) in.as<double>()[2 * i + k] = offsets[i][k];
       else in.as<float>()[2 * i + k] = float(offsets[i][k]);
     }
-  vk::Pipeline& pipe = pipeline(ShaderId::Points);
+  vk::Pipeline& pipe = pipeline(ShaderId::Points, derivatives);
   vk::Buffer* bufs[] = {param_buffer_.get(), &in, &out};
   pipe.bind(bufs);
   const size_t per_dispatch = size_t(kWorkgroup) * std::min<uint32_t>(ctx_.info().max_workgroup_count_x, 65535);
@@ -273,6 +276,10 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
     }
     lines[i].z_front = get(6);
     lines[i].loops = get(7);
+    for (int c = 0; c < 3; ++c) {
+      lines[i].dq_dsigma[c] = get(8 + c);
+      lines[i].dq_dg[c] = get(11 + c);
+    }
     check_loop_budget(lines[i].loops);
   }
   return lines;
@@ -420,13 +427,18 @@ RgbImage ForwardModel::render(EvalPath path) {
 
 void ForwardModel::render(EvalPath path, RgbImage& img) {
   path = resolve(path);
-  const bool d = precision_ == Precision::FP64;
   if (path == EvalPath::Pixel) {
     vk::Buffer unused(ctx_, 16);
     fill_image(ShaderId::Image, unused, 0, img);
     return;
   }
+  build_profile(false);
+  fill_image(ShaderId::Fill, *profile_, profile_bins_, img);
+}
+
+void ForwardModel::build_profile(bool derivatives) {
   // Radial profile on a log-spaced rho grid covering every footprint sample of the image.
+  const bool d = precision_ == Precision::FP64;
   const auto& cam = scene_.camera;
   const auto& sp = scene_.source.position_mm;
   const bool sphere = scene_.source.kind == Source::Kind::Sphere;
@@ -444,15 +456,75 @@ void ForwardModel::render(EvalPath path, RgbImage& img) {
   upload_params();
   std::vector<std::array<double, 2>> radial(bins);
   for (int i = 0; i < bins; ++i) radial[i] = {std::exp(u0 + i * du), 0.0};
-  auto lines = trace(radial);
+  auto lines = trace(radial, derivatives);
   const size_t elem = d ? 8 : 4;
-  vk::Buffer profile(ctx_, size_t(bins) * kLineStride * elem);
-  for (int i = 0; i < bins; ++i)
+  if (!profile_ || profile_bins_ != bins) profile_ = std::make_unique<vk::Buffer>(ctx_, size_t(bins) * kLineStride * elem);
+  profile_bins_ = bins;
+  for (int i = 0; i < bins; ++i) {
+    double row[kLineStride] = {};
     for (int c = 0; c < 3; ++c) {
-      if (d) profile.as<double>()[kLineStride * i + c] = lines[i].q[c];
-      else profile.as<float>()[kLineStride * i + c] = float(lines[i].q[c]);
+      row[c] = lines[i].q[c];
+      row[8 + c] = lines[i].dq_dsigma[c];
+      row[11 + c] = lines[i].dq_dg[c];
     }
-  fill_image(ShaderId::Fill, profile, bins, img);
+    for (int k = 0; k < kLineStride; ++k) {
+      if (d) profile_->as<double>()[kLineStride * i + k] = row[k];
+      else profile_->as<float>()[kLineStride * i + k] = float(row[k]);
+    }
+  }
+}
+
+void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask) {
+  const auto& cam = scene_.camera;
+  const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
+  if (image.width != cam.pixels[0] || image.height != cam.pixels[1] || mask.size() != n)
+    throw Error(kExitInternal, "internal: measurement does not match the camera");
+  for (int c = 0; c < 3; ++c) {
+    measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
+    std::copy(image.channel[c].begin(), image.channel[c].end(), measured_[c]->as<float>().data());
+  }
+  mask_ = std::make_unique<vk::Buffer>(ctx_, (n + 31) / 32 * sizeof(uint32_t));
+  auto bits = mask_->as<uint32_t>();
+  std::fill(bits.begin(), bits.end(), 0u);
+  for (size_t k = 0; k < n; ++k)
+    if (mask[k]) bits[k >> 5] |= 1u << (k & 31);
+}
+
+std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor) {
+  if (!mask_) throw Error(kExitInternal, "internal: reduce() before upload_measurement()");
+  if (scene_.source.kind != Source::Kind::Point || scene_.phase.model != Phase::Model::HG)
+    throw Error(kExitUsage, scene_.origin + ": the fit supports a point source with the HG phase so far");
+  params_[P_WEIGHT_FLOOR] = weight_floor;
+  build_profile(true);  // also uploads the parameters
+  const auto& cam = scene_.camera;
+  const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
+  const uint32_t groups = uint32_t(std::clamp<size_t>((n + kWorkgroup - 1) / kWorkgroup, 1, 512));
+  constexpr int kSums = 36;
+  const bool d = precision_ == Precision::FP64;
+  const size_t elem = d ? 8 : 4;
+  if (!partial_ || partial_->size() != groups * kSums * elem) partial_ = std::make_unique<vk::Buffer>(ctx_, groups * kSums * elem);
+  vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting));
+  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(), measured_[2].get(),
+                        mask_.get(), partial_.get()};
+  pipe.bind(bufs);
+  const double p = cam.mm_per_pixel;
+  const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
+  const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
+  Push push{cam.pixels[0], cam.pixels[1], 0, profile_bins_, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
+  ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, groups, 1); });
+  std::array<ChannelSums, 3> out{};
+  for (uint32_t g = 0; g < groups; ++g)
+    for (int c = 0; c < 3; ++c) {
+      double v[12];
+      for (int k = 0; k < 12; ++k) {
+        size_t at = size_t(g) * kSums + c * 12 + k;
+        v[k] = d ? partial_->as<double>()[at] : double(partial_->as<float>()[at]);
+      }
+      ChannelSums& s = out[c];
+      s.EE += v[0], s.ER += v[1], s.ERs += v[2], s.ERg += v[3], s.RR += v[4], s.RRs += v[5], s.RRg += v[6];
+      s.RsRs += v[7], s.RsRg += v[8], s.RgRg += v[9], s.max_R = std::max(s.max_R, v[10]), s.count += v[11];
+    }
+  return out;
 }
 
 }  // namespace dilute

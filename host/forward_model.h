@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 #include <span>
+#include <tuple>
 #include <vector>
 
 #include "quadrature_settings.h"
@@ -25,9 +26,17 @@ struct RgbImage {
 };
 
 // One line of sight: reduced scattering q, bulb radiance lq before attenuation, hit depth.
+// Weighted sums over the masked pixels, per channel, for beta = 1 predictions R and their
+// derivatives Rs = dR/dsigma, Rg = dR/dg (fit_reduce.comp).
+struct ChannelSums {
+  double EE = 0, ER = 0, ERs = 0, ERg = 0, RR = 0, RRs = 0, RRg = 0, RsRs = 0, RsRg = 0, RgRg = 0, max_R = 0, count = 0;
+};
+enum class Weighting { Uniform = 0, Poisson = 1, Relative = 2 };
+
 struct LineValues {
   std::array<double, 3> q{};
   std::array<double, 3> lq{};
+  std::array<double, 3> dq_dsigma{}, dq_dg{};  // fit derivatives (point source, HG)
   double z_front = -1;
   double loops = 0;  // loop iterations the shader spent (lavapipe's budget)
 };
@@ -50,10 +59,16 @@ class ForwardModel {
   Precision precision() const { return precision_; }  // may differ from the requested one
   const std::vector<std::string>& notes() const { return notes_; }  // what was changed, and why
   // Lines of sight at offsets (dx, dy) from the source (mm), as the shaders return them.
-  std::vector<LineValues> trace(std::span<const std::array<double, 2>> offsets_mm);
+  std::vector<LineValues> trace(std::span<const std::array<double, 2>> offsets_mm, bool derivatives = false);
+
+  // The fit: the measured image and its mask (1 = use) go to the device once; each call of
+  // reduce() evaluates the current medium over all masked pixels and returns the sums.
+  void upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask);
+  std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor);
 
  private:
-  vk::Pipeline& pipeline(ShaderId id);
+  vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0);
+  void build_profile(bool derivatives);  // radial profile on the log grid into profile_
   void upload_params();
   Rgb finish(double rho, const LineValues& v) const;
   void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& out);
@@ -68,7 +83,10 @@ class ForwardModel {
   std::vector<double> params_;
   std::unique_ptr<vk::Buffer> param_buffer_;
   std::unique_ptr<vk::Buffer> planes_[3], status_;
-  std::map<ShaderId, std::unique_ptr<vk::Pipeline>> pipelines_;
+  std::map<std::tuple<ShaderId, bool, int>, std::unique_ptr<vk::Pipeline>> pipelines_;
+  std::unique_ptr<vk::Buffer> profile_;
+  int profile_bins_ = 0;
+  std::unique_ptr<vk::Buffer> measured_[3], mask_, partial_;
   bool channels_equal_ = false;
   std::vector<std::string> notes_;
 };

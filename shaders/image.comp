@@ -7,7 +7,7 @@
 // (lavapipe's per-invocation loop budget, common.glsl).
 layout(local_size_x_id = 20) in;  // workgroup size: a specialization constant (host: kWorkgroup)
 #include "single_scatter.glsl"
-#include "footprint.glsl"
+#include "image_out.glsl"
 
 void main() {
   int i = int(gl_GlobalInvocationID.x);

@@ -35,6 +35,7 @@
 #define P_FOOTPRINT_TOL 52 // pixel-footprint averaging tolerance (relative)
 #define P_FOOTPRINT_SIGMA 53 // largest extinction of the three channels, mm^-1
 #define P_EXCLUDE_RADIUS 54  // point source: pixels whose footprint comes this close are not evaluated
+#define P_WEIGHT_FLOOR 55     // fit: weights use max(model, this) (radiance units)
 #define P_TANK_W 58          // tank width (x) and height (y), mm
 #define P_TANK_H 59
 

@@ -48,3 +48,12 @@ REAL phase_dt(int c, REAL t) {
   REAL den = omg * omg + opg * opg * t2;
   return omg * opg * INV_2PI * sqrt(REAL(1) + t2) / (den * sqrt(den));
 }
+
+// d/dg of phase_dt (HG): F * (-2g / (1 - g^2) - 3/2 dD/dg / D), D = (1-g)^2 + (1+g)^2 t^2.
+REAL phase_dt_dg(int c, REAL t) {
+  REAL t2 = t * t;
+  REAL g = channel(c, PC_G), omg = channel(c, PC_ONE_MINUS_G), opg = channel(c, PC_ONE_PLUS_G);
+  REAL den = omg * omg + opg * opg * t2;
+  REAL f = omg * opg * INV_2PI * sqrt(REAL(1) + t2) / (den * sqrt(den));
+  return f * (REAL(-2) * g / (omg * opg) - REAL(3) * (opg * t2 - omg) / den);
+}

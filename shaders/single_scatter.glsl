@@ -18,6 +18,7 @@ layout(constant_id = 7) const bool EFFECT_DIRECT = false;
 layout(constant_id = 8) const bool EMISSION_PROFILE = false;
 layout(constant_id = 9) const int CHANNELS = 3;   // 1 when the three channels share sigma and g
 layout(constant_id = 10) const int MAX_PANELS = 4096;
+layout(constant_id = 11) const bool DERIVATIVES = false;  // dq/dsigma, dq/dg (the fit; point source, HG)
 
 // Bulb radiance relative to its mean, at outward surface normal n: 1 + sum_k e_k mu^k.
 REAL emission(REAL nx, REAL ny, REAL nz) {
@@ -110,7 +111,8 @@ void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
 // q for all channels: composite Gauss-Legendre over panels graded so that each spans about
 // P_STEP units of  log(t + grade) + sigma rho t / stretch + Legendre oscillations, taking for
 // each term the most demanding channel (one grid: the bulb's cap is sampled once per node).
-void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_bulb, out REAL q[3]) {
+void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_bulb, out REAL q[3],
+                    out REAL dq_dsigma[3], out REAL dq_dg[3]) {
   REAL tmax = t0, grade = REAL(1), sr_max = REAL(0);
   REAL sr[3];
   for (int c = 0; c < CHANNELS; ++c) {
@@ -122,7 +124,11 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_b
   REAL step = P(P_STEP);
   REAL exp_density = sr_max / P(P_EXP_STRETCH);
   REAL leg_density = PHASE_LEGENDRE ? REAL(2 * LEGENDRE_TERMS) * P(P_LEGENDRE_DENSITY) : REAL(0);
-  for (int c = 0; c < 3; ++c) q[c] = REAL(0);
+  for (int c = 0; c < 3; ++c) {
+    q[c] = REAL(0);
+    dq_dsigma[c] = REAL(0);
+    dq_dg[c] = REAL(0);
+  }
   REAL a = t0;
   for (int k = 0; k < MAX_PANELS && a < tmax; ++k) {
     ++loop_count;
@@ -145,11 +151,22 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_b
       }
       REAL qt[3];
       single_integrand(t0 + off, dx, dy, rho, qt);
-      for (int c = 0; c < CHANNELS; ++c) q[c] += w * exp_r(-sr[c] * off) * qt[c];
+      for (int c = 0; c < CHANNELS; ++c) {
+        REAL wa = w * exp_r(-sr[c] * off);
+        q[c] += wa * qt[c];
+        if (DERIVATIVES) {
+          dq_dsigma[c] -= wa * rho * off * qt[c];
+          dq_dg[c] += wa * phase_dt_dg(c, t0 + off);
+        }
+      }
     }
     a = b;
   }
-  for (int c = CHANNELS; c < 3; ++c) q[c] = q[0];
+  for (int c = CHANNELS; c < 3; ++c) {
+    q[c] = q[0];
+    dq_dsigma[c] = dq_dsigma[0];
+    dq_dg[c] = dq_dg[0];
+  }
 }
 
 // One line of sight at (dx, dy) from the source: reduced scattering q[c] and, where the line
@@ -159,6 +176,8 @@ struct LineOfSight {
   REAL q[3];
   REAL lq[3];
   REAL z_front;  // < 0 when the line of sight misses the bulb
+  REAL dq_dsigma[3];  // with DERIVATIVES only
+  REAL dq_dg[3];
 };
 
 LineOfSight trace_line(REAL dx, REAL dy) {
@@ -180,8 +199,10 @@ LineOfSight trace_line(REAL dx, REAL dy) {
   for (int c = 0; c < 3; ++c) {
     los.q[c] = REAL(0);
     los.lq[c] = REAL(0);
+    los.dq_dsigma[c] = REAL(0);
+    los.dq_dg[c] = REAL(0);
   }
-  if (EFFECT_SINGLE) reduced_single(dx, dy, rho, t0, t1, los.z_front >= REAL(0), los.q);
+  if (EFFECT_SINGLE) reduced_single(dx, dy, rho, t0, t1, los.z_front >= REAL(0), los.q, los.dq_dsigma, los.dq_dg);
   if (EFFECT_DIRECT && los.z_front >= REAL(0)) {
     for (int c = 0; c < 3; ++c) los.lq[c] = bulb_radiance(c, dx, dy, w);
   }

@@ -1,0 +1,97 @@
+#version 450
+#extension GL_GOOGLE_include_directive : require
+// The fit's per-iteration work: predict every masked pixel from the radial profile (beta = 1),
+// with its derivatives in sigma and g, and reduce per channel to the weighted sums the host's
+// optimisers need. Nothing per pixel leaves the device; each workgroup writes 36 partial sums.
+layout(local_size_x_id = 20) in;
+#include "single_scatter.glsl"
+#include "footprint.glsl"
+#include "profile.glsl"
+
+layout(constant_id = 12) const int WEIGHTING = 0;  // 0 uniform, 1 Poisson 1/model, 2 relative 1/model^2
+
+layout(std430, set = 0, binding = 2) readonly buffer MeasuredR { float measured_r[]; };
+layout(std430, set = 0, binding = 3) readonly buffer MeasuredG { float measured_g[]; };
+layout(std430, set = 0, binding = 4) readonly buffer MeasuredB { float measured_b[]; };
+layout(std430, set = 0, binding = 5) readonly buffer Mask { uint mask[]; };  // bit k: pixel k used
+layout(std430, set = 0, binding = 6) writeonly buffer Partial { REAL partial[]; };
+
+// Per channel: EE, ER, ERs, ERg, RR, RRs, RRg, RsRs, RsRg, RgRg, max R, count.
+const int SUMS = 12;
+shared REAL scratch[gl_WorkGroupSize.x];
+
+float measured(int c, int k) { return c == 0 ? measured_r[k] : c == 1 ? measured_g[k] : measured_b[k]; }
+
+void main() {
+  REAL acc[3 * SUMS];
+  for (int q = 0; q < 3 * SUMS; ++q) acc[q] = REAL(0);
+  const int n = pc.width * pc.height;
+  const int stride = int(gl_NumWorkGroups.x * gl_WorkGroupSize.x);
+  const REAL p = P(P_MM_PER_PIXEL), zs = P(P_SOURCE_Z);
+  for (int k = int(gl_GlobalInvocationID.x); k < n; k += stride) {
+    ++loop_count;
+    if ((mask[k >> 5] & (1u << (k & 31))) == 0u) continue;
+    int i = k % pc.width, j = k / pc.width;
+    REAL ox, oy, near_px;
+    pixel_offset(i, j, ox, oy, near_px);
+    int s = footprint_order(near_px);
+    REAL R[3], Rs[3], Rg[3];
+    for (int c = 0; c < 3; ++c) R[c] = Rs[c] = Rg[c] = REAL(0);
+    for (int a = 0; a < s; ++a) {
+      for (int b = 0; b < s; ++b) {
+        ++loop_count;
+        REAL dx = (ox + footprint_node(s, a)) * p, dy = (oy + footprint_node(s, b)) * p;
+        if (!over_tank(dx, dy)) continue;
+        REAL rho = sqrt(dx * dx + dy * dy);
+        REAL h0 = sqrt(rho * rho + zs * zs);
+        REAL q[3], qs[3], qg[3];
+        interpolate(rho, 0, q);
+        interpolate(rho, 8, qs);
+        interpolate(rho, 11, qg);
+        REAL wfp = footprint_weight(s, a) * footprint_weight(s, b);
+        for (int c = 0; c < 3; ++c) {
+          REAL scale = wfp * channel(c, PC_INTENSITY) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
+          R[c] += scale * q[c];
+          Rs[c] += scale * (qs[c] - h0 * q[c]);  // d/dsigma of e^{-sigma h0} q
+          Rg[c] += scale * qg[c];
+        }
+      }
+    }
+    for (int c = 0; c < 3; ++c) {
+      REAL e = REAL(measured(c, k));
+      REAL w = REAL(1);
+      if (WEIGHTING != 0) {
+        REAL model = max(channel(c, PC_BETA) * R[c], P(P_WEIGHT_FLOOR));
+        w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
+      }
+      int o = c * SUMS;
+      acc[o + 0] += w * e * e;
+      acc[o + 1] += w * e * R[c];
+      acc[o + 2] += w * e * Rs[c];
+      acc[o + 3] += w * e * Rg[c];
+      acc[o + 4] += w * R[c] * R[c];
+      acc[o + 5] += w * R[c] * Rs[c];
+      acc[o + 6] += w * R[c] * Rg[c];
+      acc[o + 7] += w * Rs[c] * Rs[c];
+      acc[o + 8] += w * Rs[c] * Rg[c];
+      acc[o + 9] += w * Rg[c] * Rg[c];
+      acc[o + 10] = max(acc[o + 10], R[c]);
+      acc[o + 11] += REAL(1);
+    }
+  }
+  // Workgroup tree reduction, one sum at a time (36 x WG doubles would not fit in shared memory).
+  const uint lid = gl_LocalInvocationID.x;
+  for (int q = 0; q < 3 * SUMS; ++q) {
+    scratch[lid] = acc[q];
+    barrier();
+    for (uint half_size = gl_WorkGroupSize.x / 2u; half_size > 0u; half_size >>= 1) {
+      if (lid < half_size) {
+        if (q % SUMS == 10) scratch[lid] = max(scratch[lid], scratch[lid + half_size]);
+        else scratch[lid] += scratch[lid + half_size];
+      }
+      barrier();
+    }
+    if (lid == 0u) partial[gl_WorkGroupID.x * uint(3 * SUMS) + uint(q)] = scratch[0];
+    barrier();
+  }
+}
