@@ -25,6 +25,7 @@ find_package(Threads REQUIRED)
 
 add_subdirectory(shaders)
 add_subdirectory(host)
+add_subdirectory(fit)
 add_subdirectory(app)
 
 if(DILUTE_BUILD_TESTS)

@@ -1,2 +1,2 @@
 add_executable(dilute main.cpp)
-target_link_libraries(dilute PRIVATE dilute_host CLI11::CLI11)
+target_link_libraries(dilute PRIVATE dilute_host dilute_fit CLI11::CLI11)

@@ -9,7 +9,10 @@
 #include "atomic_file.h"
 #include "errors.h"
 #include "exr_io.h"
+#include "estimator.h"
+#include "fit_mask.h"
 #include "forward_model.h"
+#include "result_json.h"
 #include "noise.h"
 #include "points_csv.h"
 #include "scene.h"
@@ -72,6 +75,23 @@ int main(int argc, char** argv) {
   // Accuracy knobs (docs/PERFORMANCE.md); unset ones keep the precision's defaults.
   std::optional<int> q_nodes, q_bins;
   std::optional<double> q_step, q_cutoff, q_footprint, q_far, q_legendre;
+  std::string fit_image_path, fit_scene, fit_out, fit_method = "lm", fit_weighting = "poisson", fit_mask, fit_residuals;
+  std::string fit_precision = "fp64";
+  double exclude_mm = -1;
+  auto* fitcmd = app.add_subcommand("fit", "Recover extinction, scattering and g per channel from an image");
+  fitcmd->add_option("image", fit_image_path, "HDR image (OpenEXR, R G B)")->required();
+  fitcmd->add_option("--scene", fit_scene, "Scene JSON: geometry, source, camera; its medium is the start")->required();
+  fitcmd->add_option("-o,--output", fit_out, "RESULT.json (the table is printed either way)");
+  fitcmd->add_option("--method", fit_method, "lm (default), nelder-mead (beta eliminated), paper (Eq. 6-7)")
+      ->check(CLI::IsMember({"lm", "nelder-mead", "paper"}));
+  fitcmd->add_option("--weighting", fit_weighting, "poisson (default, photon noise), uniform (paper), relative")
+      ->check(CLI::IsMember({"uniform", "poisson", "relative"}));
+  fitcmd->add_option("--mask", fit_mask, "Mask image (EXR): nonzero pixels are used");
+  fitcmd->add_option("--exclude-mm", exclude_mm, "Ignore pixels within this distance of the source (default 3 pixels)");
+  fitcmd->add_option("--residuals", fit_residuals, "Write the residual image (data - fit) to this EXR");
+  fitcmd->add_option("--precision", fit_precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
+  fitcmd->add_option("--device", device.index, "Vulkan device index (see `dilute devices`)");
+
   for (auto* sub : {model, render}) {
     sub->add_option("--panel-nodes", q_nodes, "Gauss-Legendre nodes per panel (1..32)")->group("Accuracy");
     sub->add_option("--panel-step", q_step, "Panel size in grading units (smaller: more accurate)")->group("Accuracy");
@@ -132,6 +152,54 @@ int main(int argc, char** argv) {
       RgbImage img = fm.render(parse_path(path));
       add_noise(img, noise, seed);
       write_rgb_exr(render_out, img);
+      return kExitOk;
+    }
+    if (fitcmd->parsed()) {
+      Scene scene = load_scene(fit_scene);
+      RgbImage image = read_rgb_exr(fit_image_path);
+      if (image.width != scene.camera.pixels[0] || image.height != scene.camera.pixels[1])
+        throw InputError(fit_image_path + ": is " + std::to_string(image.width) + " x " + std::to_string(image.height) +
+                         " pixels, the scene's camera " + std::to_string(scene.camera.pixels[0]) + " x " +
+                         std::to_string(scene.camera.pixels[1]));
+      std::vector<uint8_t> user;
+      if (!fit_mask.empty()) user = fit::read_mask(fit_mask, scene);
+      for (const auto& out : {fit_out, fit_residuals})
+        if (!out.empty()) check_not_input(out, {fit_image_path, fit_scene, fit_mask});
+      const double excl = exclude_mm >= 0 ? exclude_mm : 3 * scene.camera.mm_per_pixel;
+      fit::MaskReport mask = fit::build_mask(scene, image, fit_mask.empty() ? nullptr : &user, excl);
+      if (mask.used == 0) throw InputError(fit_image_path + ": no usable pixel (" + mask.summary() + ")");
+      if (!scene.medium) scene.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+      vk::Context ctx(device.get());
+      Precision prec = parse_precision(fit_precision);
+      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+      fit::FitOptions opt;
+      opt.method = fit_method == "paper" ? fit::Method::Paper : fit_method == "nelder-mead" ? fit::Method::NelderMead
+                                                                                             : fit::Method::LevenbergMarquardt;
+      opt.weighting = fit_weighting == "uniform" ? Weighting::Uniform : fit_weighting == "relative" ? Weighting::Relative
+                                                                                                   : Weighting::Poisson;
+      fit::FitResult result;
+      try {
+        result = fit::fit_image(fm, image, mask.mask, opt);
+      } catch (const InputError& e) {
+        throw InputError(fit_image_path + ": " + e.what());
+      }
+      std::fputs(fit::result_table(result).c_str(), stdout);
+      std::printf("%s\n", mask.summary().c_str());
+      if (!fit_out.empty()) write_text_atomically(fit_out, fit::result_json(result));
+      if (!fit_residuals.empty()) {
+        Medium m;
+        for (int c = 0; c < 3; ++c) {
+          m.extinction[c] = result.channels[c].extinction;
+          m.scattering[c] = result.channels[c].scattering;
+          m.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
+        }
+        fm.set_medium(m, false);
+        RgbImage pred = fm.render(EvalPath::Auto);
+        for (int c = 0; c < 3; ++c)
+          for (size_t k = 0; k < pred.channel[c].size(); ++k)
+            pred.channel[c][k] = mask.mask[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;
+        write_rgb_exr(fit_residuals, pred);
+      }
       return kExitOk;
     }
   } catch (const Error& e) {

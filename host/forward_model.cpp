@@ -177,8 +177,8 @@ ForwardModel::ForwardModel(vk::Context& ctx, const Scene& scene, Precision preci
 
 ForwardModel::~ForwardModel() = default;
 
-void ForwardModel::set_medium(const Medium& medium) {
-  validate_medium(medium, scene_.origin + ": medium");
+void ForwardModel::set_medium(const Medium& medium, bool validate) {
+  if (validate) validate_medium(medium, scene_.origin + ": medium");
   bool equal = true;
   for (int c = 1; c < 3; ++c) equal = equal && medium.extinction[c] == medium.extinction[0] && medium.g[c] == medium.g[0];
   if (equal != channels_equal_) pipelines_.clear();  // CHANNELS is a specialization constant
@@ -241,7 +241,7 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id, bool derivatives, int weightin
       {12, weighting},
       {20, kWorkgroup},
   };
-  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::FitReduce ? 7 : 6;
+  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::FitReduce ? 10 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
   return *pipelines_.emplace(key, std::move(p)).first->second;
 }
@@ -331,9 +331,16 @@ std::vector<Rgb> ForwardModel::radiance_at(std::span<const std::array<double, 2>
   return out;
 }
 
-void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& img) {
+void ForwardModel::update_weight_model() {
+  build_profile(false);
+  fill_image(ShaderId::Fill, *profile_, profile_bins_, nullptr);
+}
+
+void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage* out) {
   const auto& cam = scene_.camera;
   const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
+  RgbImage scratch;
+  RgbImage& img = out ? *out : scratch;
   img.width = cam.pixels[0];
   img.height = cam.pixels[1];
   // Device images persist across renders: first touch of fresh host-visible memory costs more
@@ -367,6 +374,7 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
       pipe.record(cb, &push, uint32_t((img.width + kWorkgroup - 1) / kWorkgroup), uint32_t(std::min(band, img.height - row0)));
     }
   });
+  if (!out) return;  // the image stays on the device (the fit's weight model)
   for (int c = 0; c < 3; ++c) {
     auto src = planes_[c]->as<float>();
     img.channel[c].assign(src.begin(), src.begin() + n);  // reuses img's memory when it fits
@@ -429,11 +437,11 @@ void ForwardModel::render(EvalPath path, RgbImage& img) {
   path = resolve(path);
   if (path == EvalPath::Pixel) {
     vk::Buffer unused(ctx_, 16);
-    fill_image(ShaderId::Image, unused, 0, img);
+    fill_image(ShaderId::Image, unused, 0, &img);
     return;
   }
   build_profile(false);
-  fill_image(ShaderId::Fill, *profile_, profile_bins_, img);
+  fill_image(ShaderId::Fill, *profile_, profile_bins_, &img);
 }
 
 void ForwardModel::build_profile(bool derivatives) {
@@ -495,7 +503,8 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
   if (scene_.source.kind != Source::Kind::Point || scene_.phase.model != Phase::Model::HG)
     throw Error(kExitUsage, scene_.origin + ": the fit supports a point source with the HG phase so far");
   params_[P_WEIGHT_FLOOR] = weight_floor;
-  build_profile(true);  // also uploads the parameters
+  if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
+  build_profile(true);                     // also uploads the parameters
   const auto& cam = scene_.camera;
   const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
   const uint32_t groups = uint32_t(std::clamp<size_t>((n + kWorkgroup - 1) / kWorkgroup, 1, 512));
@@ -505,7 +514,7 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
   if (!partial_ || partial_->size() != groups * kSums * elem) partial_ = std::make_unique<vk::Buffer>(ctx_, groups * kSums * elem);
   vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting));
   vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(), measured_[2].get(),
-                        mask_.get(), partial_.get()};
+                        mask_.get(),  partial_.get(),      planes_[0].get(),   planes_[1].get(),   planes_[2].get()};
   pipe.bind(bufs);
   const double p = cam.mm_per_pixel;
   const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;

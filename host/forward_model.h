@@ -55,7 +55,7 @@ class ForwardModel {
   EvalPath resolve(EvalPath requested) const;  // Auto -> Radial when the scene is symmetric
   const Scene& scene() const { return scene_; }
   // A new medium for the same scene (same pipelines when the shader variant stays the same).
-  void set_medium(const Medium& medium);
+  void set_medium(const Medium& medium, bool validate = true);  // no validation: a fit's weight model
   Precision precision() const { return precision_; }  // may differ from the requested one
   const std::vector<std::string>& notes() const { return notes_; }  // what was changed, and why
   // Lines of sight at offsets (dx, dy) from the source (mm), as the shaders return them.
@@ -65,13 +65,15 @@ class ForwardModel {
   // reduce() evaluates the current medium over all masked pixels and returns the sums.
   void upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask);
   std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor);
+  // Renders the current medium into the device planes that Poisson/relative weights read.
+  void update_weight_model();
 
  private:
   vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0);
   void build_profile(bool derivatives);  // radial profile on the log grid into profile_
   void upload_params();
   Rgb finish(double rho, const LineValues& v) const;
-  void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage& out);
+  void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage* out);  // null: keep on device
   void supersample_listed_pixels(std::span<const uint32_t> list, RgbImage& img);
   void check_loop_budget(double loops) const;
 

@@ -8,19 +8,26 @@ layout(local_size_x_id = 20) in;
 #include "footprint.glsl"
 #include "profile.glsl"
 
-layout(constant_id = 12) const int WEIGHTING = 0;  // 0 uniform, 1 Poisson 1/model, 2 relative 1/model^2
+// 0 uniform, 1 Poisson 1/mu, 2 relative 1/mu^2, mu from the weight planes (the model image at
+// the estimate of the previous reweighting round: fixed while the optimiser runs, so the
+// iterations converge to the maximum-likelihood equations - IRLS).
+layout(constant_id = 12) const int WEIGHTING = 0;
 
 layout(std430, set = 0, binding = 2) readonly buffer MeasuredR { float measured_r[]; };
 layout(std430, set = 0, binding = 3) readonly buffer MeasuredG { float measured_g[]; };
 layout(std430, set = 0, binding = 4) readonly buffer MeasuredB { float measured_b[]; };
 layout(std430, set = 0, binding = 5) readonly buffer Mask { uint mask[]; };  // bit k: pixel k used
 layout(std430, set = 0, binding = 6) writeonly buffer Partial { REAL partial[]; };
+layout(std430, set = 0, binding = 7) readonly buffer WeightR { float weight_r[]; };
+layout(std430, set = 0, binding = 8) readonly buffer WeightG { float weight_g[]; };
+layout(std430, set = 0, binding = 9) readonly buffer WeightB { float weight_b[]; };
 
 // Per channel: EE, ER, ERs, ERg, RR, RRs, RRg, RsRs, RsRg, RgRg, max R, count.
 const int SUMS = 12;
 shared REAL scratch[gl_WorkGroupSize.x];
 
 float measured(int c, int k) { return c == 0 ? measured_r[k] : c == 1 ? measured_g[k] : measured_b[k]; }
+float weight_model(int c, int k) { return c == 0 ? weight_r[k] : c == 1 ? weight_g[k] : weight_b[k]; }
 
 void main() {
   REAL acc[3 * SUMS];
@@ -61,7 +68,7 @@ void main() {
       REAL e = REAL(measured(c, k));
       REAL w = REAL(1);
       if (WEIGHTING != 0) {
-        REAL model = max(channel(c, PC_BETA) * R[c], P(P_WEIGHT_FLOOR));
+        REAL model = max(REAL(weight_model(c, k)), P(P_WEIGHT_FLOOR));
         w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
       }
       int o = c * SUMS;

@@ -1,0 +1,309 @@
+#include "estimator.h"
+
+#include <Eigen/Dense>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+
+#include "errors.h"
+#include "nelder_mead.h"
+
+namespace dilute::fit {
+
+const char* method_name(Method m) {
+  switch (m) {
+    case Method::LevenbergMarquardt: return "lm";
+    case Method::NelderMead: return "nelder-mead";
+    case Method::Paper: return "paper";
+  }
+  return "?";
+}
+
+const char* weighting_name(Weighting w) {
+  switch (w) {
+    case Weighting::Uniform: return "uniform";
+    case Weighting::Poisson: return "poisson";
+    case Weighting::Relative: return "relative";
+  }
+  return "?";
+}
+
+namespace {
+
+const char* kChannelName[3] = {"R", "G", "B"};
+constexpr double kSigmaMin = 1e-7, kSigmaMax = 10, kAtanhMax = 5;  // |g| <= 0.99991
+
+// Optimiser coordinates: s = log sigma, t = atanh g (constraints hold by construction).
+struct Shape {
+  double s, t;
+  double sigma() const { return std::exp(s); }
+  double g() const { return std::tanh(t); }
+};
+
+Shape clamp(Shape x) {
+  x.s = std::clamp(x.s, std::log(kSigmaMin), std::log(kSigmaMax));
+  x.t = std::clamp(x.t, -kAtanhMax, kAtanhMax);
+  return x;
+}
+
+// Evaluates the three channels at once: beta, sigma, g per channel -> sums.
+class Evaluator {
+ public:
+  Evaluator(ForwardModel& model, Weighting w, double floor) : model_(model), weighting_(w), floor_(floor) {}
+  std::array<ChannelSums, 3> operator()(const std::array<Shape, 3>& x, const Rgb& beta) {
+    Medium m;
+    for (int c = 0; c < 3; ++c) {
+      m.extinction[c] = x[c].sigma();
+      m.scattering[c] = std::min(beta[c], m.extinction[c]);  // the model is linear in beta; only R is used
+      m.g[c] = x[c].g();
+    }
+    model_.set_medium(shape_only(m));
+    ++evaluations;
+    return model_.reduce(weighting_, floor_);
+  }
+  // The weight model mu = beta R at the current estimate (IRLS round).
+  void reweight(const std::array<Shape, 3>& x, const Rgb& beta) {
+    Medium m;
+    for (int c = 0; c < 3; ++c) m.extinction[c] = x[c].sigma(), m.scattering[c] = beta[c], m.g[c] = x[c].g();
+    model_.set_medium(m, /*validate=*/false);  // an estimate may have beta slightly above sigma
+    model_.update_weight_model();
+  }
+  int evaluations = 0;
+
+ private:
+  static Medium shape_only(Medium m) {
+    for (int c = 0; c < 3; ++c) m.scattering[c] = m.extinction[c];  // R is per unit beta: beta is unused by reduce
+    return m;
+  }
+  ForwardModel& model_;
+  Weighting weighting_;
+  double floor_;
+};
+
+double cost(const ChannelSums& s, double beta) { return s.EE - 2 * beta * s.ER + beta * beta * s.RR; }
+
+// J^T W J and J^T W r in (log beta, log sigma, atanh g) at the sums' point.
+void normal_equations(const ChannelSums& s, double beta, Shape x, Eigen::Matrix3d& A, Eigen::Vector3d& b) {
+  const double sig = x.sigma(), dg = 1 - x.g() * x.g();
+  const double f[3] = {beta, beta * sig, beta * dg};  // d(beta R)/d theta = f_i * (R, Rs, Rg)_i
+  const double RR[3][3] = {{s.RR, s.RRs, s.RRg}, {s.RRs, s.RsRs, s.RsRg}, {s.RRg, s.RsRg, s.RgRg}};
+  const double ER[3] = {s.ER, s.ERs, s.ERg};
+  const double RRb[3] = {s.RR, s.RRs, s.RRg};
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) A(i, j) = f[i] * f[j] * RR[i][j];
+    b(i) = f[i] * (ER[i] - beta * RRb[i]);
+  }
+}
+
+struct ChannelState {
+  Shape x{}, trial{};
+  double beta = 0, trial_beta = 0, cost = 0, lambda = 1e-3;
+  Eigen::Matrix3d A;
+  Eigen::Vector3d b;
+  bool done = false;
+  int iterations = 0;
+  std::string stopped;
+};
+
+void propose(ChannelState& st) {
+  Eigen::Matrix3d M = st.A;
+  for (int i = 0; i < 3; ++i) M(i, i) += st.lambda * std::max(st.A(i, i), 1e-300);
+  Eigen::Vector3d d = M.ldlt().solve(st.b);
+  if (!d.allFinite()) d.setZero();
+  st.trial_beta = st.beta * std::exp(std::clamp(d(0), -5.0, 5.0));
+  st.trial = clamp({st.x.s + std::clamp(d(1), -2.0, 2.0), st.x.t + std::clamp(d(2), -2.0, 2.0)});
+}
+
+// Levenberg-Marquardt, the three channels in lockstep (one device evaluation per step).
+void run_lm(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o) {
+  std::array<Shape, 3> at;
+  Rgb beta;
+  for (int c = 0; c < 3; ++c) at[c] = st[c].x, beta[c] = st[c].beta;
+  auto sums = eval(at, beta);
+  for (int c = 0; c < 3; ++c) {
+    st[c].cost = cost(sums[c], st[c].beta);
+    normal_equations(sums[c], st[c].beta, st[c].x, st[c].A, st[c].b);
+    st[c].lambda = 1e-3;
+    st[c].done = false;
+    propose(st[c]);
+  }
+  for (int it = 0; it < o.max_iterations; ++it) {
+    bool any = false;
+    for (int c = 0; c < 3; ++c) {
+      at[c] = st[c].done ? st[c].x : st[c].trial;
+      beta[c] = st[c].done ? st[c].beta : st[c].trial_beta;
+      any = any || !st[c].done;
+    }
+    if (!any) break;
+    sums = eval(at, beta);
+    for (int c = 0; c < 3; ++c) {
+      ChannelState& s = st[c];
+      if (s.done) continue;
+      ++s.iterations;
+      const double trial_cost = cost(sums[c], s.trial_beta);
+      const double step = std::max({std::abs(s.trial.s - s.x.s), std::abs(s.trial.t - s.x.t),
+                                    std::abs(std::log(s.trial_beta / s.beta))});
+      if (trial_cost <= s.cost) {
+        s.x = s.trial, s.beta = s.trial_beta, s.cost = trial_cost;
+        normal_equations(sums[c], s.beta, s.x, s.A, s.b);
+        s.lambda = std::max(s.lambda / 10, 1e-12);
+        if (step < o.tolerance) s.done = true, s.stopped = "step below tolerance";
+      } else {
+        s.lambda *= 10;
+        if (s.lambda > 1e12 || step < o.tolerance) s.done = true, s.stopped = "no further decrease";
+      }
+      if (!s.done) propose(s);
+    }
+  }
+  for (auto& s : st)
+    if (!s.done) s.stopped = "iteration limit", s.done = true;
+}
+
+// Nelder-Mead on (log sigma, atanh g): variable projection (beta eliminated exactly) or the
+// paper's max-normalised objective (Eq. 6-7, then beta by least squares).
+void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o, bool paper,
+                     const Rgb& data_max) {
+  std::vector<NelderMead> nm;
+  for (auto& s : st) {
+    if (paper)  // MATLAB fminsearch on (sigma, g): 5 % initial simplex, TolX 1e-4
+      nm.emplace_back(std::vector<double>{s.x.sigma(), s.x.g()}, std::vector<double>{0.05 * s.x.sigma(), s.x.g() != 0 ? 0.05 * s.x.g() : 0.00025}, 1e-4, 400);
+    else
+      nm.emplace_back(std::vector<double>{s.x.s, s.x.t}, std::vector<double>{0.2, 0.3}, o.tolerance, 2000);
+  }
+  auto shape_of = [&](const std::vector<double>& v) {
+    return paper ? clamp({std::log(std::max(v[0], kSigmaMin)), std::atanh(std::clamp(v[1], -0.9999, 0.9999))})
+                 : clamp({v[0], v[1]});
+  };
+  Rgb unit{1, 1, 1};
+  while (!(nm[0].done() && nm[1].done() && nm[2].done())) {
+    std::array<Shape, 3> at;
+    for (int c = 0; c < 3; ++c) at[c] = shape_of(nm[c].ask());
+    auto sums = eval(at, unit);
+    for (int c = 0; c < 3; ++c) {
+      if (nm[c].done()) continue;
+      const ChannelSums& s = sums[c];
+      double f;
+      if (paper) {
+        const double em = data_max[c], rm = s.max_R;
+        f = rm > 0 ? s.EE / (em * em) - 2 * s.ER / (em * rm) + s.RR / (rm * rm) : HUGE_VAL;
+      } else {
+        f = s.RR > 0 ? s.EE - s.ER * s.ER / s.RR : HUGE_VAL;
+      }
+      nm[c].tell(f);
+    }
+  }
+  for (int c = 0; c < 3; ++c) {
+    st[c].x = shape_of(nm[c].best());
+    st[c].iterations = nm[c].iterations();
+    st[c].stopped = nm[c].evaluations() >= (paper ? 400 : 2000) ? "evaluation limit" : "simplex below tolerance";
+  }
+}
+
+}  // namespace
+
+FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
+  auto t0 = std::chrono::steady_clock::now();
+  FitResult result;
+  result.method = o.method;
+  result.weighting = o.method == Method::Paper ? Weighting::Uniform : o.weighting;
+  size_t used = 0;
+  Rgb data_max{0, 0, 0};
+  for (size_t k = 0; k < mask.size(); ++k)
+    if (mask[k]) {
+      ++used;
+      for (int c = 0; c < 3; ++c) data_max[c] = std::max(data_max[c], double(image.channel[c][k]));
+    }
+  result.pixels_used = used;
+  if (used < 16) throw InputError("the mask leaves " + std::to_string(used) + " usable pixels; at least 16 are needed");
+  for (int c = 0; c < 3; ++c)
+    if (!(data_max[c] > 0))
+      throw InputError(std::string("channel ") + kChannelName[c] + " has no positive pixel under the mask (all zero?)");
+  model.upload_measurement(image, mask);
+  // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
+  const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
+  Evaluator eval(model, result.weighting, floor);
+
+  std::array<ChannelState, 3> st;
+  const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium
+                                                                  : Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+  for (int c = 0; c < 3; ++c) {
+    st[c].x = clamp({std::log(std::max(start.extinction[c], kSigmaMin)), std::atanh(std::clamp(start.g[c], -0.999, 0.999))});
+    st[c].beta = 1;
+  }
+  // Linear least squares for beta at the start (uniform weights: no weight model yet).
+  {
+    Evaluator uniform(model, Weighting::Uniform, floor);
+    std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
+    auto sums = uniform(at, {1, 1, 1});
+    for (int c = 0; c < 3; ++c) st[c].beta = sums[c].RR > 0 && sums[c].ER > 0 ? sums[c].ER / sums[c].RR : 1e-6;
+    eval.evaluations += uniform.evaluations;
+  }
+  const bool reweight = result.weighting != Weighting::Uniform;
+  const int rounds = reweight ? 8 : 1;
+  for (int round = 0; round < rounds; ++round) {
+    std::array<Shape, 3> before{st[0].x, st[1].x, st[2].x};
+    if (reweight) eval.reweight(before, {st[0].beta, st[1].beta, st[2].beta});
+    ++result.reweighting_rounds;
+    if (o.method == Method::LevenbergMarquardt) {
+      run_lm(eval, st, o);
+    } else {
+      run_nelder_mead(eval, st, o, o.method == Method::Paper, data_max);
+    }
+    if (o.method != Method::LevenbergMarquardt) {  // beta by (weighted) least squares
+      std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
+      auto sums = eval(at, {1, 1, 1});
+      for (int c = 0; c < 3; ++c) st[c].beta = sums[c].RR > 0 ? std::max(sums[c].ER / sums[c].RR, 1e-300) : 0;
+    }
+    double change = 0;
+    for (int c = 0; c < 3; ++c) change = std::max({change, std::abs(st[c].x.s - before[c].s), std::abs(st[c].x.t - before[c].t)});
+    if (change < 1e-9) break;  // the weights no longer move the estimate
+  }
+
+  // Final sums at the estimate: cost, uncertainty.
+  std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
+  Rgb beta{st[0].beta, st[1].beta, st[2].beta};
+  auto sums = eval(at, beta);
+  for (int c = 0; c < 3; ++c) {
+    ChannelResult& r = result.channels[c];
+    const ChannelSums& s = sums[c];
+    r.extinction = st[c].x.sigma();
+    r.scattering = beta[c];
+    r.g = st[c].x.g();
+    r.iterations = st[c].iterations;
+    r.stopped = st[c].stopped;
+    const double chi2 = std::max(cost(s, beta[c]), 0.0);
+    r.rms_error_percent = s.EE > 0 ? 100 * std::sqrt(chi2 / s.EE) : 0;
+    Eigen::Matrix3d A;
+    Eigen::Vector3d b;
+    normal_equations(s, beta[c], st[c].x, A, b);
+    Eigen::Matrix3d cov = A.inverse() * (chi2 / std::max(s.count - 3, 1.0));
+    if (cov.allFinite()) {
+      r.sd_scattering = beta[c] * std::sqrt(std::max(cov(0, 0), 0.0));
+      r.sd_extinction = r.extinction * std::sqrt(std::max(cov(1, 1), 0.0));
+      r.sd_g = (1 - r.g * r.g) * std::sqrt(std::max(cov(2, 2), 0.0));
+    }
+    const std::string ch = kChannelName[c];
+    if (r.scattering < 2 * r.sd_scattering || r.scattering < 1e-9 * r.extinction) {
+      result.warnings.push_back("channel " + ch + ": scattering is indistinguishable from 0 (a pure absorber): reported as "
+                                "0 with g undefined; single scattering does not constrain the extinction then");
+      r.scattering = 0;
+      r.g_defined = false;
+    }
+    if (r.scattering > r.extinction) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "channel %s: scattering exceeds extinction by %.3g (%.1f standard errors)", ch.c_str(),
+                    r.scattering - r.extinction, (r.scattering - r.extinction) / std::max(r.sd_scattering, 1e-300));
+      result.warnings.push_back(buf);
+    }
+    if (r.extinction > 0.04 || r.extinction - r.scattering > 0.004)
+      result.warnings.push_back("channel " + ch + ": the estimate lies outside the paper's claimed single-scattering domain "
+                                "(sigma < 0.04, kappa < 0.004 mm^-1); multiple scattering may bias it");
+    if (r.stopped == "iteration limit" || r.stopped == "evaluation limit")
+      result.warnings.push_back("channel " + ch + ": the optimiser stopped at its " + r.stopped + " without converging");
+  }
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+}  // namespace dilute::fit

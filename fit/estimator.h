@@ -1,0 +1,47 @@
+// Recovering sigma, beta, g per colour channel from one image (DESIGN.md §4): the optimisers
+// run on the host and consume the device's per-iteration sums (ForwardModel::reduce).
+#pragma once
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "forward_model.h"
+
+namespace dilute::fit {
+
+enum class Method { LevenbergMarquardt, NelderMead, Paper };
+const char* method_name(Method m);
+const char* weighting_name(Weighting w);
+
+struct FitOptions {
+  Method method = Method::LevenbergMarquardt;
+  Weighting weighting = Weighting::Poisson;
+  std::optional<Medium> start;  // default: the scene's medium, else sigma 0.01, g 0.5
+  double tolerance = 1e-10;     // on the step in (log sigma, atanh g) units
+  int max_iterations = 200;
+};
+
+struct ChannelResult {
+  double extinction = 0, scattering = 0, g = 0;  // mm^-1, mm^-1, -
+  bool g_defined = true;                          // false for a pure absorber (beta = 0)
+  double rms_error_percent = 0;                   // 100 sqrt(sum w r^2 / sum w E^2)
+  int iterations = 0;
+  double sd_extinction = 0, sd_scattering = 0, sd_g = 0;  // from (J^T W J)^-1 chi^2/(n - 3)
+  std::string stopped;                                    // why the optimiser stopped
+};
+
+struct FitResult {
+  std::array<ChannelResult, 3> channels;
+  Method method = Method::LevenbergMarquardt;
+  Weighting weighting = Weighting::Poisson;
+  size_t pixels_used = 0;
+  double seconds = 0;
+  int reweighting_rounds = 0;
+  std::vector<std::string> warnings;
+};
+
+// The image and mask (1 = use) must match the model's camera.
+FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& options);
+
+}  // namespace dilute::fit

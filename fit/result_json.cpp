@@ -1,0 +1,59 @@
+#include "result_json.h"
+
+#include <cstdio>
+
+#include <nlohmann/json.hpp>
+
+namespace dilute::fit {
+
+std::string result_json(const FitResult& r) {
+  using nlohmann::json;
+  json channels = json::array();
+  const char* names[3] = {"R", "G", "B"};
+  for (int c = 0; c < 3; ++c) {
+    const ChannelResult& ch = r.channels[c];
+    json u = {{"extinction", ch.sd_extinction}, {"scattering", ch.sd_scattering}};
+    u["g"] = ch.g_defined ? json(ch.sd_g) : json(nullptr);
+    channels.push_back({{"name", names[c]},
+                        {"extinction", ch.extinction},
+                        {"scattering", ch.scattering},
+                        {"absorption", std::max(ch.extinction - ch.scattering, 0.0)},
+                        {"albedo", ch.extinction > 0 ? ch.scattering / ch.extinction : 0.0},
+                        {"g", ch.g_defined ? json(ch.g) : json(nullptr)},
+                        {"rms_error_percent", ch.rms_error_percent},
+                        {"iterations", ch.iterations},
+                        {"stopped", ch.stopped},
+                        {"uncertainty", u}});
+  }
+  json j = {{"channels", channels},
+            {"units", "mm^-1 (extinction, scattering, absorption); g dimensionless"},
+            {"method", method_name(r.method)},
+            {"weighting", weighting_name(r.weighting)},
+            {"pixels_used", r.pixels_used},
+            {"reweighting_rounds", r.reweighting_rounds},
+            {"seconds", r.seconds},
+            {"warnings", r.warnings}};
+  return j.dump(2) + "\n";
+}
+
+std::string result_table(const FitResult& r) {
+  std::string out = "channel  extinction(mm^-1)      scattering(mm^-1)      g                  rms%   iters\n";
+  const char* names[3] = {"R", "G", "B"};
+  char buf[256];
+  for (int c = 0; c < 3; ++c) {
+    const ChannelResult& ch = r.channels[c];
+    char g[64];
+    if (ch.g_defined) std::snprintf(g, sizeof g, "%.5f+-%.1e", ch.g, ch.sd_g);
+    else std::snprintf(g, sizeof g, "%-18s", "undefined");
+    std::snprintf(buf, sizeof buf, "%-7s  %.6f+-%.1e  %.6f+-%.1e  %s  %6.3f %5d\n", names[c], ch.extinction, ch.sd_extinction,
+                  ch.scattering, ch.sd_scattering, g, ch.rms_error_percent, ch.iterations);
+    out += buf;
+  }
+  std::snprintf(buf, sizeof buf, "method %s, weighting %s, %zu pixels, %.2f s\n", method_name(r.method),
+                weighting_name(r.weighting), r.pixels_used, r.seconds);
+  out += buf;
+  for (const auto& w : r.warnings) out += "warning: " + w + "\n";
+  return out;
+}
+
+}  // namespace dilute::fit
