@@ -98,32 +98,43 @@ void normal_equations(const ChannelSums& s, double beta, Shape x, Eigen::Matrix3
 
 struct ChannelState {
   Shape x{}, trial{};
-  double beta = 0, trial_beta = 0, cost = 0, lambda = 1e-3;
-  Eigen::Matrix3d A;
-  Eigen::Vector3d b;
+  double beta = 0, cost = 0, lambda = 1e-3;
+  Eigen::Matrix2d A;  // reduced normal equations in (log sigma, atanh g), beta eliminated
+  Eigen::Vector2d b;
   bool done = false;
   int iterations = 0;
   std::string stopped;
 };
 
+// Variable projection: beta* = ER / RR at every point, and the Gauss-Newton system for
+// (log sigma, atanh g) is the Schur complement of the full 3 x 3 one (Kaufman's Jacobian).
+// Eliminating the linear parameter removes the beta-sigma valley that a joint step zigzags in.
+double project(const ChannelSums& s, Shape x, double& beta, Eigen::Matrix2d& A2, Eigen::Vector2d& b2) {
+  beta = s.RR > 0 ? s.ER / s.RR : 0;
+  Eigen::Matrix3d A;
+  Eigen::Vector3d b;
+  normal_equations(s, beta, x, A, b);
+  A2 = A.block<2, 2>(1, 1) - A.block<2, 1>(1, 0) * A.block<1, 2>(0, 1) / A(0, 0);
+  b2 = b.segment<2>(1) - A.block<2, 1>(1, 0) * b(0) / A(0, 0);
+  return s.EE - beta * s.ER;
+}
+
 void propose(ChannelState& st) {
-  Eigen::Matrix3d M = st.A;
-  for (int i = 0; i < 3; ++i) M(i, i) += st.lambda * std::max(st.A(i, i), 1e-300);
-  Eigen::Vector3d d = M.ldlt().solve(st.b);
+  Eigen::Matrix2d M = st.A;
+  for (int i = 0; i < 2; ++i) M(i, i) += st.lambda * std::max(st.A(i, i), 1e-300);
+  Eigen::Vector2d d = M.ldlt().solve(st.b);
   if (!d.allFinite()) d.setZero();
-  st.trial_beta = st.beta * std::exp(std::clamp(d(0), -5.0, 5.0));
-  st.trial = clamp({st.x.s + std::clamp(d(1), -2.0, 2.0), st.x.t + std::clamp(d(2), -2.0, 2.0)});
+  st.trial = clamp({st.x.s + std::clamp(d(0), -2.0, 2.0), st.x.t + std::clamp(d(1), -2.0, 2.0)});
 }
 
 // Levenberg-Marquardt, the three channels in lockstep (one device evaluation per step).
 void run_lm(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o) {
   std::array<Shape, 3> at;
-  Rgb beta;
-  for (int c = 0; c < 3; ++c) at[c] = st[c].x, beta[c] = st[c].beta;
-  auto sums = eval(at, beta);
+  const Rgb unit{1, 1, 1};
+  for (int c = 0; c < 3; ++c) at[c] = st[c].x;
+  auto sums = eval(at, unit);
   for (int c = 0; c < 3; ++c) {
-    st[c].cost = cost(sums[c], st[c].beta);
-    normal_equations(sums[c], st[c].beta, st[c].x, st[c].A, st[c].b);
+    st[c].cost = project(sums[c], st[c].x, st[c].beta, st[c].A, st[c].b);
     st[c].lambda = 1e-3;
     st[c].done = false;
     propose(st[c]);
@@ -132,21 +143,21 @@ void run_lm(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& 
     bool any = false;
     for (int c = 0; c < 3; ++c) {
       at[c] = st[c].done ? st[c].x : st[c].trial;
-      beta[c] = st[c].done ? st[c].beta : st[c].trial_beta;
       any = any || !st[c].done;
     }
     if (!any) break;
-    sums = eval(at, beta);
+    sums = eval(at, unit);
     for (int c = 0; c < 3; ++c) {
       ChannelState& s = st[c];
       if (s.done) continue;
       ++s.iterations;
-      const double trial_cost = cost(sums[c], s.trial_beta);
-      const double step = std::max({std::abs(s.trial.s - s.x.s), std::abs(s.trial.t - s.x.t),
-                                    std::abs(std::log(s.trial_beta / s.beta))});
+      double beta;
+      Eigen::Matrix2d A;
+      Eigen::Vector2d b;
+      const double trial_cost = project(sums[c], s.trial, beta, A, b);
+      const double step = std::max(std::abs(s.trial.s - s.x.s), std::abs(s.trial.t - s.x.t));
       if (trial_cost <= s.cost) {
-        s.x = s.trial, s.beta = s.trial_beta, s.cost = trial_cost;
-        normal_equations(sums[c], s.beta, s.x, s.A, s.b);
+        s.x = s.trial, s.beta = beta, s.cost = trial_cost, s.A = A, s.b = b;
         s.lambda = std::max(s.lambda / 10, 1e-12);
         if (step < o.tolerance) s.done = true, s.stopped = "step below tolerance";
       } else {

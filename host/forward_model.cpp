@@ -56,6 +56,9 @@ const char* path_name(EvalPath p) {
 QuadratureSettings default_quadrature(Precision p) {
   QuadratureSettings q;
   q.panel_step = 0.75;
+  // Footprint averaging to 1e-5: far below photon noise, and one sample per pixel beyond
+  // ~110 pixels from the source (1e-6 would need 2 x 2 out to ~350).
+  q.footprint_tol = 1e-5;
   if (p == Precision::FP32) {
     q.panel_nodes = 6;
     q.panel_step = 1.0;

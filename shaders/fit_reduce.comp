@@ -1,5 +1,6 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 // The fit's per-iteration work: predict every masked pixel from the radial profile (beta = 1),
 // with its derivatives in sigma and g, and reduce per channel to the weighted sums the host's
 // optimisers need. Nothing per pixel leaves the device; each workgroup writes 36 partial sums.
@@ -24,7 +25,8 @@ layout(std430, set = 0, binding = 9) readonly buffer WeightB { float weight_b[];
 
 // Per channel: EE, ER, ERs, ERg, RR, RRs, RRg, RsRs, RsRg, RgRg, max R, count.
 const int SUMS = 12;
-shared REAL scratch[gl_WorkGroupSize.x];
+const int MAX_SUBGROUPS = 64;  // a workgroup of 256 with subgroups of 4 or more
+shared REAL by_subgroup[MAX_SUBGROUPS * 3 * SUMS];
 
 float measured(int c, int k) { return c == 0 ? measured_r[k] : c == 1 ? measured_g[k] : measured_b[k]; }
 float weight_model(int c, int k) { return c == 0 ? weight_r[k] : c == 1 ? weight_g[k] : weight_b[k]; }
@@ -86,19 +88,20 @@ void main() {
       acc[o + 11] += REAL(1);
     }
   }
-  // Workgroup tree reduction, one sum at a time (36 x WG doubles would not fit in shared memory).
-  const uint lid = gl_LocalInvocationID.x;
+  // Subgroup reductions, then one barrier: lavapipe runs a barrier by switching every
+  // invocation's context, so a tree of barriers per sum cost more than the pixels themselves.
   for (int q = 0; q < 3 * SUMS; ++q) {
-    scratch[lid] = acc[q];
-    barrier();
-    for (uint half_size = gl_WorkGroupSize.x / 2u; half_size > 0u; half_size >>= 1) {
-      if (lid < half_size) {
-        if (q % SUMS == 10) scratch[lid] = max(scratch[lid], scratch[lid + half_size]);
-        else scratch[lid] += scratch[lid + half_size];
-      }
-      barrier();
+    REAL v = q % SUMS == 10 ? subgroupMax(acc[q]) : subgroupAdd(acc[q]);
+    if (subgroupElect()) by_subgroup[gl_SubgroupID * uint(3 * SUMS) + uint(q)] = v;
+  }
+  barrier();
+  const uint lid = gl_LocalInvocationID.x;
+  if (lid < uint(3 * SUMS)) {
+    REAL total = REAL(0);
+    for (uint sg = 0u; sg < gl_NumSubgroups; ++sg) {
+      REAL v = by_subgroup[sg * uint(3 * SUMS) + lid];
+      total = lid % uint(SUMS) == 10u ? max(total, v) : total + v;
     }
-    if (lid == 0u) partial[gl_WorkGroupID.x * uint(3 * SUMS) + uint(q)] = scratch[0];
-    barrier();
+    partial[gl_WorkGroupID.x * uint(3 * SUMS) + lid] = total;
   }
 }

@@ -25,3 +25,4 @@ void interpolate(REAL rho, int first, out REAL q[3]) {
            w3 * profile_at(k + 3, first + c);
 }
 
+
