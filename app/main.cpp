@@ -89,6 +89,9 @@ int main(int argc, char** argv) {
   fitcmd->add_option("--mask", fit_mask, "Mask image (EXR): nonzero pixels are used");
   fitcmd->add_option("--exclude-mm", exclude_mm, "Ignore pixels within this distance of the source (default 3 pixels)");
   fitcmd->add_option("--residuals", fit_residuals, "Write the residual image (data - fit) to this EXR");
+  std::string fit_start = "grid";
+  fitcmd->add_option("--start", fit_start, "grid: search (sigma, g) on the radial profile first; scene: start at the scene's medium")
+      ->check(CLI::IsMember({"grid", "scene"}));
   fitcmd->add_option("--precision", fit_precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
   fitcmd->add_option("--device", device.index, "Vulkan device index (see `dilute devices`)");
 
@@ -177,6 +180,7 @@ int main(int argc, char** argv) {
                                                                                              : fit::Method::LevenbergMarquardt;
       opt.weighting = fit_weighting == "uniform" ? Weighting::Uniform : fit_weighting == "relative" ? Weighting::Relative
                                                                                                    : Weighting::Poisson;
+      opt.global_start = fit_start == "grid";
       fit::FitResult result;
       try {
         result = fit::fit_image(fm, image, mask.mask, opt);

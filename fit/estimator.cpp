@@ -211,6 +211,113 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
   }
 }
 
+// Global start on the data's radial profile (mean per log-rho bin over pixel centres), beta
+// eliminated, relative weights so that the shape, not the brightest bins, decides. A local
+// optimiser from an arbitrary start can settle in a false minimum: with the source at
+// mid-depth the front and back halves of a line of sight see angles a and pi - a, so g and
+// -g differ only through the attenuation (seen: g = +0.77 for a true -0.66). So: a (sigma, g)
+// grid, then the best point of each sign of g refined by Nelder-Mead on the profile, and the
+// better of the two kept. Each evaluation is one trace of ~200 lines; three per dispatch.
+class ProfileCost {
+ public:
+  ProfileCost(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) : model_(model) {
+    const Scene& sc = model.scene();
+    const auto& cam = sc.camera;
+    const auto& sp = sc.source.position_mm;
+    const int nb = 256;
+    double rho_min = HUGE_VAL, rho_max = 0;
+    std::vector<double> rho(mask.size(), 0);
+    for (size_t k = 0; k < mask.size(); ++k) {
+      if (!mask[k]) continue;
+      const int i = int(k % size_t(image.width)), j = int(k / size_t(image.width));
+      rho[k] = std::hypot(cam.origin_mm[0] + (i + 0.5) * cam.mm_per_pixel - sp[0],
+                          cam.origin_mm[1] + (j + 0.5) * cam.mm_per_pixel - sp[1]);
+      rho_min = std::min(rho_min, rho[k]), rho_max = std::max(rho_max, rho[k]);
+    }
+    const double u0 = std::log(rho_min), du = (std::log(rho_max * 1.0001) - u0) / nb;
+    std::vector<std::array<double, 3>> sum(nb, {0, 0, 0});
+    std::vector<double> count(nb, 0), centre(nb, 0);
+    for (size_t k = 0; k < mask.size(); ++k) {
+      if (!mask[k]) continue;
+      int b = std::clamp(int((std::log(rho[k]) - u0) / du), 0, nb - 1);
+      count[b] += 1, centre[b] += rho[k];
+      for (int c = 0; c < 3; ++c) sum[b][c] += image.channel[c][k];
+    }
+    for (int b = 0; b < nb; ++b)
+      if (count[b] > 0) {
+        offsets_.push_back({centre[b] / count[b], 0.0});
+        mean_.push_back({sum[b][0] / count[b], sum[b][1] / count[b], sum[b][2] / count[b]});
+        count_.push_back(count[b]);
+      }
+  }
+  // Cost of channel c's data for each of three shapes (one trace).
+  std::array<double, 3> operator()(int c, const std::array<Shape, 3>& x) {
+    Medium m;
+    for (int k = 0; k < 3; ++k) m.extinction[k] = m.scattering[k] = x[k].sigma(), m.g[k] = x[k].g();
+    model_.set_medium(m);
+    auto lines = model_.trace(offsets_);
+    const Scene& sc = model_.scene();
+    std::array<double, 3> out;
+    for (int k = 0; k < 3; ++k) {
+      double er = 0, rr = 0, ee = 0;
+      for (size_t b = 0; b < lines.size(); ++b) {
+        const double rh = offsets_[b][0], e = mean_[b][c];
+        if (!(e > 0)) continue;
+        const double r = sc.source.intensity[c] * std::exp(-x[k].sigma() * std::hypot(rh, sc.source.position_mm[2])) *
+                         lines[b].q[k] / rh;
+        const double w = count_[b] / (e * e);
+        er += w * e * r, rr += w * r * r, ee += w * e * e;
+      }
+      out[k] = rr > 0 && std::isfinite(rr) ? (ee - er * er / rr) / ee : HUGE_VAL;
+    }
+    return out;
+  }
+
+ private:
+  ForwardModel& model_;
+  std::vector<std::array<double, 2>> offsets_;
+  std::vector<std::array<double, 3>> mean_;
+  std::vector<double> count_;
+};
+
+std::array<Shape, 3> grid_start(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) {
+  ProfileCost cost(model, image, mask);
+  std::vector<Shape> grid;
+  for (int a = 0; a < 17; ++a)
+    for (int t = 0; t < 19; ++t) grid.push_back({std::log(1e-4) + a * std::log(2000.0) / 16, std::atanh(-0.95 + t * 1.93 / 18)});
+  std::array<std::array<double, 2>, 3> best;  // per channel, per sign of g
+  std::array<std::array<Shape, 2>, 3> best_x;
+  for (auto& b : best) b = {HUGE_VAL, HUGE_VAL};
+  for (size_t gi = 0; gi < grid.size(); gi += 3) {
+    std::array<Shape, 3> x;
+    for (int k = 0; k < 3; ++k) x[k] = grid[std::min(gi + k, grid.size() - 1)];
+    for (int c = 0; c < 3; ++c) {
+      auto f = cost(c, x);
+      for (int k = 0; k < 3; ++k) {
+        int sign = x[k].t >= 0;
+        if (f[k] < best[c][sign]) best[c][sign] = f[k], best_x[c][sign] = x[k];
+      }
+    }
+  }
+  std::array<Shape, 3> out;
+  for (int c = 0; c < 3; ++c) {
+    // Refine the best point of each sign; three Nelder-Mead runs step together per trace
+    // (the third repeats the first).
+    std::vector<NelderMead> nm;
+    for (int k = 0; k < 3; ++k) nm.emplace_back(std::vector<double>{best_x[c][k % 2].s, best_x[c][k % 2].t},
+                                                std::vector<double>{0.15, 0.15}, 1e-4, 120);
+    while (!(nm[0].done() && nm[1].done())) {
+      std::array<Shape, 3> x;
+      for (int k = 0; k < 3; ++k) x[k] = clamp({nm[k].ask()[0], nm[k].ask()[1]});
+      auto f = cost(c, x);
+      for (int k = 0; k < 2; ++k) nm[k].tell(f[k]);
+    }
+    const int pick = nm[0].best_value() <= nm[1].best_value() ? 0 : 1;
+    out[c] = clamp({nm[pick].best()[0], nm[pick].best()[1]});
+  }
+  return out;
+}
+
 }  // namespace
 
 FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
@@ -241,6 +348,12 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
   for (int c = 0; c < 3; ++c) {
     st[c].x = clamp({std::log(std::max(start.extinction[c], kSigmaMin)), std::atanh(std::clamp(start.g[c], -0.999, 0.999))});
     st[c].beta = 1;
+  }
+  if (o.global_start) {
+    auto g = grid_start(model, image, mask);
+    for (int c = 0; c < 3; ++c) st[c].x = g[c];
+    if (getenv("DILUTE_DEBUG"))
+      for (int c = 0; c < 3; ++c) std::fprintf(stderr, "grid start %d: sigma %.5g g %.4f\n", c, g[c].sigma(), g[c].g());
   }
   // Linear least squares for beta at the start (uniform weights: no weight model yet).
   {

@@ -20,6 +20,7 @@ struct FitOptions {
   std::optional<Medium> start;  // default: the scene's medium, else sigma 0.01, g 0.5
   double tolerance = 1e-10;     // on the step in (log sigma, atanh g) units
   int max_iterations = 200;
+  bool global_start = true;     // (sigma, g) grid on the radial profile before the optimiser
 };
 
 struct ChannelResult {

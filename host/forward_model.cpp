@@ -120,7 +120,9 @@ std::vector<double> build_params(const Scene& s, const Medium& m, const Quadratu
   P[P_CUTOFF] = q.cutoff;
   P[P_LEGENDRE_DENSITY] = q.legendre_density;
   P[P_FOOTPRINT_TOL] = q.footprint_tol;
-  P[P_FOOTPRINT_SIGMA] = std::max({m.extinction[0], m.extinction[1], m.extinction[2]});
+  // The footprint rule must not change with the medium (a fit would see the model jump as
+  // sigma crosses a threshold): it is sized for sigma up to 0.05 mm^-1, or the medium's own.
+  P[P_FOOTPRINT_SIGMA] = std::max({0.05, m.extinction[0], m.extinction[1], m.extinction[2]});
   P[P_EXCLUDE_RADIUS] = sphere ? 0.0 : 0.5 * p;
   for (int a = 0; a < 3; ++a) P[P_EMISSION_AXIS + a] = s.source.emission.axis[a];
   for (size_t k = 0; k < s.source.emission.coefficients.size() && k < P_EMISSION_TERMS; ++k)

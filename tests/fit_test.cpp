@@ -1,0 +1,152 @@
+// Parameter recovery on synthetic images (noise-free and noisy) for every method, against
+// the truth and against the Cramer-Rao bound the fit reports.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <random>
+
+#include "estimator.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "noise.h"
+#include "test_support.h"
+
+namespace dilute {
+namespace {
+
+using testing::context;
+
+Scene camera_scene(int pixels) {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5);
+  s.camera.pixels = {pixels, pixels};
+  s.camera.mm_per_pixel = 300.0 / pixels;
+  return s;
+}
+
+struct Case {
+  Medium truth;
+  Medium start;
+};
+
+// Parameter sets over the valid domain (sigma 0.002-0.04, albedo 0.05-1, g -0.9..0.99), three
+// per image (one per channel), with random starts; deterministic.
+std::vector<Case> cases(int count, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Case> out;
+  for (int k = 0; k < count; ++k) {
+    Case c;
+    for (int ch = 0; ch < 3; ++ch) {
+      double sigma = 0.002 * std::pow(20.0, u(rng));
+      double albedo = 0.05 + 0.95 * u(rng);
+      double g = -0.9 + 1.89 * u(rng);
+      c.truth.extinction[ch] = sigma, c.truth.scattering[ch] = albedo * sigma, c.truth.g[ch] = g;
+      c.start.extinction[ch] = 0.002 * std::pow(20.0, u(rng));
+      c.start.scattering[ch] = 0.5 * c.start.extinction[ch];
+      c.start.g[ch] = -0.8 + 1.6 * u(rng);
+    }
+    out.push_back(c);
+  }
+  return out;
+}
+
+fit::FitResult fit_synthetic(ForwardModel& fm, const Case& c, fit::Method method, Weighting w, RgbImage* keep = nullptr) {
+  fm.set_medium(c.truth);
+  RgbImage img = fm.render(EvalPath::Radial);
+  auto mask = fit::build_mask(fm.scene(), img, nullptr, 3 * fm.scene().camera.mm_per_pixel);
+  fit::FitOptions o;
+  o.method = method;
+  o.weighting = w;
+  o.start = c.start;
+  if (keep) *keep = img;
+  return fit::fit_image(fm, img, mask.mask, o);
+}
+
+void recover(int pixels, int images, fit::Method method, uint32_t seed) {
+  ForwardModel fm(context(), camera_scene(pixels), Precision::FP64, default_quadrature(Precision::FP64));
+  double worst_s = 0, worst_b = 0, worst_g = 0;
+  int worst_iterations = 0;
+  for (const Case& c : cases(images, seed)) {
+    fit::FitResult r = fit_synthetic(fm, c, method, Weighting::Poisson);
+    for (int ch = 0; ch < 3; ++ch) {
+      const auto& got = r.channels[ch];
+      double es = std::abs(got.extinction / c.truth.extinction[ch] - 1);
+      double eb = std::abs(got.scattering / c.truth.scattering[ch] - 1);
+      double eg = std::abs(got.g - c.truth.g[ch]);
+      worst_s = std::max(worst_s, es), worst_b = std::max(worst_b, eb), worst_g = std::max(worst_g, eg);
+      worst_iterations = std::max(worst_iterations, got.iterations);
+      EXPECT_LE(es, 1e-5) << "sigma " << c.truth.extinction[ch] << " albedo " << c.truth.scattering[ch] / c.truth.extinction[ch]
+                          << " g " << c.truth.g[ch] << " got " << got.extinction << " (" << got.stopped << ")";
+      EXPECT_LE(eb, 1e-5) << "beta, truth sigma " << c.truth.extinction[ch] << " g " << c.truth.g[ch];
+      EXPECT_LE(eg, 1e-5) << "g, truth " << c.truth.g[ch] << " got " << got.g;
+    }
+  }
+  std::printf("%s %dx%d, %d parameter sets: worst relative error sigma %.2g beta %.2g, |g| %.2g, most iterations %d\n",
+              fit::method_name(method), pixels, pixels, 3 * images, worst_s, worst_b, worst_g, worst_iterations);
+}
+
+TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::LevenbergMarquardt, 1); }
+TEST(Fit, NelderMeadRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::NelderMead, 1); }
+TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters512) { recover(512, 2, fit::Method::LevenbergMarquardt, 2); }
+TEST(Fit, NelderMeadRecoversNoiseFreeParameters512) { recover(512, 1, fit::Method::NelderMead, 3); }
+
+TEST(Fit, PaperMethodConvergesInUnder100Iterations) {
+  ForwardModel fm(context(), camera_scene(256), Precision::FP64, default_quadrature(Precision::FP64));
+  for (const Case& c : cases(3, 4)) {
+    fit::FitResult r = fit_synthetic(fm, c, fit::Method::Paper, Weighting::Uniform);
+    for (int ch = 0; ch < 3; ++ch) {
+      EXPECT_LT(r.channels[ch].iterations, 100);
+      // fminsearch's TolX = 1e-4: the paper's method stops well short of the other two.
+      EXPECT_LE(std::abs(r.channels[ch].extinction / c.truth.extinction[ch] - 1), 0.05);
+      EXPECT_LE(std::abs(r.channels[ch].g - c.truth.g[ch]), 0.01);
+    }
+  }
+}
+
+// Over many noise seeds the estimate must be unbiased within its standard error, and its
+// spread must match the Cramer-Rao bound the fit reports (within 1.5x).
+TEST(Fit, NoisyImagesAreUnbiasedAndReachTheReportedBound) {
+  const int seeds = 100, pixels = 128;
+  ForwardModel fm(context(), camera_scene(pixels), Precision::FP64, default_quadrature(Precision::FP64));
+  Case c;
+  c.truth = Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  c.start = Medium{{0.02, 0.01, 0.02}, {0.01, 0.005, 0.01}, {0.5, 0.2, 0.1}};
+  fm.set_medium(c.truth);
+  RgbImage clean = fm.render(EvalPath::Radial);
+  const double gain = 2e8;  // photons per unit radiance: ~1e5 at the brightest pixels
+  std::vector<std::array<double, 9>> est;
+  std::array<double, 9> reported{};
+  for (int seed = 0; seed < seeds; ++seed) {
+    RgbImage img = clean;
+    add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, gain}, 1000 + seed);
+    auto mask = fit::build_mask(fm.scene(), img, nullptr, 3 * fm.scene().camera.mm_per_pixel);
+    fit::FitOptions o;
+    o.start = c.start;
+    fit::FitResult r = fit::fit_image(fm, img, mask.mask, o);
+    std::array<double, 9> v{};
+    for (int ch = 0; ch < 3; ++ch) {
+      v[3 * ch] = r.channels[ch].extinction, v[3 * ch + 1] = r.channels[ch].scattering, v[3 * ch + 2] = r.channels[ch].g;
+      reported[3 * ch] += r.channels[ch].sd_extinction / seeds;
+      reported[3 * ch + 1] += r.channels[ch].sd_scattering / seeds;
+      reported[3 * ch + 2] += r.channels[ch].sd_g / seeds;
+    }
+    est.push_back(v);
+  }
+  const char* names[3] = {"sigma", "beta", "g"};
+  for (int k = 0; k < 9; ++k) {
+    double mean = 0, var = 0;
+    for (auto& v : est) mean += v[k] / seeds;
+    for (auto& v : est) var += (v[k] - mean) * (v[k] - mean) / (seeds - 1);
+    const double sd = std::sqrt(var), truth = k % 3 == 0 ? c.truth.extinction[k / 3] : k % 3 == 1 ? c.truth.scattering[k / 3] : c.truth.g[k / 3];
+    const double bias_z = (mean - truth) / (sd / std::sqrt(double(seeds)));
+    std::printf("channel %d %s: truth %.6g mean %.6g (bias %.2f standard errors), spread %.3g, reported %.3g (ratio %.2f)\n",
+                k / 3, names[k % 3], truth, mean, bias_z, sd, reported[k], sd / reported[k]);
+    EXPECT_LT(std::abs(bias_z), 3.5) << names[k % 3] << " channel " << k / 3;
+    EXPECT_LT(sd / reported[k], 1.5) << names[k % 3] << " channel " << k / 3;
+    EXPECT_GT(sd / reported[k], 1 / 1.5) << names[k % 3] << " channel " << k / 3;
+  }
+}
+
+}  // namespace
+}  // namespace dilute
