@@ -1,3 +1,5 @@
 find_package(benchmark REQUIRED)
 add_executable(forward_bench forward_bench.cpp)
 target_link_libraries(forward_bench PRIVATE dilute_host benchmark::benchmark)
+add_executable(fit_bench fit_bench.cpp)
+target_link_libraries(fit_bench PRIVATE dilute_fit benchmark::benchmark OpenEXR::OpenEXR)

@@ -174,13 +174,13 @@ void run_lm(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& 
 // Nelder-Mead on (log sigma, atanh g): variable projection (beta eliminated exactly) or the
 // paper's max-normalised objective (Eq. 6-7, then beta by least squares).
 void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o, bool paper,
-                     const Rgb& data_max) {
+                     const Rgb& data_max, double initial_step) {
   std::vector<NelderMead> nm;
   for (auto& s : st) {
     if (paper)  // MATLAB fminsearch on (sigma, g): 5 % initial simplex, TolX 1e-4
       nm.emplace_back(std::vector<double>{s.x.sigma(), s.x.g()}, std::vector<double>{0.05 * s.x.sigma(), s.x.g() != 0 ? 0.05 * s.x.g() : 0.00025}, 1e-4, 400);
     else
-      nm.emplace_back(std::vector<double>{s.x.s, s.x.t}, std::vector<double>{0.2, 0.3}, o.tolerance, 2000);
+      nm.emplace_back(std::vector<double>{s.x.s, s.x.t}, std::vector<double>{initial_step, initial_step}, o.tolerance, 2000);
   }
   auto shape_of = [&](const std::vector<double>& v) {
     return paper ? clamp({std::log(std::max(v[0], kSigmaMin)), std::atanh(std::clamp(v[1], -0.9999, 0.9999))})
@@ -364,7 +364,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     eval.evaluations += uniform.evaluations;
   }
   const bool reweight = result.weighting != Weighting::Uniform;
-  const int rounds = reweight ? 8 : 1;
+  const int rounds = reweight ? (o.method == Method::LevenbergMarquardt ? 8 : 4) : 1;
   for (int round = 0; round < rounds; ++round) {
     std::array<Shape, 3> before{st[0].x, st[1].x, st[2].x};
     if (reweight) eval.reweight(before, {st[0].beta, st[1].beta, st[2].beta});
@@ -372,7 +372,8 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     if (o.method == Method::LevenbergMarquardt) {
       run_lm(eval, st, o);
     } else {
-      run_nelder_mead(eval, st, o, o.method == Method::Paper, data_max);
+      // Later reweighting rounds start next to the previous answer: a small simplex.
+      run_nelder_mead(eval, st, o, o.method == Method::Paper, data_max, round == 0 && !o.global_start ? 0.2 : round == 0 ? 0.02 : 1e-3);
     }
     if (o.method != Method::LevenbergMarquardt) {  // beta by (weighted) least squares
       std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
@@ -381,7 +382,9 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     }
     double change = 0;
     for (int c = 0; c < 3; ++c) change = std::max({change, std::abs(st[c].x.s - before[c].s), std::abs(st[c].x.t - before[c].t)});
-    if (change < 1e-9) break;  // the weights no longer move the estimate
+    // The weights no longer move the estimate (1e-7 relative for LM, which lands exactly;
+    // 1e-6 for the simplex, whose answers scatter by ~1e-7 from one run to the next).
+    if (change < (o.method == Method::LevenbergMarquardt ? 1e-7 : 1e-6)) break;
   }
 
   // Final sums at the estimate: cost, uncertainty.
@@ -427,6 +430,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
       result.warnings.push_back("channel " + ch + ": the optimiser stopped at its " + r.stopped + " without converging");
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  result.evaluations = eval.evaluations;
   return result;
 }
 

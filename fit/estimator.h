@@ -39,6 +39,7 @@ struct FitResult {
   size_t pixels_used = 0;
   double seconds = 0;
   int reweighting_rounds = 0;
+  int evaluations = 0;  // device evaluations (each: profile + reduction over every masked pixel)
   std::vector<std::string> warnings;
 };
 

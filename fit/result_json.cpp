@@ -31,6 +31,7 @@ std::string result_json(const FitResult& r) {
             {"weighting", weighting_name(r.weighting)},
             {"pixels_used", r.pixels_used},
             {"reweighting_rounds", r.reweighting_rounds},
+            {"evaluations", r.evaluations},
             {"seconds", r.seconds},
             {"warnings", r.warnings}};
   return j.dump(2) + "\n";
@@ -49,8 +50,8 @@ std::string result_table(const FitResult& r) {
                   ch.scattering, ch.sd_scattering, g, ch.rms_error_percent, ch.iterations);
     out += buf;
   }
-  std::snprintf(buf, sizeof buf, "method %s, weighting %s, %zu pixels, %.2f s\n", method_name(r.method),
-                weighting_name(r.weighting), r.pixels_used, r.seconds);
+  std::snprintf(buf, sizeof buf, "method %s, weighting %s, %zu pixels, %d device evaluations in %d weighting rounds, %.2f s\n",
+                method_name(r.method), weighting_name(r.weighting), r.pixels_used, r.evaluations, r.reweighting_rounds, r.seconds);
   out += buf;
   for (const auto& w : r.warnings) out += "warning: " + w + "\n";
   return out;

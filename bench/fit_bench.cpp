@@ -1,0 +1,99 @@
+// The fit's cost and its parts (issue 3): loading a half-float RGB EXR, masking, one device
+// evaluation (profile + per-pixel reduction), and the end-to-end fit.
+//   BM_LoadHalfExr/<W>x<H>, BM_Mask/<W>x<H>, BM_Evaluation/<W>x<H>, BM_Fit/<W>x<H>
+#include <benchmark/benchmark.h>
+
+#include <ImfRgbaFile.h>
+
+#include <filesystem>
+
+#include "estimator.h"
+#include "exr_io.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "noise.h"
+
+namespace {
+
+using namespace dilute;
+
+vk::Context& context() {
+  static vk::Context ctx;
+  return ctx;
+}
+
+Scene tank_scene(int width, int height) {
+  Scene s;
+  s.origin = "bench";
+  s.source.position_mm = {0, 150, 125};
+  s.medium = Medium{{0.0091, 0.0110, 0.0140}, {0.0089, 0.0107, 0.0136}, {0.90, 0.88, 0.85}};
+  s.camera.pixels = {width, height};
+  s.camera.mm_per_pixel = 300.0 / width;
+  s.camera.origin_mm = {0, 150 - 0.5 * height * s.camera.mm_per_pixel};
+  return s;
+}
+
+// A noisy synthetic photograph as a half-float RGBA EXR (what an HDR merge writes).
+std::string half_exr(int width, int height) {
+  std::string path = (std::filesystem::temp_directory_path() / ("dilute_fit_bench_" + std::to_string(width) + ".exr")).string();
+  if (std::filesystem::exists(path)) return path;
+  ForwardModel fm(context(), tank_scene(width, height), Precision::FP64, default_quadrature(Precision::FP64));
+  RgbImage img = fm.render(EvalPath::Radial);
+  add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e9}, 1);
+  std::vector<Imf::Rgba> px(size_t(width) * height);
+  for (size_t k = 0; k < px.size(); ++k) px[k] = Imf::Rgba(img.channel[0][k], img.channel[1][k], img.channel[2][k], 1.0f);
+  Imf::RgbaOutputFile out(path.c_str(), width, height, Imf::WRITE_RGBA);
+  out.setFrameBuffer(px.data(), 1, width);
+  out.writePixels(height);
+  return path;
+}
+
+void BM_LoadHalfExr(benchmark::State& state, int w, int h) {
+  std::string path = half_exr(w, h);
+  for (auto _ : state) benchmark::DoNotOptimize(read_rgb_exr(path).channel[0].data());
+}
+
+void BM_Mask(benchmark::State& state, int w, int h) {
+  RgbImage img = read_rgb_exr(half_exr(w, h));
+  Scene s = tank_scene(w, h);
+  for (auto _ : state) benchmark::DoNotOptimize(fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).used);
+}
+
+void BM_Evaluation(benchmark::State& state, int w, int h) {
+  RgbImage img = read_rgb_exr(half_exr(w, h));
+  Scene s = tank_scene(w, h);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fm.upload_measurement(img, fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).mask);
+  fm.reduce(Weighting::Poisson, 1e-12);
+  for (auto _ : state) benchmark::DoNotOptimize(fm.reduce(Weighting::Poisson, 1e-12)[0].ER);
+  state.counters["pixels/s"] = benchmark::Counter(double(w) * h * state.iterations(), benchmark::Counter::kIsRate);
+}
+
+void BM_Fit(benchmark::State& state, int w, int h) {
+  std::string path = half_exr(w, h);
+  Scene s = tank_scene(w, h);
+  s.medium = Medium{{0.02, 0.02, 0.02}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};  // a start, not the truth
+  int evaluations = 0;
+  for (auto _ : state) {
+    RgbImage img = read_rgb_exr(path);
+    auto mask = fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel);
+    ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+    fit::FitResult r = fit::fit_image(fm, img, mask.mask, fit::FitOptions{});
+    evaluations = r.channels[0].iterations;
+    benchmark::DoNotOptimize(r.channels[0].extinction);
+  }
+  state.counters["lm_iterations_R"] = evaluations;
+}
+
+}  // namespace
+
+BENCHMARK_CAPTURE(BM_LoadHalfExr, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_LoadHalfExr, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK_CAPTURE(BM_Mask, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Mask, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK_CAPTURE(BM_Evaluation, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Evaluation, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK_CAPTURE(BM_Fit, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+BENCHMARK_CAPTURE(BM_Fit, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+
+BENCHMARK_MAIN();
