@@ -99,8 +99,8 @@ void normal_equations(const ChannelSums& s, double beta, Shape x, Eigen::Matrix3
 struct ChannelState {
   Shape x{}, trial{};
   double beta = 0, cost = 0, lambda = 1e-3;
-  Eigen::Matrix2d A;  // reduced normal equations in (log sigma, atanh g), beta eliminated
-  Eigen::Vector2d b;
+  Eigen::Matrix2d A = Eigen::Matrix2d::Zero();  // reduced normal equations in (log sigma, atanh g), beta eliminated
+  Eigen::Vector2d b = Eigen::Vector2d::Zero();
   bool done = false;
   int iterations = 0;
   std::string stopped;
@@ -265,7 +265,7 @@ class ProfileCost {
         if (!(e > 0)) continue;
         const double r = sc.source.intensity[c] * std::exp(-x[k].sigma() * std::hypot(rh, sc.source.position_mm[2])) *
                          lines[b].q[k] / rh;
-        const double w = count_[b] / (e * e);
+        const double w = count_[b] / e;  // a bin mean's Poisson variance ~ e / count
         er += w * e * r, rr += w * r * r, ee += w * e * e;
       }
       out[k] = rr > 0 && std::isfinite(rr) ? (ee - er * er / rr) / ee : HUGE_VAL;
@@ -280,7 +280,13 @@ class ProfileCost {
   std::vector<double> count_;
 };
 
-std::array<Shape, 3> grid_start(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) {
+// Per channel: the refined best point of each sign of g, best first, with their costs.
+struct Candidates {
+  std::array<Shape, 2> x;
+  std::array<double, 2> cost;
+};
+
+std::array<Candidates, 3> grid_start(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) {
   ProfileCost cost(model, image, mask);
   std::vector<Shape> grid;
   for (int a = 0; a < 17; ++a)
@@ -299,7 +305,7 @@ std::array<Shape, 3> grid_start(ForwardModel& model, const RgbImage& image, cons
       }
     }
   }
-  std::array<Shape, 3> out;
+  std::array<Candidates, 3> out;
   for (int c = 0; c < 3; ++c) {
     // Refine the best point of each sign; three Nelder-Mead runs step together per trace
     // (the third repeats the first).
@@ -313,48 +319,15 @@ std::array<Shape, 3> grid_start(ForwardModel& model, const RgbImage& image, cons
       for (int k = 0; k < 2; ++k) nm[k].tell(f[k]);
     }
     const int pick = nm[0].best_value() <= nm[1].best_value() ? 0 : 1;
-    out[c] = clamp({nm[pick].best()[0], nm[pick].best()[1]});
+    out[c].x = {clamp({nm[pick].best()[0], nm[pick].best()[1]}), clamp({nm[1 - pick].best()[0], nm[1 - pick].best()[1]})};
+    out[c].cost = {nm[pick].best_value(), nm[1 - pick].best_value()};
   }
   return out;
 }
 
-}  // namespace
-
-FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
-  auto t0 = std::chrono::steady_clock::now();
-  FitResult result;
-  result.method = o.method;
-  result.weighting = o.method == Method::Paper ? Weighting::Uniform : o.weighting;
-  size_t used = 0;
-  Rgb data_max{0, 0, 0};
-  for (size_t k = 0; k < mask.size(); ++k)
-    if (mask[k]) {
-      ++used;
-      for (int c = 0; c < 3; ++c) data_max[c] = std::max(data_max[c], double(image.channel[c][k]));
-    }
-  result.pixels_used = used;
-  if (used < 16) throw InputError("the mask leaves " + std::to_string(used) + " usable pixels; at least 16 are needed");
-  for (int c = 0; c < 3; ++c)
-    if (!(data_max[c] > 0))
-      throw InputError(std::string("channel ") + kChannelName[c] + " has no positive pixel under the mask (all zero?)");
-  model.upload_measurement(image, mask);
-  // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
-  const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
-  Evaluator eval(model, result.weighting, floor);
-
-  std::array<ChannelState, 3> st;
-  const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium
-                                                                  : Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
-  for (int c = 0; c < 3; ++c) {
-    st[c].x = clamp({std::log(std::max(start.extinction[c], kSigmaMin)), std::atanh(std::clamp(start.g[c], -0.999, 0.999))});
-    st[c].beta = 1;
-  }
-  if (o.global_start) {
-    auto g = grid_start(model, image, mask);
-    for (int c = 0; c < 3; ++c) st[c].x = g[c];
-    if (getenv("DILUTE_DEBUG"))
-      for (int c = 0; c < 3; ++c) std::fprintf(stderr, "grid start %d: sigma %.5g g %.4f\n", c, g[c].sigma(), g[c].g());
-  }
+// The optimiser with its reweighting rounds (IRLS for Poisson/relative weights), from st.
+void run_rounds(ForwardModel& model, Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o,
+                FitResult& result, const Rgb& data_max, double floor) {
   // Linear least squares for beta at the start (uniform weights: no weight model yet).
   {
     Evaluator uniform(model, Weighting::Uniform, floor);
@@ -385,6 +358,76 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     // The weights no longer move the estimate (1e-7 relative for LM, which lands exactly;
     // 1e-6 for the simplex, whose answers scatter by ~1e-7 from one run to the next).
     if (change < (o.method == Method::LevenbergMarquardt ? 1e-7 : 1e-6)) break;
+  }
+
+}
+
+}  // namespace
+
+FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
+  auto t0 = std::chrono::steady_clock::now();
+  FitResult result;
+  result.method = o.method;
+  result.weighting = o.method == Method::Paper ? Weighting::Uniform : o.weighting;
+  size_t used = 0;
+  Rgb data_max{0, 0, 0};
+  for (size_t k = 0; k < mask.size(); ++k)
+    if (mask[k]) {
+      ++used;
+      for (int c = 0; c < 3; ++c) data_max[c] = std::max(data_max[c], double(image.channel[c][k]));
+    }
+  result.pixels_used = used;
+  if (used < 16) throw InputError("the mask leaves " + std::to_string(used) + " usable pixels; at least 16 are needed");
+  for (int c = 0; c < 3; ++c)
+    if (!(data_max[c] > 0))
+      throw InputError(std::string("channel ") + kChannelName[c] + " has no positive pixel under the mask (all zero?)");
+  model.upload_measurement(image, mask);
+  // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
+  const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
+  Evaluator eval(model, result.weighting, floor);
+
+  std::array<ChannelState, 3> st;
+  const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium
+                                                                  : Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+  std::array<Shape, 3> from;
+  for (int c = 0; c < 3; ++c)
+    from[c] = clamp({std::log(std::max(start.extinction[c], kSigmaMin)), std::atanh(std::clamp(start.g[c], -0.999, 0.999))});
+  std::array<Candidates, 3> cand{};
+  bool second = false;
+  if (o.global_start) {
+    cand = grid_start(model, image, mask);
+    for (int c = 0; c < 3; ++c) {
+      from[c] = cand[c].x[0];
+      // The other sign of g is run too where the profile cannot tell them apart clearly.
+      second = second || cand[c].cost[1] < 10 * cand[c].cost[0];
+    }
+  }
+  // Projected cost of each channel at x under the current weights.
+  auto chi2_at = [&](const std::array<ChannelState, 3>& x) {
+    std::array<Shape, 3> at{x[0].x, x[1].x, x[2].x};
+    auto sums = eval(at, {1, 1, 1});
+    std::array<double, 3> chi2;
+    for (int c = 0; c < 3; ++c) chi2[c] = sums[c].RR > 0 ? sums[c].EE - sums[c].ER * sums[c].ER / sums[c].RR : HUGE_VAL;
+    return chi2;
+  };
+  for (int c = 0; c < 3; ++c) st[c].x = from[c], st[c].beta = 1;
+  run_rounds(model, eval, st, o, result, data_max, floor);
+  if (second) {
+    auto first = st;
+    for (int c = 0; c < 3; ++c) {
+      st[c] = ChannelState{};
+      st[c].x = cand[c].cost[1] < 10 * cand[c].cost[0] ? cand[c].x[1] : first[c].x;
+      st[c].beta = 1;
+    }
+    run_rounds(model, eval, st, o, result, data_max, floor);
+    // Compare both answers under the same weights, keep the better per channel, and renew
+    // the weights at what was kept.
+    auto chi2_second = chi2_at(st), chi2_first = chi2_at(first);
+    bool changed = false;
+    for (int c = 0; c < 3; ++c)
+      if (chi2_first[c] <= chi2_second[c]) st[c] = first[c], changed = true;
+    if (changed && result.weighting != Weighting::Uniform)
+      eval.reweight({st[0].x, st[1].x, st[2].x}, {st[0].beta, st[1].beta, st[2].beta});
   }
 
   // Final sums at the estimate: cost, uncertainty.

@@ -8,6 +8,13 @@
 #include <fstream>
 #include <sstream>
 
+#include <ImfChannelList.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfOutputFile.h>
+
+#include <cmath>
+
 #include "exr_io.h"
 
 namespace {
@@ -125,6 +132,69 @@ TEST_F(Cli, BadInputsGiveOneLineNonZeroExitAndNoOutput) {
     EXPECT_FALSE(fs::exists(path("o.exr")));
   }
   for (auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos);
+}
+
+// An EXR with the given channel names, every pixel `value`.
+void write_exr(const std::string& path, int w, int h, std::vector<std::string> names, float value) {
+  Imf::Header header(w, h);
+  for (auto& n : names) header.channels().insert(n.c_str(), Imf::Channel(Imf::FLOAT));
+  std::vector<float> data(size_t(w) * h, value);
+  Imf::OutputFile file(path.c_str(), header);
+  Imf::FrameBuffer fb;
+  for (auto& n : names) fb.insert(n.c_str(), Imf::Slice(Imf::FLOAT, (char*)data.data(), sizeof(float), sizeof(float) * w));
+  file.setFrameBuffer(fb);
+  file.writePixels(h);
+}
+
+TEST_F(Cli, FitRecoversTheRenderedMediumAndWritesItsResult) {
+  Result r = run("render " + path("scene.json") + " -o " + path("img.exr") + " --precision fp64");
+  ASSERT_EQ(r.code, 0) << r.err;
+  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  r = run("fit " + path("img.exr") + " --scene " + path("start.json") + " -o " + path("result.json") + " --residuals " +
+          path("res.exr"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream f(path("result.json"));
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string json = ss.str();
+  EXPECT_NE(json.find("\"method\": \"lm\""), std::string::npos) << json;
+  EXPECT_NE(json.find("\"pixels_used\""), std::string::npos);
+  EXPECT_NE(r.out.find("0.008000"), std::string::npos) << r.out;  // sigma of the scene, to print precision
+  EXPECT_TRUE(fs::exists(path("res.exr")));
+}
+
+TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {
+  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write("notexr.exr", "this is not an image");
+  write_exr(path("lum.exr"), 64, 48, {"Y"}, 1.0f);
+  write_exr(path("small.exr"), 32, 48, {"R", "G", "B"}, 1.0f);
+  write_exr(path("zero.exr"), 64, 48, {"R", "G", "B"}, 0.0f);
+  write_exr(path("nan.exr"), 64, 48, {"R", "G", "B"}, NAN);
+  write_exr(path("emptymask.exr"), 64, 48, {"R", "G", "B"}, 0.0f);
+  Result ok = run("render " + path("scene.json") + " -o " + path("img.exr"));
+  ASSERT_EQ(ok.code, 0);
+  struct Case {
+    std::string image, extra, says;
+  } cases[] = {
+      {"missing.exr", "", "missing.exr: no such file"},
+      {"notexr.exr", "", "notexr.exr: not an OpenEXR file"},
+      {"lum.exr", "", "lum.exr: has no R channel"},
+      {"small.exr", "", "small.exr: is 32 x 48 pixels, the scene's camera 64 x 48"},
+      {"zero.exr", "", "zero.exr: channel R has no positive pixel"},
+      {"nan.exr", "", "nan.exr: no usable pixel"},
+      {"img.exr", " --mask " + path("emptymask.exr"), "emptymask.exr: the mask is empty"},
+  };
+  for (auto& c : cases) {
+    Result r = run("fit " + path(c.image) + " --scene " + path("start.json") + " -o " + path("out.json") + c.extra);
+    EXPECT_EQ(r.code, 4) << c.image << "\n" << r.err;
+    EXPECT_NE(r.err.find(c.says), std::string::npos) << c.image << "\n" << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(fs::exists(path("out.json"))) << c.image;
+  }
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
