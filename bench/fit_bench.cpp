@@ -26,6 +26,7 @@ Scene tank_scene(int width, int height) {
   Scene s;
   s.origin = "bench";
   s.source.position_mm = {0, 150, 125};
+  s.source.intensity = {1e4, 1e4, 1e4};  // radiances of order 1e-4..10: inside half-float range
   s.medium = Medium{{0.0091, 0.0110, 0.0140}, {0.0089, 0.0107, 0.0136}, {0.90, 0.88, 0.85}};
   s.camera.pixels = {width, height};
   s.camera.mm_per_pixel = 300.0 / width;
@@ -35,11 +36,11 @@ Scene tank_scene(int width, int height) {
 
 // A noisy synthetic photograph as a half-float RGBA EXR (what an HDR merge writes).
 std::string half_exr(int width, int height) {
-  std::string path = (std::filesystem::temp_directory_path() / ("dilute_fit_bench_" + std::to_string(width) + ".exr")).string();
+  std::string path = (std::filesystem::temp_directory_path() / ("dilute_fit_bench_v2_" + std::to_string(width) + ".exr")).string();
   if (std::filesystem::exists(path)) return path;
   ForwardModel fm(context(), tank_scene(width, height), Precision::FP64, default_quadrature(Precision::FP64));
   RgbImage img = fm.render(EvalPath::Radial);
-  add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e9}, 1);
+  add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e5}, 1);  // ~1e6 photons at the brightest pixel
   std::vector<Imf::Rgba> px(size_t(width) * height);
   for (size_t k = 0; k < px.size(); ++k) px[k] = Imf::Rgba(img.channel[0][k], img.channel[1][k], img.channel[2][k], 1.0f);
   Imf::RgbaOutputFile out(path.c_str(), width, height, Imf::WRITE_RGBA);

@@ -353,11 +353,19 @@ void run_rounds(ForwardModel& model, Evaluator& eval, std::array<ChannelState, 3
       auto sums = eval(at, {1, 1, 1});
       for (int c = 0; c < 3; ++c) st[c].beta = sums[c].RR > 0 ? std::max(sums[c].ER / sums[c].RR, 1e-300) : 0;
     }
-    double change = 0;
-    for (int c = 0; c < 3; ++c) change = std::max({change, std::abs(st[c].x.s - before[c].s), std::abs(st[c].x.t - before[c].t)});
-    // The weights no longer move the estimate (1e-7 relative for LM, which lands exactly;
-    // 1e-6 for the simplex, whose answers scatter by ~1e-7 from one run to the next).
-    if (change < (o.method == Method::LevenbergMarquardt ? 1e-7 : 1e-6)) break;
+    // Stop when the weights no longer move the estimate by more than 1 % of its standard error
+    // (noise-free data: 1e-7 for LM, which lands exactly; 1e-6 for the simplex, whose answers
+    // scatter by ~1e-7 from one run to the next).
+    bool settled = true;
+    for (int c = 0; c < 3; ++c) {
+      double limit = o.method == Method::LevenbergMarquardt ? 1e-7 : 1e-6;
+      if (o.method == Method::LevenbergMarquardt && st[c].A.determinant() > 0) {
+        Eigen::Matrix2d cov = st[c].A.inverse() * (std::max(st[c].cost, 0.0) / std::max(double(result.pixels_used) - 3, 1.0));
+        limit = std::max(limit, 0.01 * std::sqrt(std::max(std::min(cov(0, 0), cov(1, 1)), 0.0)));
+      }
+      settled = settled && std::abs(st[c].x.s - before[c].s) < limit && std::abs(st[c].x.t - before[c].t) < limit;
+    }
+    if (settled) break;
   }
 
 }
