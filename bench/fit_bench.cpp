@@ -10,6 +10,7 @@
 #include "estimator.h"
 #include "exr_io.h"
 #include "fit_mask.h"
+#include "bench_support.h"
 #include "forward_model.h"
 #include "noise.h"
 
@@ -17,22 +18,9 @@ namespace {
 
 using namespace dilute;
 
-vk::Context& context() {
-  static vk::Context ctx;
-  return ctx;
-}
+using bench::context;
 
-Scene tank_scene(int width, int height) {
-  Scene s;
-  s.origin = "bench";
-  s.source.position_mm = {0, 150, 125};
-  s.source.intensity = {1e4, 1e4, 1e4};  // radiances of order 1e-4..10: inside half-float range
-  s.medium = Medium{{0.0091, 0.0110, 0.0140}, {0.0089, 0.0107, 0.0136}, {0.90, 0.88, 0.85}};
-  s.camera.pixels = {width, height};
-  s.camera.mm_per_pixel = 300.0 / width;
-  s.camera.origin_mm = {0, 150 - 0.5 * height * s.camera.mm_per_pixel};
-  return s;
-}
+Scene tank_scene(int w, int h) { return bench::tank_scene(w, h, 1e4); }  // half-float range
 
 // A noisy synthetic photograph as a half-float RGBA EXR (what an HDR merge writes).
 std::string half_exr(int width, int height) {

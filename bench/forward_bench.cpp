@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "bench_support.h"
 #include "forward_model.h"
 #include "vulkan_context.h"
 
@@ -14,22 +15,9 @@ namespace {
 
 using namespace dilute;
 
-vk::Context& context() {
-  static vk::Context ctx;
-  return ctx;
-}
+using bench::context;
 
-// The paper's tank and a milk-like medium; the camera covers the tank's width.
-Scene tank_scene(int width, int height) {
-  Scene s;
-  s.origin = "bench";
-  s.source.position_mm = {0, 150, 125};
-  s.medium = Medium{{0.0091, 0.0110, 0.0140}, {0.0089, 0.0107, 0.0136}, {0.90, 0.88, 0.85}};
-  s.camera.pixels = {width, height};
-  s.camera.mm_per_pixel = 300.0 / width;
-  s.camera.origin_mm = {0, 150 - 0.5 * height * s.camera.mm_per_pixel};
-  return s;
-}
+using bench::tank_scene;
 
 void BM_Render(benchmark::State& state, EvalPath path, Precision precision, int width, int height) {
   ForwardModel fm(context(), tank_scene(width, height), precision, default_quadrature(precision));
