@@ -12,6 +12,7 @@
 #include "estimator.h"
 #include "fit_mask.h"
 #include "forward_model.h"
+#include "material_catalogue.h"
 #include "result_json.h"
 #include "noise.h"
 #include "points_csv.h"
@@ -95,6 +96,31 @@ int main(int argc, char** argv) {
   fitcmd->add_option("--precision", fit_precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
   fitcmd->add_option("--device", device.index, "Vulkan device index (see `dilute devices`)");
 
+  // dilute material list|show|mix|save
+  auto* material = app.add_subcommand("material", "The paper's 40 measured media (Table 1) and your own");
+  material->require_subcommand(1);
+  auto* mat_list = material->add_subcommand("list", "List the catalogue");
+  std::string mat_name, mat_format = "json", mat_unit = "mm", save_result, save_catalogue;
+  std::vector<std::string> mix_parts;
+  std::optional<double> mat_volume, mat_fraction;
+  bool mat_undiluted = false;
+  auto* mat_show = material->add_subcommand("show", "One medium at a concentration");
+  mat_show->add_option("name", mat_name, "Name or unique prefix (case-insensitive)")->required();
+  auto* mat_mix = material->add_subcommand("mix", "Undiluted media mixed by volume parts, then diluted (paper Eq. 9-10)");
+  mat_mix->add_option("parts", mix_parts, "NAME:PARTS ...")->required();
+  for (auto* sub : {mat_show, mat_mix}) {
+    sub->add_option("--volume-ml", mat_volume, "Volume V in the 23-litre tank (fraction V / 23 l)");
+    sub->add_option("--fraction", mat_fraction, "Volume fraction of the undiluted medium");
+    sub->add_option("--format", mat_format, "json, pbrt (pbrt-v4) or mitsuba (Mitsuba 3)")->check(CLI::IsMember({"json", "pbrt", "mitsuba"}));
+    sub->add_option("--unit", mat_unit, "Scene length unit for pbrt/mitsuba scale: mm, cm or m")->check(CLI::IsMember({"mm", "cm", "m"}));
+  }
+  mat_show->add_flag("--undiluted", mat_undiluted, "Fraction 1");
+  auto* mat_save = material->add_subcommand("save", "Add a fit result (RESULT.json) to your catalogue");
+  mat_save->add_option("result", save_result, "RESULT.json from dilute fit")->required();
+  mat_save->add_option("--name", mat_name, "Name to use it by")->required();
+  mat_save->add_option("--volume-ml", mat_volume, "Volume of medium in the 23-litre tank when photographed");
+  mat_save->add_option("--catalogue", save_catalogue, "Catalogue file (default $DILUTE_MATERIALS or ~/.config/dilute/materials.json)");
+
   for (auto* sub : {model, render}) {
     sub->add_option("--panel-nodes", q_nodes, "Gauss-Legendre nodes per panel (1..32)")->group("Accuracy");
     sub->add_option("--panel-step", q_step, "Panel size in grading units (smaller: more accurate)")->group("Accuracy");
@@ -155,6 +181,60 @@ int main(int argc, char** argv) {
       RgbImage img = fm.render(parse_path(path));
       add_noise(img, noise, seed);
       write_rgb_exr(render_out, img);
+      return kExitOk;
+    }
+    if (material->parsed()) {
+      auto all = catalogue();
+      if (mat_list->parsed()) {
+        std::printf("%-42s %12s %14s\n", "name", "volume", "fraction");
+        for (const auto& m : all) {
+          std::string vol = m.volume ? (std::to_string(*m.volume).substr(0, std::to_string(*m.volume).find('.') + 3) + " " + m.volume_unit) : "undiluted";
+          std::printf("%-42s %12s %14.6g%s\n", m.name.c_str(), vol.c_str(), measured_fraction(m), m.user ? "  (yours)" : "");
+        }
+        std::printf("tsp, tbsp and cup are US customary units (4.929, 14.787, 236.588 ml); fraction = V / 23 l\n");
+        return kExitOk;
+      }
+      if (mat_save->parsed()) {
+        const std::string path = save_catalogue.empty() ? user_catalogue_path() : save_catalogue;
+        save_fit_result(save_result, mat_name, mat_volume, path);
+        std::printf("saved \"%s\" to %s\n", mat_name.c_str(), path.c_str());
+        return kExitOk;
+      }
+      auto fraction_of = [&](double measured) {
+        if (int(bool(mat_volume)) + int(bool(mat_fraction)) + int(mat_undiluted) > 1)
+          throw Error(kExitUsage, "give one of --volume-ml, --fraction, --undiluted");
+        if (mat_volume) {
+          if (!(*mat_volume > 0 && *mat_volume <= kTankLitres * 1000)) throw Error(kExitUsage, "--volume-ml must be in (0, 23000]");
+          return *mat_volume / (kTankLitres * 1000);
+        }
+        if (mat_fraction) {
+          if (!(*mat_fraction > 0 && *mat_fraction <= 1)) throw Error(kExitUsage, "--fraction must be in (0, 1]");
+          return *mat_fraction;
+        }
+        return mat_undiluted ? 1.0 : measured;
+      };
+      MediumDescription d;
+      if (mat_show->parsed()) {
+        const Material& m = find_material(all, mat_name);
+        d = at_fraction(m, fraction_of(measured_fraction(m)));
+      } else {
+        std::vector<std::pair<const Material*, double>> parts;
+        for (const auto& p : mix_parts) {
+          auto colon = p.rfind(':');
+          if (colon == std::string::npos) throw Error(kExitUsage, "mix: expected NAME:PARTS, got \"" + p + "\"");
+          double parts_v;
+          try {
+            parts_v = std::stod(p.substr(colon + 1));
+          } catch (const std::exception&) {
+            throw Error(kExitUsage, "mix: \"" + p.substr(colon + 1) + "\" is not a number of parts");
+          }
+          parts.push_back({&find_material(all, p.substr(0, colon)), parts_v});
+        }
+        d = mix(parts, fraction_of(1.0));
+      }
+      const double scale = mat_unit == "m" ? 1000 : mat_unit == "cm" ? 10 : 1;
+      std::string out = mat_format == "pbrt" ? to_pbrt(d, scale, mat_unit) : mat_format == "mitsuba" ? to_mitsuba(d, scale, mat_unit) : to_json(d);
+      std::fputs(out.c_str(), stdout);
       return kExitOk;
     }
     if (fitcmd->parsed()) {

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "errors.h"
+#include "material_catalogue.h"
 
 namespace dilute {
 
@@ -110,6 +111,28 @@ class ObjectReader {
 const char* kChannel[3] = {"R", "G", "B"};
 
 Medium read_medium(ObjectReader& r) {
+  if (r.has("material")) {  // a catalogue medium at a concentration
+    const std::string name = r.string("material");
+    auto all = catalogue();
+    const Material* mat;
+    try {
+      mat = &find_material(all, name);
+    } catch (const InputError& e) {
+      r.fail(e.what(), "material");
+    }
+    double fraction = measured_fraction(*mat);
+    if (r.has("volume_ml") && r.has("fraction")) r.fail("give volume_ml or fraction, not both");
+    if (r.has("volume_ml")) {
+      double v = r.number("volume_ml");
+      if (!(v > 0 && v <= kTankLitres * 1000)) r.fail("must be in (0, 23000] ml (the tank holds 23 l)", "volume_ml");
+      fraction = v / (kTankLitres * 1000);
+    } else if (r.has("fraction")) {
+      fraction = r.number("fraction");
+      if (!(fraction > 0 && fraction <= 1)) r.fail("must be in (0, 1]", "fraction");
+    }
+    r.finish();
+    return at_fraction(*mat, fraction).medium();
+  }
   Medium m;
   m.extinction = r.rgb("extinction");
   m.scattering = r.rgb("scattering");

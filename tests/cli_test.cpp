@@ -15,6 +15,8 @@
 
 #include <cmath>
 
+#include <nlohmann/json.hpp>
+
 #include "exr_io.h"
 
 namespace {
@@ -163,6 +165,35 @@ TEST_F(Cli, FitRecoversTheRenderedMediumAndWritesItsResult) {
   EXPECT_NE(json.find("\"pixels_used\""), std::string::npos);
   EXPECT_NE(r.out.find("0.008000"), std::string::npos) << r.out;  // sigma of the scene, to print precision
   EXPECT_TRUE(fs::exists(path("res.exr")));
+}
+
+TEST_F(Cli, AFittedResultJoinsTheUserCatalogue) {
+  Result r = run("render " + path("scene.json") + " -o " + path("img.exr") + " --precision fp64");
+  ASSERT_EQ(r.code, 0) << r.err;
+  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  r = run("fit " + path("img.exr") + " --scene " + path("start.json") + " -o " + path("result.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string env = "DILUTE_MATERIALS=" + path("mine.json");
+  r = run("material save " + path("result.json") + " --name \"My Syrup\" --volume-ml 12", env);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("material show \"my syrup\" --volume-ml 24", env);  // twice the photographed volume
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto shown = nlohmann::json::parse(r.out);
+  EXPECT_NEAR(shown["extinction"][0].get<double>(), 2 * 0.008, 1e-8) << r.out;  // 2 x the fitted sigma
+  write("use.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "medium": {"material": "My Syrup", "volume_ml": 12},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  r = run("render " + path("use.json") + " -o " + path("again.exr"), env);
+  EXPECT_EQ(r.code, 0) << r.err;
+  r = run("material list", env);
+  EXPECT_NE(r.out.find("My Syrup"), std::string::npos);
+  EXPECT_NE(r.out.find("Milk (lowfat)"), std::string::npos);
+  r = run("material show \"Orange juice\"", env);
+  EXPECT_EQ(r.code, 4);
+  EXPECT_NE(r.err.find("Orange Powder"), std::string::npos) << r.err;
 }
 
 TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {
