@@ -13,6 +13,7 @@
 #include "fit_mask.h"
 #include "forward_model.h"
 #include "material_catalogue.h"
+#include "profile_plot.h"
 #include "result_json.h"
 #include "noise.h"
 #include "points_csv.h"
@@ -90,6 +91,8 @@ int main(int argc, char** argv) {
   fitcmd->add_option("--mask", fit_mask, "Mask image (EXR): nonzero pixels are used");
   fitcmd->add_option("--exclude-mm", exclude_mm, "Ignore pixels within this distance of the source (default 3 pixels)");
   fitcmd->add_option("--residuals", fit_residuals, "Write the residual image (data - fit) to this EXR");
+  std::string fit_plot;
+  fitcmd->add_option("--plot", fit_plot, "Measured and fitted radial profiles per channel, log axis (PNG)");
   std::string fit_start = "grid";
   fitcmd->add_option("--start", fit_start, "grid: search (sigma, g) on the radial profile first; scene: start at the scene's medium")
       ->check(CLI::IsMember({"grid", "scene"}));
@@ -248,6 +251,7 @@ int main(int argc, char** argv) {
       if (!fit_mask.empty()) user = fit::read_mask(fit_mask, scene);
       for (const auto& out : {fit_out, fit_residuals})
         if (!out.empty()) check_not_input(out, {fit_image_path, fit_scene, fit_mask});
+      if (!fit_plot.empty()) check_not_input(fit_plot, {fit_image_path, fit_scene, fit_mask});
       const double excl = exclude_mm >= 0 ? exclude_mm : 3 * scene.camera.mm_per_pixel;
       fit::MaskReport mask = fit::build_mask(scene, image, fit_mask.empty() ? nullptr : &user, excl);
       if (mask.used == 0) throw InputError(fit_image_path + ": no usable pixel (" + mask.summary() + ")");
@@ -270,7 +274,7 @@ int main(int argc, char** argv) {
       std::fputs(fit::result_table(result).c_str(), stdout);
       std::printf("%s\n", mask.summary().c_str());
       if (!fit_out.empty()) write_text_atomically(fit_out, fit::result_json(result));
-      if (!fit_residuals.empty()) {
+      if (!fit_residuals.empty() || !fit_plot.empty()) {
         Medium m;
         for (int c = 0; c < 3; ++c) {
           m.extinction[c] = result.channels[c].extinction;
@@ -279,6 +283,11 @@ int main(int argc, char** argv) {
         }
         fm.set_medium(m, false);
         RgbImage pred = fm.render(EvalPath::Auto);
+        if (!fit_plot.empty())
+          fit::write_profile_plot(fit_plot, fit::radial_profile(scene, image, mask.mask),
+                                  fit::radial_profile(scene, pred, mask.mask),
+                                  fit_image_path + ": measured and fitted radial profiles (" + fit::method_name(opt.method) + ")");
+        if (fit_residuals.empty()) return kExitOk;
         for (int c = 0; c < 3; ++c)
           for (size_t k = 0; k < pred.channel[c].size(); ++k)
             pred.channel[c][k] = mask.mask[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;

@@ -155,8 +155,14 @@ TEST_F(Cli, FitRecoversTheRenderedMediumAndWritesItsResult) {
       "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
       "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
   r = run("fit " + path("img.exr") + " --scene " + path("start.json") + " -o " + path("result.json") + " --residuals " +
-          path("res.exr"));
+          path("res.exr") + " --plot " + path("profile.png"));
   ASSERT_EQ(r.code, 0) << r.err;
+  {
+    std::ifstream png(path("profile.png"), std::ios::binary);
+    char sig[8] = {};
+    png.read(sig, 8);
+    EXPECT_EQ(std::string(sig + 1, 3), "PNG");  // the PNG signature
+  }
   std::ifstream f(path("result.json"));
   std::stringstream ss;
   ss << f.rdbuf();
