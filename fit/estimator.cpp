@@ -8,6 +8,7 @@
 
 #include "errors.h"
 #include "nelder_mead.h"
+#include "profile_plot.h"
 
 namespace dilute::fit {
 
@@ -220,35 +221,9 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
 // better of the two kept. Each evaluation is one trace of ~200 lines; three per dispatch.
 class ProfileCost {
  public:
-  ProfileCost(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) : model_(model) {
-    const Scene& sc = model.scene();
-    const auto& cam = sc.camera;
-    const auto& sp = sc.source.position_mm;
-    const int nb = 256;
-    double rho_min = HUGE_VAL, rho_max = 0;
-    std::vector<double> rho(mask.size(), 0);
-    for (size_t k = 0; k < mask.size(); ++k) {
-      if (!mask[k]) continue;
-      const int i = int(k % size_t(image.width)), j = int(k / size_t(image.width));
-      rho[k] = std::hypot(cam.origin_mm[0] + (i + 0.5) * cam.mm_per_pixel - sp[0],
-                          cam.origin_mm[1] + (j + 0.5) * cam.mm_per_pixel - sp[1]);
-      rho_min = std::min(rho_min, rho[k]), rho_max = std::max(rho_max, rho[k]);
-    }
-    const double u0 = std::log(rho_min), du = (std::log(rho_max * 1.0001) - u0) / nb;
-    std::vector<std::array<double, 3>> sum(nb, {0, 0, 0});
-    std::vector<double> count(nb, 0), centre(nb, 0);
-    for (size_t k = 0; k < mask.size(); ++k) {
-      if (!mask[k]) continue;
-      int b = std::clamp(int((std::log(rho[k]) - u0) / du), 0, nb - 1);
-      count[b] += 1, centre[b] += rho[k];
-      for (int c = 0; c < 3; ++c) sum[b][c] += image.channel[c][k];
-    }
-    for (int b = 0; b < nb; ++b)
-      if (count[b] > 0) {
-        offsets_.push_back({centre[b] / count[b], 0.0});
-        mean_.push_back({sum[b][0] / count[b], sum[b][1] / count[b], sum[b][2] / count[b]});
-        count_.push_back(count[b]);
-      }
+  ProfileCost(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask)
+      : model_(model), data_(radial_profile(model.scene(), image, mask, 256)) {
+    for (double r : data_.rho_mm) offsets_.push_back({r, 0.0});
   }
   // Cost of channel c's data for each of three shapes (one trace).
   std::array<double, 3> operator()(int c, const std::array<Shape, 3>& x) {
@@ -261,11 +236,11 @@ class ProfileCost {
     for (int k = 0; k < 3; ++k) {
       double er = 0, rr = 0, ee = 0;
       for (size_t b = 0; b < lines.size(); ++b) {
-        const double rh = offsets_[b][0], e = mean_[b][c];
+        const double rh = offsets_[b][0], e = data_.value[b][c];
         if (!(e > 0)) continue;
         const double r = sc.source.intensity[c] * std::exp(-x[k].sigma() * std::hypot(rh, sc.source.position_mm[2])) *
                          lines[b].q[k] / rh;
-        const double w = count_[b] / e;  // a bin mean's Poisson variance ~ e / count
+        const double w = data_.pixels[b] / e;  // a bin mean's Poisson variance ~ e / count
         er += w * e * r, rr += w * r * r, ee += w * e * e;
       }
       out[k] = rr > 0 && std::isfinite(rr) ? (ee - er * er / rr) / ee : HUGE_VAL;
@@ -275,9 +250,8 @@ class ProfileCost {
 
  private:
   ForwardModel& model_;
+  RadialProfile data_;
   std::vector<std::array<double, 2>> offsets_;
-  std::vector<std::array<double, 3>> mean_;
-  std::vector<double> count_;
 };
 
 // Per channel: the refined best point of each sign of g, best first, with their costs.

@@ -37,6 +37,7 @@ RadialProfile radial_profile(const Scene& scene, const RgbImage& img, const std:
     if (n[b] > 0) {
       p.rho_mm.push_back(r[b] / n[b]);
       p.value.push_back({s[b][0] / n[b], s[b][1] / n[b], s[b][2] / n[b]});
+      p.pixels.push_back(n[b]);
     }
   return p;
 }

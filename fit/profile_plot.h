@@ -12,6 +12,7 @@ namespace dilute::fit {
 struct RadialProfile {
   std::vector<double> rho_mm;                // bin centres (mean rho of the bin's pixels)
   std::vector<std::array<double, 3>> value;  // mean radiance per channel
+  std::vector<double> pixels;                // pixels in each bin
 };
 
 // Mean of `image` over the used pixels in log-spaced rho bins around the scene's source.
