@@ -57,6 +57,12 @@ class Cli : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir); }
   void write(const std::string& name, const std::string& text) { std::ofstream(dir / name) << text; }
+  // The scene without a medium: what a fit starts from.
+  void write_start_scene() {
+    write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  }
   std::string path(const std::string& name) const { return (dir / name).string(); }
   fs::path dir;
 };
@@ -151,9 +157,7 @@ void write_exr(const std::string& path, int w, int h, std::vector<std::string> n
 TEST_F(Cli, FitRecoversTheRenderedMediumAndWritesItsResult) {
   Result r = run("render " + path("scene.json") + " -o " + path("img.exr") + " --precision fp64");
   ASSERT_EQ(r.code, 0) << r.err;
-  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
-      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write_start_scene();
   r = run("fit " + path("img.exr") + " --scene " + path("start.json") + " -o " + path("result.json") + " --residuals " +
           path("res.exr") + " --plot " + path("profile.png"));
   ASSERT_EQ(r.code, 0) << r.err;
@@ -176,9 +180,7 @@ TEST_F(Cli, FitRecoversTheRenderedMediumAndWritesItsResult) {
 TEST_F(Cli, AFittedResultJoinsTheUserCatalogue) {
   Result r = run("render " + path("scene.json") + " -o " + path("img.exr") + " --precision fp64");
   ASSERT_EQ(r.code, 0) << r.err;
-  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
-      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write_start_scene();
   r = run("fit " + path("img.exr") + " --scene " + path("start.json") + " -o " + path("result.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const std::string env = "DILUTE_MATERIALS=" + path("mine.json");
@@ -203,9 +205,7 @@ TEST_F(Cli, AFittedResultJoinsTheUserCatalogue) {
 }
 
 TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {
-  write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
-      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write_start_scene();
   write("notexr.exr", "this is not an image");
   write_exr(path("lum.exr"), 64, 48, {"Y"}, 1.0f);
   write_exr(path("small.exr"), 32, 48, {"R", "G", "B"}, 1.0f);

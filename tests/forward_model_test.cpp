@@ -224,8 +224,12 @@ TEST(ForwardModel, SphereTendsToPointFarFromTheBulb) {
       double err = es / ep - 1;
       std::printf("sigma=0 g=%g rho=%g: sphere/point - 1 = %.4g (oracle %.4g)\n", g, rho, err, want);
       EXPECT_NEAR(err, want, 1e-3 * std::abs(want));
-      if (prev > 0) EXPECT_GT(prev / err, g == 0 ? 3.3 : 2.0) << "g=" << g << " rho=" << rho;
-      if (prev > 0 && g == 0) EXPECT_LT(prev / err, 4.7) << "rho=" << rho;
+      if (prev > 0) {
+        EXPECT_GT(prev / err, g == 0 ? 3.3 : 2.0) << "g=" << g << " rho=" << rho;
+      }
+      if (prev > 0 && g == 0) {
+        EXPECT_LT(prev / err, 4.7) << "rho=" << rho;
+      }
       prev = err;
     }
   }
@@ -273,6 +277,54 @@ TEST(ForwardModel, SphereMatchesAdaptiveCapOracle) {
       EXPECT_LE(worst[1], g < 0.6 ? 1e-6 : 5e-3);
     }
   }
+}
+
+// The fit's derivatives dq/dsigma, dq/dg (DERIVATIVES specialization) at the hard cases,
+// against the oracle's adaptive quadrature of the same derivatives in the scattering angle a,
+// q = integral e^{-sigma rho (tan(a/2) - t0)} P(g, a) da (a different variable and rule).
+// (Finite differences of the shader's q are no oracle here: the panel grid is shared by the
+// channels and moves with sigma, so q's quadrature error, not its slope, dominates them.)
+TEST(ForwardModel, FitDerivativesMatchTheOracleAtHardCases) {
+  const double gs[] = {-0.999, -0.9, 0.0, 0.9, 0.999};
+  const double sigmas[] = {1e-6, 0.01, 0.5};
+  const std::vector<std::array<double, 2>> at = {{0.05, 0}, {1, 0}, {30, 20}, {300, 0}};
+  const double zs = 125, depth = 250;
+  double worst[2] = {0, 0};
+  for (Precision p : {Precision::FP64, Precision::FP32}) {
+    ForwardModel fm(context(), point_scene(0.01, 0.01, 0.5), p, default_quadrature(p));
+    for (double g : gs)
+      for (double sigma : sigmas) {
+        fm.set_medium(Medium{{sigma, sigma, sigma}, {sigma, sigma, sigma}, {g, g, g}});
+        auto lines = fm.trace(at, true);
+        for (size_t k = 0; k < at.size(); ++k) {
+          const double rho = std::hypot(at[k][0], at[k][1]);
+          const double a0 = std::atan2(rho, zs), a1 = std::atan2(rho, zs - depth), t0 = std::tan(0.5 * a0);
+          auto hg = [&](double a, bool dg) {
+            const double s2 = std::sin(0.5 * a) * std::sin(0.5 * a);
+            const double den = (1 - g) * (1 - g) + 4 * g * s2;
+            const double P = (1 - g * g) / (4 * std::numbers::pi * den * std::sqrt(den));
+            return dg ? P * (-2 * g / (1 - g * g) - 1.5 * (-2 * (1 - g) + 4 * s2) / den) : P;
+          };
+          auto att = [&](double a) { return std::exp(-sigma * rho * (std::tan(0.5 * a) - t0)); };
+          const double q = reference::integrate([&](double a) { return att(a) * hg(a, false); }, a0, a1, 1e-13);
+          const double ds = reference::integrate(
+              [&](double a) { return -rho * (std::tan(0.5 * a) - t0) * att(a) * hg(a, false); }, a0, a1, 1e-13);
+          const double dg = reference::integrate([&](double a) { return att(a) * hg(a, true); }, a0, a1, 1e-13, 1e-15 * q);
+          // dq/dg cancels (it vanishes at g = 0 when sigma -> 0, the source being at mid-depth):
+          // its error is measured against the integral of |integrand|, its condition scale.
+          const double dg_abs = reference::integrate([&](double a) { return std::abs(att(a) * hg(a, true)); }, a0, a1, 1e-10);
+          const double es = rel_error(lines[k].dq_dsigma[0], ds);
+          const double eg = std::abs(lines[k].dq_dg[0] - dg) / dg_abs;
+          ASSERT_TRUE(std::isfinite(lines[k].dq_dsigma[0]) && std::isfinite(lines[k].dq_dg[0]));
+          const int i = p == Precision::FP64 ? 0 : 1;
+          worst[i] = std::max({worst[i], es, eg});
+          EXPECT_LE(std::max(es, eg), p == Precision::FP64 ? 1e-8 : 1e-4)
+              << precision_name(p) << " g=" << g << " sigma=" << sigma << " rho=" << rho << ": dq/dsigma "
+              << lines[k].dq_dsigma[0] << " vs " << ds << ", dq/dg " << lines[k].dq_dg[0] << " vs " << dg;
+        }
+      }
+  }
+  std::printf("fit derivatives vs oracle: worst fp64 %.2g, fp32 %.2g\n", worst[0], worst[1]);
 }
 
 TEST(ForwardModel, DegenerateMediaGiveNoNaN) {
