@@ -6,15 +6,13 @@
 #include <iostream>
 #include <optional>
 
+#include "app_support.h"
 #include "atomic_file.h"
+#include "fit_command.h"
 #include "errors.h"
 #include "exr_io.h"
-#include "estimator.h"
-#include "fit_mask.h"
 #include "forward_model.h"
 #include "material_catalogue.h"
-#include "profile_plot.h"
-#include "result_json.h"
 #include "noise.h"
 #include "points_csv.h"
 #include "scene.h"
@@ -23,19 +21,12 @@
 namespace {
 
 using namespace dilute;
+using cmd::check_not_input;
 
 struct DeviceOption {
   int index = -1;
   std::optional<uint32_t> get() const { return index < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(index)); }
 };
-
-// Refuses an output path that is one of the inputs (inputs are never overwritten).
-void check_not_input(const std::string& out, std::initializer_list<std::string> inputs) {
-  std::error_code ec;
-  for (const auto& in : inputs)
-    if (!in.empty() && std::filesystem::exists(out, ec) && std::filesystem::equivalent(out, in, ec))
-      throw Error(kExitUsage, out + ": is an input of this command; refusing to overwrite it");
-}
 
 Precision parse_precision(const std::string& s) { return s == "fp64" ? Precision::FP64 : Precision::FP32; }
 EvalPath parse_path(const std::string& s) {
@@ -77,27 +68,8 @@ int main(int argc, char** argv) {
   // Accuracy knobs (docs/PERFORMANCE.md); unset ones keep the precision's defaults.
   std::optional<int> q_nodes, q_bins;
   std::optional<double> q_step, q_cutoff, q_footprint, q_far, q_legendre;
-  std::string fit_image_path, fit_scene, fit_out, fit_method = "lm", fit_weighting = "poisson", fit_mask, fit_residuals;
-  std::string fit_precision = "fp64";
-  double exclude_mm = -1;
-  auto* fitcmd = app.add_subcommand("fit", "Recover extinction, scattering and g per channel from an image");
-  fitcmd->add_option("image", fit_image_path, "HDR image (OpenEXR, R G B)")->required();
-  fitcmd->add_option("--scene", fit_scene, "Scene JSON: geometry, source, camera; its medium is the start")->required();
-  fitcmd->add_option("-o,--output", fit_out, "RESULT.json (the table is printed either way)");
-  fitcmd->add_option("--method", fit_method, "lm (default), nelder-mead (beta eliminated), paper (Eq. 6-7)")
-      ->check(CLI::IsMember({"lm", "nelder-mead", "paper"}));
-  fitcmd->add_option("--weighting", fit_weighting, "poisson (default, photon noise), uniform (paper), relative")
-      ->check(CLI::IsMember({"uniform", "poisson", "relative"}));
-  fitcmd->add_option("--mask", fit_mask, "Mask image (EXR): nonzero pixels are used");
-  fitcmd->add_option("--exclude-mm", exclude_mm, "Ignore pixels within this distance of the source (default 3 pixels)");
-  fitcmd->add_option("--residuals", fit_residuals, "Write the residual image (data - fit) to this EXR");
-  std::string fit_plot;
-  fitcmd->add_option("--plot", fit_plot, "Measured and fitted radial profiles per channel, log axis (PNG)");
-  std::string fit_start = "grid";
-  fitcmd->add_option("--start", fit_start, "grid: search (sigma, g) on the radial profile first; scene: start at the scene's medium")
-      ->check(CLI::IsMember({"grid", "scene"}));
-  fitcmd->add_option("--precision", fit_precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
-  fitcmd->add_option("--device", device.index, "Vulkan device index (see `dilute devices`)");
+  cmd::FitCommand fit_args;
+  auto* fitcmd = cmd::add_fit_command(app, fit_args);
 
   // dilute material list|show|mix|save
   auto* material = app.add_subcommand("material", "The paper's 40 measured media (Table 1) and your own");
@@ -240,61 +212,7 @@ int main(int argc, char** argv) {
       std::fputs(out.c_str(), stdout);
       return kExitOk;
     }
-    if (fitcmd->parsed()) {
-      Scene scene = load_scene(fit_scene);
-      RgbImage image = read_rgb_exr(fit_image_path);
-      if (image.width != scene.camera.pixels[0] || image.height != scene.camera.pixels[1])
-        throw InputError(fit_image_path + ": is " + std::to_string(image.width) + " x " + std::to_string(image.height) +
-                         " pixels, the scene's camera " + std::to_string(scene.camera.pixels[0]) + " x " +
-                         std::to_string(scene.camera.pixels[1]));
-      std::vector<uint8_t> user;
-      if (!fit_mask.empty()) user = fit::read_mask(fit_mask, scene);
-      for (const auto& out : {fit_out, fit_residuals})
-        if (!out.empty()) check_not_input(out, {fit_image_path, fit_scene, fit_mask});
-      if (!fit_plot.empty()) check_not_input(fit_plot, {fit_image_path, fit_scene, fit_mask});
-      const double excl = exclude_mm >= 0 ? exclude_mm : 3 * scene.camera.mm_per_pixel;
-      fit::MaskReport mask = fit::build_mask(scene, image, fit_mask.empty() ? nullptr : &user, excl);
-      if (mask.used == 0) throw InputError(fit_image_path + ": no usable pixel (" + mask.summary() + ")");
-      if (!scene.medium) scene.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
-      vk::Context ctx(device.get());
-      Precision prec = parse_precision(fit_precision);
-      ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
-      fit::FitOptions opt;
-      opt.method = fit_method == "paper" ? fit::Method::Paper : fit_method == "nelder-mead" ? fit::Method::NelderMead
-                                                                                             : fit::Method::LevenbergMarquardt;
-      opt.weighting = fit_weighting == "uniform" ? Weighting::Uniform : fit_weighting == "relative" ? Weighting::Relative
-                                                                                                   : Weighting::Poisson;
-      opt.global_start = fit_start == "grid";
-      fit::FitResult result;
-      try {
-        result = fit::fit_image(fm, image, mask.mask, opt);
-      } catch (const InputError& e) {
-        throw InputError(fit_image_path + ": " + e.what());
-      }
-      std::fputs(fit::result_table(result).c_str(), stdout);
-      std::printf("%s\n", mask.summary().c_str());
-      if (!fit_out.empty()) write_text_atomically(fit_out, fit::result_json(result));
-      if (!fit_residuals.empty() || !fit_plot.empty()) {
-        Medium m;
-        for (int c = 0; c < 3; ++c) {
-          m.extinction[c] = result.channels[c].extinction;
-          m.scattering[c] = result.channels[c].scattering;
-          m.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
-        }
-        fm.set_medium(m, false);
-        RgbImage pred = fm.render(EvalPath::Auto);
-        if (!fit_plot.empty())
-          fit::write_profile_plot(fit_plot, fit::radial_profile(scene, image, mask.mask),
-                                  fit::radial_profile(scene, pred, mask.mask),
-                                  fit_image_path + ": measured and fitted radial profiles (" + fit::method_name(opt.method) + ")");
-        if (fit_residuals.empty()) return kExitOk;
-        for (int c = 0; c < 3; ++c)
-          for (size_t k = 0; k < pred.channel[c].size(); ++k)
-            pred.channel[c][k] = mask.mask[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;
-        write_rgb_exr(fit_residuals, pred);
-      }
-      return kExitOk;
-    }
+    if (fitcmd->parsed()) return cmd::run_fit(fit_args);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute: %s\n", e.what());
     return e.code;

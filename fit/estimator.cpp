@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <memory>
 
 #include "errors.h"
 #include "nelder_mead.h"
@@ -222,34 +223,48 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
 class ProfileCost {
  public:
   ProfileCost(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask)
-      : model_(model), data_(radial_profile(model.scene(), image, mask, 256)) {
+      : scene_(model.scene()), data_(radial_profile(model.scene(), image, mask, 256)) {
     for (double r : data_.rho_mm) offsets_.push_back({r, 0.0});
+    // A bulb's cap costs its samples per node; for a start its far field suffices: the point
+    // source with I0 A(sigma r) (docs/SCENE.md), in float32.
+    if (scene_.source.kind == Source::Kind::Sphere) {
+      Scene point = scene_;
+      point.source.kind = Source::Kind::Point;
+      point.source.radius_mm = 0;
+      point.effects.direct = false;
+      point_ = std::make_unique<ForwardModel>(model.context(), point, Precision::FP32, default_quadrature(Precision::FP32));
+    }
+    model_ = point_ ? point_.get() : &model;
   }
-  // Cost of channel c's data for each of three shapes (one trace).
-  std::array<double, 3> operator()(int c, const std::array<Shape, 3>& x) {
+  // Cost [c][k] of channel c's data for each of three shapes k (one trace for all).
+  std::array<std::array<double, 3>, 3> all(const std::array<Shape, 3>& x) {
     Medium m;
     for (int k = 0; k < 3; ++k) m.extinction[k] = m.scattering[k] = x[k].sigma(), m.g[k] = x[k].g();
-    model_.set_medium(m);
-    auto lines = model_.trace(offsets_);
-    const Scene& sc = model_.scene();
-    std::array<double, 3> out;
-    for (int k = 0; k < 3; ++k) {
-      double er = 0, rr = 0, ee = 0;
-      for (size_t b = 0; b < lines.size(); ++b) {
-        const double rh = offsets_[b][0], e = data_.value[b][c];
-        if (!(e > 0)) continue;
-        const double r = sc.source.intensity[c] * std::exp(-x[k].sigma() * std::hypot(rh, sc.source.position_mm[2])) *
-                         lines[b].q[k] / rh;
-        const double w = data_.pixels[b] / e;  // a bin mean's Poisson variance ~ e / count
-        er += w * e * r, rr += w * r * r, ee += w * e * e;
+    model_->set_medium(m, false);
+    auto lines = model_->trace(offsets_);
+    std::array<std::array<double, 3>, 3> out;
+    for (int c = 0; c < 3; ++c)
+      for (int k = 0; k < 3; ++k) {
+        const double far = point_ ? sphere_far_factor(x[k].sigma() * scene_.source.radius_mm) : 1.0;
+        double er = 0, rr = 0, ee = 0;
+        for (size_t b = 0; b < lines.size(); ++b) {
+          const double rh = offsets_[b][0], e = data_.value[b][c];
+          if (!(e > 0)) continue;
+          const double r = far * scene_.source.intensity[c] *
+                           std::exp(-x[k].sigma() * std::hypot(rh, scene_.source.position_mm[2])) * lines[b].q[k] / rh;
+          const double w = data_.pixels[b] / e;  // a bin mean's Poisson variance ~ e / count
+          er += w * e * r, rr += w * r * r, ee += w * e * e;
+        }
+        out[c][k] = rr > 0 && std::isfinite(rr) ? (ee - er * er / rr) / ee : HUGE_VAL;
       }
-      out[k] = rr > 0 && std::isfinite(rr) ? (ee - er * er / rr) / ee : HUGE_VAL;
-    }
     return out;
   }
+  std::array<double, 3> operator()(int c, const std::array<Shape, 3>& x) { return all(x)[c]; }
 
  private:
-  ForwardModel& model_;
+  const Scene& scene_;
+  std::unique_ptr<ForwardModel> point_;
+  ForwardModel* model_;
   RadialProfile data_;
   std::vector<std::array<double, 2>> offsets_;
 };
@@ -271,8 +286,9 @@ std::array<Candidates, 3> grid_start(ForwardModel& model, const RgbImage& image,
   for (size_t gi = 0; gi < grid.size(); gi += 3) {
     std::array<Shape, 3> x;
     for (int k = 0; k < 3; ++k) x[k] = grid[std::min(gi + k, grid.size() - 1)];
+    const auto fc = cost.all(x);
     for (int c = 0; c < 3; ++c) {
-      auto f = cost(c, x);
+      const auto& f = fc[c];
       for (int k = 0; k < 3; ++k) {
         int sign = x[k].t >= 0;
         if (f[k] < best[c][sign]) best[c][sign] = f[k], best_x[c][sign] = x[k];

@@ -3,6 +3,11 @@
 #include <algorithm>
 #include <cmath>
 
+#include <cairo.h>
+
+#include <cstring>
+#include <fstream>
+
 #include "errors.h"
 #include "exr_io.h"
 
@@ -63,8 +68,60 @@ MaskReport build_mask(const Scene& scene, const RgbImage& img, const std::vector
   return r;
 }
 
+namespace {
+
+bool is_png(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char sig[8] = {};
+  in.read(sig, 8);
+  return in.gcount() == 8 && std::string(sig, 8) == std::string("\x89PNG\r\n\x1a\n", 8);
+}
+
+// PNG: the alpha channel where the image has any transparency, else nonzero grey/colour.
+RgbImage read_png_mask(const std::string& path) {
+  cairo_surface_t* png = cairo_image_surface_create_from_png(path.c_str());
+  const cairo_status_t st = cairo_surface_status(png);
+  if (st != CAIRO_STATUS_SUCCESS) {
+    cairo_surface_destroy(png);
+    throw InputError(path + ": cannot read the PNG mask (" + cairo_status_to_string(st) + ")");
+  }
+  cairo_surface_flush(png);
+  RgbImage m;
+  m.width = cairo_image_surface_get_width(png);
+  m.height = cairo_image_surface_get_height(png);
+  const int stride = cairo_image_surface_get_stride(png);
+  const cairo_format_t fmt = cairo_image_surface_get_format(png);
+  const unsigned char* data = cairo_image_surface_get_data(png);
+  const size_t n = size_t(m.width) * m.height;
+  for (auto& c : m.channel) c.assign(n, 0.0f);
+  bool transparent = false;
+  auto pixel = [&](int i, int j) -> uint32_t {
+    const unsigned char* row = data + size_t(j) * stride;
+    if (fmt == CAIRO_FORMAT_A8) return uint32_t(row[i]) << 24;
+    if (fmt == CAIRO_FORMAT_A1) return ((row[i >> 3] >> (i & 7)) & 1u) ? 0xff000000u : 0u;
+    uint32_t v;
+    std::memcpy(&v, row + 4 * size_t(i), 4);
+    return fmt == CAIRO_FORMAT_RGB24 ? (v | 0xff000000u) : v;
+  };
+  for (int j = 0; j < m.height && !transparent; ++j)
+    for (int i = 0; i < m.width; ++i)
+      if ((pixel(i, j) >> 24) != 0xffu) {
+        transparent = true;
+        break;
+      }
+  for (int j = 0; j < m.height; ++j)
+    for (int i = 0; i < m.width; ++i) {
+      const uint32_t v = pixel(i, j);
+      m.channel[0][size_t(j) * m.width + i] = transparent ? float(v >> 24) : float(v & 0xffffffu);
+    }
+  cairo_surface_destroy(png);
+  return m;
+}
+
+}  // namespace
+
 std::vector<uint8_t> read_mask(const std::string& path, const Scene& scene) {
-  RgbImage m = read_rgb_exr(path);
+  RgbImage m = is_png(path) ? read_png_mask(path) : read_rgb_exr(path);
   if (m.width != scene.camera.pixels[0] || m.height != scene.camera.pixels[1])
     throw InputError(path + ": mask is " + std::to_string(m.width) + " x " + std::to_string(m.height) +
                      " pixels, the scene's camera " + std::to_string(scene.camera.pixels[0]) + " x " +

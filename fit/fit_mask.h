@@ -19,7 +19,8 @@ struct MaskReport {
 // halo) are not used; user: nullptr or one byte per pixel (nonzero = use).
 MaskReport build_mask(const Scene& scene, const RgbImage& image, const std::vector<uint8_t>* user, double exclude_mm);
 
-// A user mask image (EXR): nonzero in any channel = use. Must match the camera.
+// A user mask image: EXR (nonzero in any channel = use) or PNG (alpha where the image has
+// transparency, else nonzero colour). Must match the camera.
 std::vector<uint8_t> read_mask(const std::string& path, const Scene& scene);
 
 }  // namespace dilute::fit

@@ -6,7 +6,7 @@
 
 namespace dilute::fit {
 
-std::string result_json(const FitResult& r) {
+std::string result_json(const FitResult& r, const BulbCalibration* cal) {
   using nlohmann::json;
   json channels = json::array();
   const char* names[3] = {"R", "G", "B"};
@@ -34,6 +34,17 @@ std::string result_json(const FitResult& r) {
             {"evaluations", r.evaluations},
             {"seconds", r.seconds},
             {"warnings", r.warnings}};
+  if (cal) {
+    auto rgb = [](const Rgb& v) { return json::array({v[0], v[1], v[2]}); };
+    j["calibration"] = {{"bulb_radiance_water", rgb(cal->water_radiance)},
+                        {"bulb_radiance_medium", rgb(cal->medium_radiance)},
+                        {"intensity", rgb(cal->intensity)},
+                        {"extinction_from_dimming", rgb(cal->sigma_hat)},
+                        {"disk_pixels", cal->pixels},
+                        {"extinction_from_dimming_predicted",
+                         cal->predicted_sigma_hat ? rgb(*cal->predicted_sigma_hat) : json(nullptr)},
+                        {"units", "radiance W mm^-2 sr^-1, intensity W/sr, extinction mm^-1 (paper Eq. 3)"}};
+  }
   return j.dump(2) + "\n";
 }
 
@@ -54,6 +65,21 @@ std::string result_table(const FitResult& r) {
                 method_name(r.method), weighting_name(r.weighting), r.pixels_used, r.evaluations, r.reweighting_rounds, r.seconds);
   out += buf;
   for (const auto& w : r.warnings) out += "warning: " + w + "\n";
+  return out;
+}
+
+std::string calibration_table(const BulbCalibration& c) {
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                "water calibration (%zu bulb pixels): I0 = %.6g %.6g %.6g W/sr; extinction from the bulb's dimming "
+                "(Eq. 3) = %.6f %.6f %.6f mm^-1\n",
+                c.pixels, c.intensity[0], c.intensity[1], c.intensity[2], c.sigma_hat[0], c.sigma_hat[1], c.sigma_hat[2]);
+  std::string out = buf;
+  if (c.predicted_sigma_hat) {
+    const Rgb& s = *c.predicted_sigma_hat;
+    std::snprintf(buf, sizeof buf, "  single scattering predicts %.6f %.6f %.6f mm^-1 for the fitted medium\n", s[0], s[1], s[2]);
+    out += buf;
+  }
   return out;
 }
 

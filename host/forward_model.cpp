@@ -83,6 +83,19 @@ double sphere_far_factor(double x) {
   return 2 * ((x - 1) * std::exp(x) + 1) / (x * x);
 }
 
+double sphere_far_factor_slope(double x) {
+  // A'(x) = 2 (x^2 e^x - 2 (x - 1) e^x - 2) / x^3; its series sum 2 (k+1) k x^(k-1) / (k+2)!.
+  if (std::abs(x) < 1) {
+    double sum = 0, term = 1;  // term = 2 x^k / (k+2)!
+    for (int k = 0; k < 32; ++k) {
+      term = k == 0 ? 1.0 : term * x / (k + 2);
+      if (k >= 1) sum += (k + 1) * k * term / x;
+    }
+    return x == 0 ? 2.0 / 3.0 : sum;
+  }
+  return 2 * (x * x * std::exp(x) - 2 * (x - 1) * std::exp(x) - 2) / (x * x * x);
+}
+
 std::vector<double> build_params(const Scene& s, const Medium& m, const QuadratureSettings& q) {
   std::vector<double> P(P_COUNT, 0.0);
   const bool sphere = s.source.kind == Source::Kind::Sphere;
@@ -98,6 +111,7 @@ std::vector<double> build_params(const Scene& s, const Medium& m, const Quadratu
     ch[PC_INTENSITY] = s.source.intensity[c];
     ch[PC_GRADE] = std::min((1 - g) / (1 + g), 1.0);
     ch[PC_FAR_FACTOR] = sphere ? sphere_far_factor(m.extinction[c] * r) : 1.0;
+    ch[PC_FAR_FACTOR_DSIGMA] = sphere ? r * sphere_far_factor_slope(m.extinction[c] * r) : 0.0;
     // Far-field error ~ (r/d)^2 (1 + (1-|g|)^-2): the lobe must be wide against the cap.
     const double lobe = 1 - std::abs(g);
     ch[PC_FAR_RANGE2] = (sphere && s.source.emission.uniform()) ? q.far_tol / (1 + 1 / (lobe * lobe)) : 0.0;
@@ -505,8 +519,8 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
 
 std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor) {
   if (!mask_) throw Error(kExitInternal, "internal: reduce() before upload_measurement()");
-  if (scene_.source.kind != Source::Kind::Point || scene_.phase.model != Phase::Model::HG)
-    throw Error(kExitUsage, scene_.origin + ": the fit supports a point source with the HG phase so far");
+  if (!scene_.symmetric())
+    throw Error(kExitUsage, scene_.origin + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
   params_[P_WEIGHT_FLOOR] = weight_floor;
   if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
   build_profile(true);                     // also uploads the parameters

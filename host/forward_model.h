@@ -57,6 +57,7 @@ class ForwardModel {
   // A new medium for the same scene (same pipelines when the shader variant stays the same).
   void set_medium(const Medium& medium, bool validate = true);  // no validation: a fit's weight model
   Precision precision() const { return precision_; }  // may differ from the requested one
+  vk::Context& context() const { return ctx_; }
   const std::vector<std::string>& notes() const { return notes_; }  // what was changed, and why
   // Lines of sight at offsets (dx, dy) from the source (mm), as the shaders return them.
   std::vector<LineValues> trace(std::span<const std::array<double, 2>> offsets_mm, bool derivatives = false);
@@ -98,5 +99,6 @@ std::vector<double> build_params(const Scene& scene, const Medium& medium, const
 // Sphere far field = point source with I0 times this: the mean of e^{sigma r mu} over the
 // bulb's projected disk, 2((x-1)e^x + 1)/x^2 with x = sigma r.
 double sphere_far_factor(double sigma_r);
+double sphere_far_factor_slope(double sigma_r);  // dA/dx
 
 }  // namespace dilute

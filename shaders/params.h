@@ -16,6 +16,7 @@
 #define PC_GRADE 6        // grading scale of the t = tan(a/2) panels: min((1-g)/(1+g), 1)
 #define PC_FAR_FACTOR 7   // sphere far field = point with I0 * this (attenuation over the bulb)
 #define PC_FAR_RANGE2 8   // sphere: use the far-field form where (r/d)^2 is below this
+#define PC_FAR_FACTOR_DSIGMA 9  // d PC_FAR_FACTOR / d sigma, mm (the fit's derivatives)
 
 // Geometry (mm).
 #define P_SOURCE_X 40

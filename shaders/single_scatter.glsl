@@ -18,7 +18,7 @@ layout(constant_id = 7) const bool EFFECT_DIRECT = false;
 layout(constant_id = 8) const bool EMISSION_PROFILE = false;
 layout(constant_id = 9) const int CHANNELS = 3;   // 1 when the three channels share sigma and g
 layout(constant_id = 10) const int MAX_PANELS = 4096;
-layout(constant_id = 11) const bool DERIVATIVES = false;  // dq/dsigma, dq/dg (the fit; point source, HG)
+layout(constant_id = 11) const bool DERIVATIVES = false;  // dq/dsigma, dq/dg (the fit)
 
 // Bulb radiance relative to its mean, at outward surface normal n: 1 + sum_k e_k mu^k.
 REAL emission(REAL nx, REAL ny, REAL nz) {
@@ -33,8 +33,9 @@ REAL emission(REAL nx, REAL ny, REAL nz) {
 }
 
 // Sphere: (d^2 / I0) * integral over the visible cap of L e^{-sigma (t_w - d)} P dw, the
-// replacement for P(a) near the bulb, for all channels. u = U - S, d = |u|.
-void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
+// replacement for P(a) near the bulb, for all channels. u = U - S, d = |u|. With DERIVATIVES
+// also its d/dsigma (the e^{sigma (d - t_w)} factor) and d/dg.
+void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3], out REAL ph_s[3], out REAL ph_g[3]) {
   REAL r = P(P_RADIUS);
   REAL q2 = (r / d) * (r / d);
   REAL cos_alpha = sqrt(max(REAL(1) - q2, REAL(0)));
@@ -52,8 +53,8 @@ void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
     e2x = vy / h;
     e2y = -vx / h;
   }
-  REAL sum[3];
-  for (int c = 0; c < 3; ++c) sum[c] = REAL(0);
+  REAL sum[3], sum_s[3], sum_g[3];
+  for (int c = 0; c < 3; ++c) sum[c] = sum_s[c] = sum_g[c] = REAL(0);
   // One flat loop over (theta_i, phi_j): fewer loop iterations against lavapipe's budget.
   for (int ij = 0; ij < CONE_N * CONE_M; ++ij) {
     ++loop_count;
@@ -74,11 +75,24 @@ void sphere_phase(REAL ux, REAL uy, REAL uz, REAL d, out REAL ph[3]) {
       REAL rr = REAL(1) / r;
       weight *= emission((ux + tw * wx) * rr, (uy + tw * wy) * rr, (uz + tw * wz) * rr);
     }
-    for (int c = 0; c < CHANNELS; ++c)  // e^{-sigma (t_w - d)}, t_w <= d
-      sum[c] += weight * exp_r(channel(c, PC_SIGMA) * (d - tw)) * phase_from_versine(c, vw);
+    for (int c = 0; c < CHANNELS; ++c) {  // e^{-sigma (t_w - d)}, t_w <= d
+      REAL dg;
+      REAL we = weight * exp_r(channel(c, PC_SIGMA) * (d - tw));
+      REAL ph_c = phase_from_versine(c, vw, dg);
+      sum[c] += we * ph_c;
+      if (DERIVATIVES) {
+        sum_s[c] += we * (d - tw) * ph_c;
+        sum_g[c] += we * dg;
+      }
+    }
   }
   // (d^2/(pi r^2)) * cap * (2 pi / M) = 2 / (M (1 + cos alpha))
-  for (int c = 0; c < 3; ++c) ph[c] = sum[c] * REAL(2) / (REAL(CONE_M) * (REAL(1) + cos_alpha));
+  REAL norm = REAL(2) / (REAL(CONE_M) * (REAL(1) + cos_alpha));
+  for (int c = 0; c < 3; ++c) {
+    ph[c] = sum[c] * norm;
+    ph_s[c] = sum_s[c] * norm;
+    ph_g[c] = sum_g[c] * norm;
+  }
 }
 
 // Radiance of the bulb's surface seen along a line of sight that hits it at depth zs - w,
@@ -88,8 +102,10 @@ REAL bulb_radiance(int c, REAL dx, REAL dy, REAL w) {
   return channel(c, PC_INTENSITY) * INV_PI / (r * r) * emission(dx / r, dy / r, -w / r);
 }
 
-// Q_c(t) of the header comment, for all channels.
-void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
+// Q_c(t) of the header comment, for all channels, with (DERIVATIVES) its own d/dsigma and d/dg
+// (the sphere's cap attenuation and far-field factor depend on sigma; the point's Q does not).
+void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3], out REAL qt_s[3], out REAL qt_g[3]) {
+  for (int c = 0; c < 3; ++c) qt_s[c] = qt_g[c] = REAL(0);
   if (SOURCE_SPHERE) {
     REAL t2 = t * t;
     REAL d = rho * (REAL(1) + t2) / (REAL(2) * t);
@@ -99,13 +115,28 @@ void single_integrand(REAL t, REAL dx, REAL dy, REAL rho, out REAL qt[3]) {
     for (int c = 0; c < CHANNELS; ++c) far = far && q2 < channel(c, PC_FAR_RANGE2);
     if (!far) {
       REAL uz = -rho * (REAL(1) - t2) / (REAL(2) * t);  // z - z_s
-      sphere_phase(dx, dy, uz, d, qt);
-      for (int c = 0; c < CHANNELS; ++c) qt[c] *= REAL(2) / (REAL(1) + t2);
+      sphere_phase(dx, dy, uz, d, qt, qt_s, qt_g);
+      REAL jac = REAL(2) / (REAL(1) + t2);
+      for (int c = 0; c < CHANNELS; ++c) {
+        qt[c] *= jac;
+        qt_s[c] *= jac;
+        qt_g[c] *= jac;
+      }
       return;
     }
   }
-  for (int c = 0; c < CHANNELS; ++c)
-    qt[c] = (SOURCE_SPHERE ? channel(c, PC_FAR_FACTOR) : REAL(1)) * phase_dt(c, t);
+  for (int c = 0; c < CHANNELS; ++c) {
+    REAL far = SOURCE_SPHERE ? channel(c, PC_FAR_FACTOR) : REAL(1);
+    if (DERIVATIVES) {
+      REAL dg;
+      REAL ph = phase_dt_with_dg(c, t, dg);
+      qt[c] = far * ph;
+      qt_g[c] = far * dg;
+      if (SOURCE_SPHERE) qt_s[c] = channel(c, PC_FAR_FACTOR_DSIGMA) * ph;
+    } else {
+      qt[c] = far * phase_dt(c, t);
+    }
+  }
 }
 
 // q for all channels: composite Gauss-Legendre over panels graded so that each spans about
@@ -149,14 +180,14 @@ void reduced_single(REAL dx, REAL dy, REAL rho, REAL t0, REAL t1, bool ends_on_b
         off = (b - t0) - (b - a) * sn * sn;
         w = (b - a) * sn * P(P_PANEL_RULE + NODES + n);
       }
-      REAL qt[3];
-      single_integrand(t0 + off, dx, dy, rho, qt);
+      REAL qt[3], qt_s[3], qt_g[3];
+      single_integrand(t0 + off, dx, dy, rho, qt, qt_s, qt_g);
       for (int c = 0; c < CHANNELS; ++c) {
         REAL wa = w * exp_r(-sr[c] * off);
         q[c] += wa * qt[c];
         if (DERIVATIVES) {
-          dq_dsigma[c] -= wa * rho * off * qt[c];
-          dq_dg[c] += wa * phase_dt_dg(c, t0 + off);
+          dq_dsigma[c] += wa * (qt_s[c] - rho * off * qt[c]);
+          dq_dg[c] += wa * qt_g[c];
         }
       }
     }

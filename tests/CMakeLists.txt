@@ -18,5 +18,7 @@ target_compile_definitions(cli_test PRIVATE DILUTE_BINARY="$<TARGET_FILE:dilute>
 target_link_libraries(cli_test PRIVATE OpenEXR::OpenEXR)
 add_dependencies(cli_test dilute)
 dilute_test(fit_test)
-target_link_libraries(fit_test PRIVATE dilute_fit)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+target_link_libraries(fit_test PRIVATE dilute_fit PkgConfig::CAIRO)
 dilute_test(material_test)

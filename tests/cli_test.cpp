@@ -234,6 +234,72 @@ TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {
   }
 }
 
+// --water: the bulb's disk in a pure-water image gives I0 (the scene's is wrong on purpose),
+// so beta comes out absolute; the dimming gives sigma-hat, and the fit predicts it back.
+TEST_F(Cli, WaterCalibrationGivesAbsoluteScatteringAndSigmaHat) {
+  const std::string bulb = R"("tank": {"size_mm": [300, 300, 250]},
+      "camera": {"pixels": [96, 96], "mm_per_pixel": 1.25, "origin_mm": [-40, 90]}, "effects": ["single", "direct"],)";
+  auto source = [](const char* intensity) {
+    return std::string(R"("source": {"kind": "sphere", "position_mm": [20, 150, 125], "radius_mm": 6, "samples": [8, 8], "intensity": )") +
+           intensity + "},";
+  };
+  write("water.json", "{" + bulb + source("[2, 1.5, 1]") + R"("medium": {"extinction": 0, "scattering": 0, "g": 0}})");
+  write("truth.json", "{" + bulb + source("[2, 1.5, 1]") +
+                          R"("medium": {"extinction": [0.012, 0.02, 0.03], "scattering": [0.011, 0.012, 0.006], "g": [0.9, 0.5, -0.3]}})");
+  write("guess.json", "{" + bulb + source("1") + R"("medium": {"extinction": 0.01, "scattering": 0.005, "g": 0.5}})");
+  ASSERT_EQ(run("render " + path("water.json") + " -o " + path("water.exr") + " --precision fp64").code, 0);
+  ASSERT_EQ(run("render " + path("truth.json") + " -o " + path("medium.exr") + " --precision fp64").code, 0);
+  Result r = run("fit " + path("medium.exr") + " --scene " + path("guess.json") + " --water " + path("water.exr") + " -o " +
+                 path("result.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream f(path("result.json"));
+  auto j = nlohmann::json::parse(f);
+  const double I0[3] = {2, 1.5, 1}, sigma[3] = {0.012, 0.02, 0.03}, beta[3] = {0.011, 0.012, 0.006};
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_NEAR(j["calibration"]["intensity"][c].get<double>(), I0[c], 1e-6 * I0[c]);
+    EXPECT_NEAR(j["channels"][c]["extinction"].get<double>(), sigma[c], 1e-5 * sigma[c]);
+    EXPECT_NEAR(j["channels"][c]["scattering"].get<double>(), beta[c], 1e-5 * beta[c]) << "absolute beta, channel " << c;
+    const double hat = j["calibration"]["extinction_from_dimming"][c].get<double>();
+    const double predicted = j["calibration"]["extinction_from_dimming_predicted"][c].get<double>();
+    // Pixel averages against the model at pixel centres: agree to well under the 5 % warning.
+    EXPECT_NEAR(hat, predicted, 0.01 * predicted) << "channel " << c;
+    EXPECT_LT(hat, sigma[c]) << "in-scattered light brightens the disk";
+  }
+  for (const auto& w : j["warnings"]) EXPECT_EQ(w.get<std::string>().find("dimming"), std::string::npos) << w;
+  // A point source has no disk; a water image of the wrong size; a water image without the bulb.
+  write("nobulb.json", "{" + bulb + source("[2, 1.5, 1]") + R"("medium": {"extinction": 0, "scattering": 0, "g": 0}})");
+  std::string nb = path("nobulb.json");
+  {
+    std::ifstream in(nb);
+    std::string t((std::istreambuf_iterator<char>(in)), {});
+    t.replace(t.find("\"effects\": [\"single\", \"direct\"]"), 31, "\"effects\": [\"single\"]");
+    write("nobulb.json", t);
+  }
+  ASSERT_EQ(run("render " + nb + " -o " + path("dark.exr")).code, 0);
+  write_exr(path("small.exr"), 32, 48, {"R", "G", "B"}, 1.0f);
+  Result ok = run("render " + path("scene.json") + " -o " + path("point.exr"));
+  ASSERT_EQ(ok.code, 0);
+  write_start_scene();
+  struct Case {
+    std::string args;
+    int code;
+    std::string says;
+  } cases[] = {
+      {path("point.exr") + " --scene " + path("start.json") + " --water " + path("water.exr"), 2, "--water needs a sphere source"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --water " + path("small.exr"), 4, "small.exr: is 32 x 48 pixels"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --water " + path("dark.exr"), 4, "dark.exr: bulb pixel"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --start water", 2, "--start water needs --water"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm 3", 2, "is inside the bulb"},
+  };
+  for (auto& c : cases) {
+    Result e = run("fit " + c.args + " -o " + path("out.json"));
+    EXPECT_EQ(e.code, c.code) << c.args << "\n" << e.err;
+    EXPECT_NE(e.err.find(c.says), std::string::npos) << e.err;
+    EXPECT_EQ(std::count(e.err.begin(), e.err.end(), '\n'), 1) << e.err;
+    EXPECT_FALSE(fs::exists(path("out.json")));
+  }
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;

@@ -6,8 +6,12 @@
 #include <cstdio>
 #include <random>
 
+#include <cairo.h>
+
+#include "errors.h"
 #include "estimator.h"
 #include "fit_mask.h"
+#include "water_calibration.h"
 #include "forward_model.h"
 #include "noise.h"
 #include "test_support.h"
@@ -51,10 +55,15 @@ std::vector<Case> cases(int count, uint32_t seed) {
   return out;
 }
 
+// Pixels the fit leaves out around the source: 3 pixels, plus the bulb's disk.
+double exclusion(const Scene& s) {
+  return 3 * s.camera.mm_per_pixel + (s.source.kind == Source::Kind::Sphere ? s.source.radius_mm : 0.0);
+}
+
 fit::FitResult fit_synthetic(ForwardModel& fm, const Case& c, fit::Method method, Weighting w, RgbImage* keep = nullptr) {
   fm.set_medium(c.truth);
   RgbImage img = fm.render(EvalPath::Radial);
-  auto mask = fit::build_mask(fm.scene(), img, nullptr, 3 * fm.scene().camera.mm_per_pixel);
+  auto mask = fit::build_mask(fm.scene(), img, nullptr, exclusion(fm.scene()));
   fit::FitOptions o;
   o.method = method;
   o.weighting = w;
@@ -63,11 +72,12 @@ fit::FitResult fit_synthetic(ForwardModel& fm, const Case& c, fit::Method method
   return fit::fit_image(fm, img, mask.mask, o);
 }
 
-void recover(int pixels, int images, fit::Method method, uint32_t seed) {
-  ForwardModel fm(context(), camera_scene(pixels), Precision::FP64, default_quadrature(Precision::FP64));
+void recover(const Scene& scene, const std::vector<Case>& sets, fit::Method method, const char* what) {
+  ForwardModel fm(context(), scene, Precision::FP64, default_quadrature(Precision::FP64));
+  const int pixels = scene.camera.pixels[0], images = int(sets.size());
   double worst_s = 0, worst_b = 0, worst_g = 0;
   int worst_iterations = 0;
-  for (const Case& c : cases(images, seed)) {
+  for (const Case& c : sets) {
     fit::FitResult r = fit_synthetic(fm, c, method, Weighting::Poisson);
     for (int ch = 0; ch < 3; ++ch) {
       const auto& got = r.channels[ch];
@@ -82,14 +92,79 @@ void recover(int pixels, int images, fit::Method method, uint32_t seed) {
       EXPECT_LE(eg, 1e-5) << "g, truth " << c.truth.g[ch] << " got " << got.g;
     }
   }
-  std::printf("%s %dx%d, %d parameter sets: worst relative error sigma %.2g beta %.2g, |g| %.2g, most iterations %d\n",
-              fit::method_name(method), pixels, pixels, 3 * images, worst_s, worst_b, worst_g, worst_iterations);
+  std::printf("%s %s %dx%d, %d parameter sets: worst relative error sigma %.2g beta %.2g, |g| %.2g, most iterations %d\n",
+              fit::method_name(method), what, pixels, pixels, 3 * images, worst_s, worst_b, worst_g, worst_iterations);
+}
+
+void recover(int pixels, int images, fit::Method method, uint32_t seed) {
+  recover(camera_scene(pixels), cases(images, seed), method, "point HG");
 }
 
 TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::LevenbergMarquardt, 1); }
 TEST(Fit, NelderMeadRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::NelderMead, 1); }
 TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters512) { recover(512, 2, fit::Method::LevenbergMarquardt, 2); }
 TEST(Fit, NelderMeadRecoversNoiseFreeParameters512) { recover(512, 1, fit::Method::NelderMead, 3); }
+
+// The paper's real source: a frosted bulb (cap samples in the model and its derivatives).
+TEST(Fit, SphereSourceRecoversNoiseFreeParameters) {
+  Scene s = testing::sphere_scene(0.01, 0.01, 0.5, 5.0, {8, 8}, {150, 150, 125});
+  s.camera.pixels = {192, 192};
+  s.camera.mm_per_pixel = 300.0 / 192;
+  recover(s, cases(3, 5), fit::Method::LevenbergMarquardt, "sphere HG");
+}
+
+// g > 0.95 with the paper's truncated Legendre phase (section 4.3): model and fit share it.
+TEST(Fit, TruncatedLegendrePhaseRecoversStrongForwardScattering) {
+  Scene s = camera_scene(160);
+  s.phase.model = Phase::Model::HGLegendre;
+  s.phase.terms = 50;
+  auto sets = cases(2, 6);
+  for (auto& c : sets)
+    for (int ch = 0; ch < 3; ++ch) c.truth.g[ch] = 0.9 + 0.09 * (ch + 1) / 3.0;  // 0.93, 0.96, 0.99
+  recover(s, sets, fit::Method::LevenbergMarquardt, "point Legendre N=50");
+}
+
+// The water calibration's verdict: a disk dimmer than single scattering predicts is fine, a
+// brighter one (light the model lacks: multiple scattering) or a much dimmer one is said.
+TEST(Fit, CalibrationWarnsWhereTheDimmingDisagreesWithTheFit) {
+  fit::FitResult r;
+  for (auto& ch : r.channels) ch.extinction = 0.01;
+  fit::BulbCalibration cal;
+  cal.sigma_hat = {0.0099, 0.008, 0.012};
+  cal.predicted_sigma_hat = Rgb{0.01, 0.01, 0.01};
+  fit::add_calibration_warnings(r, cal);
+  ASSERT_EQ(r.warnings.size(), 2u);
+  EXPECT_NE(r.warnings[0].find("channel G"), std::string::npos);
+  EXPECT_NE(r.warnings[0].find("multiple scattering"), std::string::npos);
+  EXPECT_NE(r.warnings[1].find("channel B"), std::string::npos);
+  EXPECT_NE(r.warnings[1].find("same bulb"), std::string::npos);
+}
+
+// A PNG mask: alpha where the image has transparency, else nonzero colour.
+TEST(Fit, PngMasksFollowAlphaElseColour) {
+  Scene s = camera_scene(16);
+  s.camera.pixels = {16, 8};
+  const std::string dir = ::testing::TempDir();
+  for (cairo_format_t fmt : {CAIRO_FORMAT_ARGB32, CAIRO_FORMAT_RGB24}) {
+    cairo_surface_t* surf = cairo_image_surface_create(fmt, 16, 8);
+    cairo_t* cr = cairo_create(surf);
+    cairo_set_operator(cr, CAIRO_OPERATOR_SOURCE);
+    cairo_set_source_rgba(cr, 0, 0, 0, fmt == CAIRO_FORMAT_ARGB32 ? 0 : 1);  // left: excluded
+    cairo_paint(cr);
+    cairo_set_source_rgba(cr, fmt == CAIRO_FORMAT_ARGB32 ? 0 : 1, 1, 1, 1);  // right half: used
+    cairo_rectangle(cr, 8, 0, 8, 8);
+    cairo_fill(cr);
+    cairo_destroy(cr);
+    const std::string path = dir + "/mask_" + std::to_string(int(fmt)) + ".png";
+    ASSERT_EQ(cairo_surface_write_to_png(surf, path.c_str()), CAIRO_STATUS_SUCCESS);
+    cairo_surface_destroy(surf);
+    auto m = fit::read_mask(path, s);
+    for (int j = 0; j < 8; ++j)
+      for (int i = 0; i < 16; ++i) EXPECT_EQ(m[j * 16 + i], i >= 8) << int(fmt) << " " << i << "," << j;
+  }
+  s.camera.pixels = {17, 8};
+  EXPECT_THROW(fit::read_mask(dir + "/mask_0.png", s), InputError);
+}
 
 TEST(Fit, PaperMethodConvergesInUnder100Iterations) {
   ForwardModel fm(context(), camera_scene(256), Precision::FP64, default_quadrature(Precision::FP64));

@@ -327,6 +327,69 @@ TEST(ForwardModel, FitDerivativesMatchTheOracleAtHardCases) {
   std::printf("fit derivatives vs oracle: worst fp64 %.2g, fp32 %.2g\n", worst[0], worst[1]);
 }
 
+// The bulb's and the Legendre phase's derivatives, against central differences of the oracle's
+// radiance (adaptive in the cap and in the angle: independent of the shaders' rules). dE/dsigma
+// is compared on the scale E x 100 mm, dE/dg on the scale E (both can pass through zero).
+TEST(ForwardModel, SphereAndLegendreDerivativesMatchDifferencesOfTheOracle) {
+  auto check = [](Scene s, std::vector<std::array<double, 2>> at, double tol, const char* what) {
+    const Medium m = *s.medium;
+    const double sigma = m.extinction[0], g = m.g[0], zs = s.source.position_mm[2];
+    ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+    auto lines = fm.trace(at, true);
+    auto oracle = [&](double ds, double dg) {
+      Scene t = s;
+      for (int c = 0; c < 3; ++c) t.medium->extinction[c] = sigma + ds, t.medium->g[c] = g + dg;
+      std::vector<double> e;
+      for (auto& p : at) e.push_back(reference::scene_radiance(t, 0, p[0], p[1], 1e-12));
+      return e;
+    };
+    // Central differences with one Richardson step (error O(h^4): the Legendre sum's high
+    // powers of g make the plain O(h^2) one visible).
+    const double hs = 1e-4 * sigma, hg = 1e-4;
+    auto richardson = [&](double h, bool in_sigma) {
+      auto d = [&](double step) {
+        auto p = in_sigma ? oracle(step, 0) : oracle(0, step), m = in_sigma ? oracle(-step, 0) : oracle(0, -step);
+        std::vector<double> out;
+        for (size_t k = 0; k < p.size(); ++k) out.push_back((p[k] - m[k]) / (2 * step));
+        return out;
+      };
+      auto coarse = d(h), fine = d(0.5 * h);
+      for (size_t k = 0; k < fine.size(); ++k) fine[k] = (4 * fine[k] - coarse[k]) / 3;
+      return fine;
+    };
+    auto ds = richardson(hs, true), dgs = richardson(hg, false), e0 = oracle(0, 0);
+    double worst = 0;
+    for (size_t k = 0; k < at.size(); ++k) {
+      const double rho = std::max(std::hypot(at[k][0], at[k][1]), 1e-6), h0 = std::hypot(rho, zs);
+      const double f = m.scattering[0] * s.source.intensity[0] * std::exp(-sigma * h0) / rho;
+      const double de_ds = f * (lines[k].dq_dsigma[0] - h0 * lines[k].q[0]), de_dg = f * lines[k].dq_dg[0];
+      const double want_s = ds[k], want_g = dgs[k];
+      const double es = std::abs(de_ds - want_s) / (100 * e0[k]), eg = std::abs(de_dg - want_g) / e0[k];
+      worst = std::max({worst, es, eg});
+      EXPECT_LE(std::max(es, eg), tol) << what << " g=" << g << " sigma=" << sigma << " at (" << at[k][0] << ", "
+                                       << at[k][1] << "): dE/dsigma " << de_ds << " vs " << want_s << ", dE/dg " << de_dg
+                                       << " vs " << want_g;
+    }
+    std::printf("%s g=%g sigma=%g: derivatives vs oracle differences, worst %.2g\n", what, g, sigma, worst);
+  };
+  // Lines of sight that pass next to the bulb and far from it (cap 16 x 16), and for g = 0 one
+  // that ends on it (for g = 0.5 the 16 x 16 cap rule's own error there is 2e-5 of dE/dg: the
+  // fit masks the disk).
+  for (double g : {0.0, 0.5})
+    for (double sigma : {0.005, 0.03}) {
+      if (g > 0 && sigma < 0.01) continue;  // (the oracle's nested cap is slow)
+      std::vector<std::array<double, 2>> at = {{6, 0}, {12, 9}, {40, -30}};
+      if (g == 0) at.push_back({1, 1.5});
+      check(sphere_scene(sigma, 0.5 * sigma, g, 5.0, {16, 16}), at, 1e-5, "sphere");
+    }
+  for (double g : {0.9, 0.97}) {
+    Scene s = point_scene(0.01, 0.005, g);
+    s.phase.model = Phase::Model::HGLegendre;
+    s.phase.terms = 50;
+    check(s, {{0.5, 0}, {5, 0}, {50, 0}, {200, 0}}, 1e-6, "Legendre N=50");
+  }
+}
+
 TEST(ForwardModel, DegenerateMediaGiveNoNaN) {
   for (Precision p : {Precision::FP32, Precision::FP64}) {
     for (auto m : {Medium{{0, 0.5, 1e-6}, {0, 0.5, 0}, {0.999, -0.999, 0}}, Medium{{0.5, 0.5, 0.5}, {0, 0, 0}, {0, 0, 0}}}) {

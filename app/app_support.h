@@ -1,0 +1,27 @@
+// Small helpers the command implementations share.
+#pragma once
+#include <filesystem>
+#include <initializer_list>
+#include <string>
+
+#include "errors.h"
+#include "forward_model.h"
+
+namespace dilute::cmd {
+
+// Refuses an output path that is one of the inputs (inputs are never overwritten).
+inline void check_not_input(const std::string& out, std::initializer_list<std::string> inputs) {
+  std::error_code ec;
+  for (const auto& in : inputs)
+    if (!in.empty() && std::filesystem::exists(out, ec) && std::filesystem::equivalent(out, in, ec))
+      throw Error(kExitUsage, out + ": is an input of this command; refusing to overwrite it");
+}
+
+inline void check_camera_size(const std::string& path, const RgbImage& img, const Scene& scene) {
+  if (img.width != scene.camera.pixels[0] || img.height != scene.camera.pixels[1])
+    throw InputError(path + ": is " + std::to_string(img.width) + " x " + std::to_string(img.height) +
+                     " pixels, the scene's camera " + std::to_string(scene.camera.pixels[0]) + " x " +
+                     std::to_string(scene.camera.pixels[1]));
+}
+
+}  // namespace dilute::cmd

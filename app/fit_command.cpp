@@ -1,0 +1,140 @@
+#include "fit_command.h"
+
+#include <CLI/CLI.hpp>
+
+#include <cmath>
+#include <cstdio>
+
+#include "app_support.h"
+#include "atomic_file.h"
+#include "errors.h"
+#include "estimator.h"
+#include "exr_io.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "profile_plot.h"
+#include "result_json.h"
+#include "scene.h"
+#include "vulkan_context.h"
+#include "water_calibration.h"
+
+namespace dilute::cmd {
+
+CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
+  auto* f = app.add_subcommand("fit", "Recover extinction, scattering and g per channel from an image");
+  f->add_option("image", a.image, "HDR image (OpenEXR, R G B)")->required();
+  f->add_option("--scene", a.scene, "Scene JSON: geometry, source, camera; its medium is the start")->required();
+  f->add_option("-o,--output", a.output, "RESULT.json (the table is printed either way)");
+  f->add_option("--method", a.method, "lm (default), nelder-mead (beta eliminated), paper (Eq. 6-7)")
+      ->check(CLI::IsMember({"lm", "nelder-mead", "paper"}));
+  f->add_option("--weighting", a.weighting, "poisson (default, photon noise), uniform (paper), relative")
+      ->check(CLI::IsMember({"uniform", "poisson", "relative"}));
+  f->add_option("--mask", a.mask, "Mask image (EXR or PNG): nonzero pixels (PNG: alpha, else grey) are used");
+  f->add_option("--exclude-mm", a.exclude_mm,
+                "Ignore pixels within this distance of the source's centre, mm (default: bulb radius + 3 pixels)");
+  f->add_option("--water", a.water,
+                "Pure-water image of the same set-up: the bulb's radiance gives I0 and sigma-hat (sphere source)");
+  f->add_option("--residuals", a.residuals, "Write the residual image (data - fit) to this EXR");
+  f->add_option("--plot", a.plot, "Measured and fitted radial profiles per channel, log axis (PNG)");
+  f->add_option("--start", a.start,
+                "grid: search (sigma, g) on the radial profile first; scene: start at the scene's medium; "
+                "water: at sigma-hat from --water")
+      ->check(CLI::IsMember({"grid", "scene", "water"}));
+  f->add_option("--precision", a.precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
+  f->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  return f;
+}
+
+int run_fit(const FitCommand& a) {
+  Scene scene = load_scene(a.scene);
+  const bool sphere = scene.source.kind == Source::Kind::Sphere;
+  // Refuse what cannot work before any image is read or device started.
+  if (!scene.symmetric())
+    throw Error(kExitUsage, a.scene + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
+  if (a.start == "water" && a.water.empty()) throw Error(kExitUsage, "--start water needs --water WATER.exr");
+  if (!a.water.empty() && !sphere)
+    throw Error(kExitUsage, a.scene + ": --water needs a sphere source (a point source shows no disk to calibrate on)");
+  const double p = scene.camera.mm_per_pixel, r = sphere ? scene.source.radius_mm : 0.0;
+  // The fit models scattered light only: the bulb's own disk (direct light) is never fitted.
+  if (a.exclude_mm >= 0 && a.exclude_mm < r)
+    throw Error(kExitUsage, "--exclude-mm " + std::to_string(a.exclude_mm) + " is inside the bulb (radius " +
+                                std::to_string(r) + " mm): its disk is direct light, not scattering");
+  for (const auto& out : {a.output, a.residuals, a.plot})
+    if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
+
+  RgbImage image = read_rgb_exr(a.image);
+  check_camera_size(a.image, image, scene);
+  std::vector<uint8_t> user;
+  if (!a.mask.empty()) user = fit::read_mask(a.mask, scene);
+  std::optional<fit::BulbCalibration> cal;
+  if (!a.water.empty()) {
+    RgbImage water = read_rgb_exr(a.water);
+    check_camera_size(a.water, water, scene);
+    cal = fit::calibrate_bulb(scene, water, a.water, image, a.image);
+    scene.source.intensity = cal->intensity;  // absolute beta from here on
+  }
+  const double excl = a.exclude_mm >= 0 ? a.exclude_mm : r + 3 * p;
+  fit::MaskReport mask = fit::build_mask(scene, image, a.mask.empty() ? nullptr : &user, excl);
+  if (mask.used == 0) throw InputError(a.image + ": no usable pixel (" + mask.summary() + ")");
+  if (!scene.medium) scene.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+
+  vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
+  const Precision prec = a.precision == "fp64" ? Precision::FP64 : Precision::FP32;
+  ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+  fit::FitOptions opt;
+  opt.method = a.method == "paper"         ? fit::Method::Paper
+               : a.method == "nelder-mead" ? fit::Method::NelderMead
+                                           : fit::Method::LevenbergMarquardt;
+  opt.weighting = a.weighting == "uniform"    ? Weighting::Uniform
+                  : a.weighting == "relative" ? Weighting::Relative
+                                              : Weighting::Poisson;
+  opt.global_start = a.start == "grid";
+  if (a.start == "water") {
+    Medium m = *scene.medium;
+    for (int c = 0; c < 3; ++c) {
+      m.extinction[c] = std::max(cal->sigma_hat[c], 1e-5);
+      m.scattering[c] = 0.5 * m.extinction[c];
+    }
+    opt.start = m;
+  }
+  fit::FitResult result;
+  try {
+    result = fit::fit_image(fm, image, mask.mask, opt);
+  } catch (const InputError& e) {
+    throw InputError(a.image + ": " + e.what());
+  }
+  if (cal) {
+    Medium fitted = *scene.medium;
+    for (int c = 0; c < 3; ++c) {
+      fitted.extinction[c] = result.channels[c].extinction;
+      fitted.scattering[c] = result.channels[c].scattering;
+      fitted.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
+    }
+    cal->predicted_sigma_hat = fit::predict_sigma_hat(fm, fitted, *cal);
+    fit::add_calibration_warnings(result, *cal);
+  }
+  std::fputs(fit::result_table(result).c_str(), stdout);
+  if (cal) std::fputs(fit::calibration_table(*cal).c_str(), stdout);
+  std::printf("%s\n", mask.summary().c_str());
+  if (!a.output.empty()) write_text_atomically(a.output, fit::result_json(result, cal ? &*cal : nullptr));
+  if (a.residuals.empty() && a.plot.empty()) return kExitOk;
+  Medium m;
+  for (int c = 0; c < 3; ++c) {
+    m.extinction[c] = result.channels[c].extinction;
+    m.scattering[c] = result.channels[c].scattering;
+    m.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
+  }
+  fm.set_medium(m, false);
+  RgbImage pred = fm.render(EvalPath::Auto);
+  if (!a.plot.empty())
+    fit::write_profile_plot(a.plot, fit::radial_profile(scene, image, mask.mask), fit::radial_profile(scene, pred, mask.mask),
+                            a.image + ": measured and fitted radial profiles (" + fit::method_name(opt.method) + ")");
+  if (a.residuals.empty()) return kExitOk;
+  for (int c = 0; c < 3; ++c)
+    for (size_t k = 0; k < pred.channel[c].size(); ++k)
+      pred.channel[c][k] = mask.mask[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;
+  write_rgb_exr(a.residuals, pred);
+  return kExitOk;
+}
+
+}  // namespace dilute::cmd
