@@ -41,7 +41,10 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
                 "water: at sigma-hat from --water")
       ->check(CLI::IsMember({"grid", "scene", "water"}));
   f->add_option("--precision", a.precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
+  f->add_option("--quality", a.quality, "fast (fp32), balanced (fp64, the default), exact; --precision overrides")
+      ->check(CLI::IsMember({"fast", "balanced", "exact"}));
   f->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  f->callback([f, &a] { a.precision_given = f->count("--precision") > 0; });
   return f;
 }
 
@@ -79,8 +82,14 @@ int run_fit(const FitCommand& a) {
   if (!scene.medium) scene.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
 
   vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
-  const Precision prec = a.precision == "fp64" ? Precision::FP64 : Precision::FP32;
-  ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+  Precision prec = a.precision == "fp64" ? Precision::FP64 : Precision::FP32;
+  QuadratureSettings quad = default_quadrature(prec);
+  if (!a.quality.empty()) {
+    const QualityPreset preset = *quality_preset(a.quality);
+    if (!a.precision_given) prec = preset.precision;
+    quad = preset.precision == prec ? preset.quadrature : default_quadrature(prec);
+  }
+  ForwardModel fm(ctx, scene, prec, quad);
   fit::FitOptions opt;
   opt.method = a.method == "paper"         ? fit::Method::Paper
                : a.method == "nelder-mead" ? fit::Method::NelderMead

@@ -47,7 +47,7 @@ int main(int argc, char** argv) {
   CLI::App app{"dilute: scattering properties of liquids from one HDR photograph of a diluted sample"};
   app.require_subcommand(1);
   DeviceOption device;
-  std::string precision = "fp32", path = "auto";
+  std::string precision = "fp32", path = "auto", quality;
 
   auto* devices = app.add_subcommand("devices", "List the Vulkan devices");
 
@@ -104,7 +104,10 @@ int main(int argc, char** argv) {
     sub->add_option("--footprint-tol", q_footprint, "Pixel footprint averaging tolerance")->group("Accuracy");
     sub->add_option("--far-tol", q_far, "Sphere: far-field switch tolerance (0: always the cap)")->group("Accuracy");
     sub->add_option("--radial-bins", q_bins, "Radial profile length (radial path)")->group("Accuracy");
-    sub->add_option("--precision", precision, "Shader arithmetic")->check(CLI::IsMember({"fp32", "fp64"}));
+    sub->add_option("--precision", precision, "Shader arithmetic (default fp32)")->check(CLI::IsMember({"fp32", "fp64"}));
+    sub->add_option("--quality", quality, "fast (fp32), balanced (fp64), exact: presets from the accuracy-vs-time front; "
+                                          "--precision and the accuracy knobs override")
+        ->check(CLI::IsMember({"fast", "balanced", "exact"}));
     sub->add_option("--path", path, "radial: one profile for symmetric scenes; pixel: every pixel")
         ->check(CLI::IsMember({"auto", "radial", "pixel"}));
   }
@@ -118,8 +121,14 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
 
+  // --quality picks precision and settings; an explicit --precision or knob wins.
+  auto chosen_precision = [&](CLI::App* sub) {
+    if (!quality.empty() && sub->count("--precision") == 0) return quality_preset(quality)->precision;
+    return parse_precision(precision);
+  };
   auto quadrature = [&](Precision p) {
     QuadratureSettings q = default_quadrature(p);
+    if (!quality.empty() && quality_preset(quality)->precision == p) q = quality_preset(quality)->quadrature;
     if (q_nodes) q.panel_nodes = *q_nodes;
     if (q_bins) q.radial_bins = *q_bins;
     if (q_step) q.panel_step = *q_step;
@@ -136,7 +145,7 @@ int main(int argc, char** argv) {
       auto points = read_points_csv(points_path);
       if (!out_path.empty()) check_not_input(out_path, {scene_path, points_path});
       vk::Context ctx(device.get());
-      Precision prec = parse_precision(precision);
+      Precision prec = chosen_precision(model);
       ForwardModel fm(ctx, scene, prec, quadrature(prec));
       for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
       auto values = fm.radiance_at(points, parse_path(path));
@@ -150,7 +159,7 @@ int main(int argc, char** argv) {
       NoiseModel noise = parse_noise(noise_spec);
       check_not_input(render_out, {render_scene});
       vk::Context ctx(device.get());
-      Precision prec = parse_precision(precision);
+      Precision prec = chosen_precision(render);
       ForwardModel fm(ctx, scene, prec, quadrature(prec));
       for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
       RgbImage img = fm.render(parse_path(path));

@@ -70,6 +70,23 @@ QuadratureSettings default_quadrature(Precision p) {
   return q;
 }
 
+std::optional<QualityPreset> quality_preset(const std::string& name) {
+  if (name == "fast") {  // float32: ~1e-6 relative, the fastest front points
+    QualityPreset p{Precision::FP32, default_quadrature(Precision::FP32)};
+    p.quadrature.radial_bins = 512;
+    return p;
+  }
+  if (name == "balanced") return QualityPreset{Precision::FP64, default_quadrature(Precision::FP64)};  // ~1e-11
+  if (name == "exact") {  // float64 with half-size panels: ~1e-13, about twice the time
+    QualityPreset p{Precision::FP64, default_quadrature(Precision::FP64)};
+    p.quadrature.panel_step = 0.5;
+    p.quadrature.footprint_tol = 1e-8;
+    p.quadrature.radial_bins = 4096;
+    return p;
+  }
+  return std::nullopt;
+}
+
 double sphere_far_factor(double x) {
   // The closed form cancels like eps / x^2 for small x: sum 2 (k+1) x^k / (k+2)! there.
   if (std::abs(x) < 1) {

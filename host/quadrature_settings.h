@@ -1,5 +1,8 @@
 // Every knob that trades accuracy for time in the forward model, in one plain struct.
 #pragma once
+#include <optional>
+#include <string>
+
 #include "shader_library.h"
 
 namespace dilute {
@@ -19,5 +22,13 @@ struct QuadratureSettings {
 
 // Defaults that meet the accuracy floor of each precision (docs/PERFORMANCE.md).
 QuadratureSettings default_quadrature(Precision p);
+
+// `--quality fast|balanced|exact`: points on the measured accuracy-versus-time front
+// (`dilute-bench accuracy`, docs/PERFORMANCE.md). Unknown names: nullopt.
+struct QualityPreset {
+  Precision precision;
+  QuadratureSettings quadrature;
+};
+std::optional<QualityPreset> quality_preset(const std::string& name);
 
 }  // namespace dilute

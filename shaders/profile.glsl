@@ -6,8 +6,9 @@ REAL profile_at(int bin, int c) { return profile[14 * bin + c]; }
 
 // Profile quantity at column `first` (0: q, 8: dq/dsigma, 11: dq/dg) for the three channels.
 void interpolate(REAL rho, int first, out REAL q[3]) {
-  // Index arithmetic in float32: GLSL has no float64 log; a 1e-7 relative error in the
-  // position is far below what a float32 output pixel can show.
+  // The bin from a float32 log; the position within the stencil in full precision from the
+  // distance to its first node (a float32 position alone cost ~1e-6 of the value, whatever
+  // the number of bins: docs/PERFORMANCE.md).
   float x = (log(float(rho)) - float(P(P_LOG_RHO0))) / float(P(P_LOG_RHO_STEP));
   int n = pc.nbins;
   if (x <= 0.0) {  // below the grid (only the sphere's axis): E is flat there, q ~ rho
@@ -15,7 +16,11 @@ void interpolate(REAL rho, int first, out REAL q[3]) {
     return;
   }
   int k = clamp(int(floor(x)) - 1, 0, n - 4);
-  REAL f = REAL(x - float(k));  // in [0, 3]: position among nodes k..k+3
+  // f0 from float32, then one Newton step on ln(rho) in REAL: r = rho e^{-y0} - 1 ~ 1e-6,
+  // ln(1 + r) = r - r^2/2 + r^3/3 leaves O(r^4).
+  REAL f = REAL(x) - REAL(k);  // in [0, 3]: position among nodes k..k+3
+  REAL r = rho * exp_r(-(P(P_LOG_RHO0) + (REAL(k) + f) * P(P_LOG_RHO_STEP))) - REAL(1);
+  f += r * (REAL(1) - r * (REAL(0.5) - r / REAL(3))) / P(P_LOG_RHO_STEP);
   REAL w0 = -(f - REAL(1)) * (f - REAL(2)) * (f - REAL(3)) / REAL(6);
   REAL w1 = f * (f - REAL(2)) * (f - REAL(3)) / REAL(2);
   REAL w2 = -f * (f - REAL(1)) * (f - REAL(3)) / REAL(2);

@@ -1,0 +1,414 @@
+// dilute-bench accuracy [--quick] --out DIR: what accuracy costs in time. For fixed scenes,
+// every knob that trades accuracy for speed is swept alone from the float64 defaults; each
+// setting's error (against the float64 adaptive oracle, host/cpu_reference) and time are
+// measured in one run, tabulated, written to DIR/accuracy.csv and drawn (DIR/accuracy.png).
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <thread>
+
+#include "atomic_file.h"
+#include "cpu_reference.h"
+#include "errors.h"
+#include "estimator.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "native_kernel.h"
+#include "pareto_plot.h"
+#include "peer_fits.h"
+#include "quadrature_settings.h"
+#include "vulkan_context.h"
+
+namespace {
+
+using namespace dilute;
+using bench::Measurement;
+
+struct Case {
+  std::string name;
+  Scene scene;
+  std::vector<std::array<double, 2>> points;  // tank coordinates (mm) where the error is measured
+  std::vector<double> oracle;                 // channel R there
+};
+
+Scene base_scene(int pixels, double extent_mm, double sigma, double beta, double g) {
+  Scene s;
+  s.origin = "accuracy";
+  s.source.position_mm = {150, 150, 125};
+  s.medium = Medium{{sigma, sigma, sigma}, {beta, beta, beta}, {g, g, g}};
+  s.camera.pixels = {pixels, pixels};
+  s.camera.mm_per_pixel = extent_mm / pixels;
+  s.camera.origin_mm = {150 - 0.5 * extent_mm, 150 - 0.5 * extent_mm};
+  return s;
+}
+
+// Lines of sight at log-spaced distances from the source (off the pixel grid's axes).
+std::vector<std::array<double, 2>> probe_points(double rho_min, double rho_max, int n) {
+  std::vector<std::array<double, 2>> out;
+  for (int k = 0; k < n; ++k) {
+    const double rho = rho_min * std::pow(rho_max / rho_min, k / double(n - 1)), a = 0.3 + 1.1 * k;
+    out.push_back({150 + rho * std::cos(a), 150 + rho * std::sin(a)});
+  }
+  return out;
+}
+
+std::vector<Case> cases(int pixels, int probes) {
+  std::vector<Case> out;
+  out.push_back({"easy (point, g 0.5, sigma 0.01)", base_scene(pixels, 300, 0.01, 0.008, 0.5), probe_points(0.5, 145, probes), {}});
+  out.push_back({"hard (point, g 0.99 near the source)", base_scene(pixels, 20, 0.02, 0.019, 0.99), probe_points(0.05, 10, probes), {}});
+  Scene sphere = base_scene(pixels, 80, 0.0091, 0.0089, 0.9);
+  sphere.source.kind = Source::Kind::Sphere;
+  sphere.source.radius_mm = 5;
+  out.push_back({"sphere (bulb r 5 mm, g 0.9)", sphere, probe_points(5.5, 40, probes), {}});
+  out.push_back({"absorber (sigma 0.05, beta 5e-5)", base_scene(pixels, 300, 0.05, 5e-5, 0.5), probe_points(0.5, 145, probes), {}});
+  for (auto& c : out)
+    for (auto& p : c.points)
+      c.oracle.push_back(reference::scene_radiance(c.scene, 0, p[0] - 150, p[1] - 150, 1e-11));
+  return out;
+}
+
+double seconds_of(const std::function<void()>& f, int reps) {
+  double best = HUGE_VAL;
+  for (int r = 0; r < reps; ++r) {
+    auto t0 = std::chrono::steady_clock::now();
+    f();
+    best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  }
+  return best;
+}
+
+double max_rel(const std::vector<Rgb>& got, const std::vector<double>& want) {
+  double e = 0;
+  for (size_t k = 0; k < want.size(); ++k) e = std::max(e, std::abs(got[k][0] - want[k]) / std::abs(want[k]));
+  return e;
+}
+
+// Largest relative difference of two images over pixels above 1e-9 of the brightest.
+double image_rel(const RgbImage& a, const RgbImage& b) {
+  double mx = 0, e = 0;
+  for (float v : b.channel[0]) mx = std::max(mx, double(v));
+  for (size_t k = 0; k < b.channel[0].size(); ++k)
+    if (b.channel[0][k] > 1e-9 * mx) e = std::max(e, std::abs(double(a.channel[0][k]) - b.channel[0][k]) / b.channel[0][k]);
+  return e;
+}
+
+struct Report {
+  std::vector<Measurement> rows;
+  void add(const std::string& scene, const std::string& knob, const std::string& setting, double err, double s) {
+    rows.push_back({scene, knob, setting, err, s});
+    std::printf("  %-28s %-22s %12.3g %10.4f s\n", knob.c_str(), setting.c_str(), err, s);
+    std::fflush(stdout);
+  }
+};
+
+std::string fmt(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", v);
+  return b;
+}
+
+void sweep_model(vk::Context& ctx, const Case& c, bool quick, Report& rep) {
+  const bool sphere = c.scene.source.kind == Source::Kind::Sphere;
+  const int reps = quick || sphere ? 1 : 3;  // a bulb's per-pixel image takes seconds
+  auto measure = [&](const std::string& knob, const std::string& setting, Scene s, Precision p, QuadratureSettings q,
+                     EvalPath path) {
+    ForwardModel fm(ctx, s, p, q);
+    RgbImage img;
+    fm.render(path, img);  // warm: pipelines built, memory touched
+    const double t = seconds_of([&] { fm.render(path, img); }, reps);
+    const double err = max_rel(fm.radiance_at(c.points, EvalPath::Pixel), c.oracle);
+    rep.add(c.name, knob, setting, err, t);
+  };
+  for (Precision p : {Precision::FP32, Precision::FP64})
+    measure("precision", precision_name(p), c.scene, p, default_quadrature(p), EvalPath::Pixel);
+  const QuadratureSettings d = default_quadrature(Precision::FP64);
+  for (int n : quick ? std::vector<int>{3, 8} : std::vector<int>{2, 3, 4, 6, 8, 12}) {
+    QuadratureSettings q = d;
+    q.panel_nodes = n;
+    measure("panel nodes (fp64)", std::to_string(n), c.scene, Precision::FP64, q, EvalPath::Pixel);
+  }
+  for (double st : quick ? std::vector<double>{2, 0.5} : std::vector<double>{3, 2, 1.5, 1, 0.75, 0.5}) {
+    QuadratureSettings q = d;
+    q.panel_step = st;
+    measure("panel step (fp64)", fmt(st), c.scene, Precision::FP64, q, EvalPath::Pixel);
+  }
+  for (double st : quick ? std::vector<double>{2} : std::vector<double>{3, 2, 1.5}) {
+    QuadratureSettings q = default_quadrature(Precision::FP32);
+    q.panel_step = st;
+    measure("panel step (fp32)", fmt(st), c.scene, Precision::FP32, q, EvalPath::Pixel);
+  }
+  if (sphere)
+    for (int n : quick ? std::vector<int>{4, 10} : std::vector<int>{3, 4, 6, 8, 10, 12, 16}) {
+      Scene s = c.scene;
+      s.source.samples = {n, n};
+      measure("area samples (fp64)", std::to_string(n) + "x" + std::to_string(n), s, Precision::FP64, d, EvalPath::Pixel);
+    }
+  // The radial path: its lines are the per-pixel path's; its error is the profile's
+  // interpolation, measured against the per-pixel image with the same quadrature.
+  for (Precision p : {Precision::FP32, Precision::FP64}) {
+    ForwardModel ref(ctx, c.scene, p, default_quadrature(p));
+    RgbImage pixel_img = ref.render(EvalPath::Pixel);
+    const double line_err = max_rel(ref.radiance_at(c.points, EvalPath::Pixel), c.oracle);
+    for (int bins : quick ? std::vector<int>{256, 2048} : std::vector<int>{128, 256, 512, 1024, 2048, 4096}) {
+      QuadratureSettings q = default_quadrature(p);
+      q.radial_bins = bins;
+      ForwardModel fm(ctx, c.scene, p, q);
+      RgbImage img;
+      fm.render(EvalPath::Radial, img);
+      const double t = seconds_of([&] { fm.render(EvalPath::Radial, img); }, reps);
+      rep.add(c.name, std::string("radial path, bins (") + precision_name(p) + ")", std::to_string(bins),
+              std::max(line_err, image_rel(img, pixel_img)), t);
+    }
+  }
+}
+
+// The fit: method and precision, on a noise-free image rendered by the per-pixel float64
+// path (so the error includes the fitted model's own); error = worst of sigma, beta (relative)
+// and g (absolute) over the channels.
+void sweep_fit(vk::Context& ctx, bool quick, Report& rep) {
+  const int n = quick ? 48 : 128;
+  Scene s = base_scene(n, 300, 0.01, 0.008, 0.5);
+  s.medium = Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  const std::string name = "fit (point, " + std::to_string(n) + "^2, 3 media)";
+  RgbImage img;
+  {
+    QuadratureSettings q = default_quadrature(Precision::FP64);
+    q.panel_step = 0.5;
+    ForwardModel truth(ctx, s, Precision::FP64, q);
+    img = truth.render(EvalPath::Pixel);
+  }
+  auto mask = fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel);
+  Scene start = s;
+  start.medium = Medium{{0.01, 0.01, 0.01}, {0.005, 0.005, 0.005}, {0.5, 0.5, 0.5}};
+  struct Setting {
+    std::string label;
+    fit::Method method;
+    Precision p;
+    double tol;
+  };
+  std::vector<Setting> settings = {{"lm fp64 tol 1e-10", fit::Method::LevenbergMarquardt, Precision::FP64, 1e-10},
+                                   {"lm fp64 tol 1e-4", fit::Method::LevenbergMarquardt, Precision::FP64, 1e-4},
+                                   {"lm fp32", fit::Method::LevenbergMarquardt, Precision::FP32, 1e-10},
+                                   {"nelder-mead fp64", fit::Method::NelderMead, Precision::FP64, 1e-10},
+                                   {"paper fp64", fit::Method::Paper, Precision::FP64, 1e-10}};
+  if (quick) settings.resize(2);
+  for (const auto& st : settings) {
+    ForwardModel fm(ctx, start, st.p, default_quadrature(st.p));
+    fit::FitOptions o;
+    o.method = st.method;
+    o.weighting = st.method == fit::Method::Paper ? Weighting::Uniform : Weighting::Poisson;
+    o.tolerance = st.tol;
+    fit::fit_image(fm, img, mask.mask, o);  // warm: pipelines compile at first use
+    fit::FitResult r = fit::fit_image(fm, img, mask.mask, o);
+    double err = 0;
+    for (int c = 0; c < 3; ++c) {
+      err = std::max(err, std::abs(r.channels[c].extinction / s.medium->extinction[c] - 1));
+      err = std::max(err, std::abs(r.channels[c].scattering / s.medium->scattering[c] - 1));
+      err = std::max(err, std::abs(r.channels[c].g - s.medium->g[c]));
+    }
+    rep.add(name, "fit method", st.label, err, r.seconds);
+  }
+}
+
+// Peers in the same run. Throughput: the shaders' integrand evaluations per second against
+// the native vectorised kernel of the same integrand. Fit: dilute against a plain scalar
+// float64 model (Simpson in z) with Nelder-Mead, and with Ceres' Levenberg-Marquardt, on one
+// centre-sampled image (pixel = radiance at its centre, footprint_tol 10 -> one sample: the
+// scalar peers model no footprint, and this keeps the comparison about the integral).
+std::string run_peers(vk::Context& ctx, bool quick, Report& rep, std::string& peers_csv) {
+  std::string summary;
+  char buf[512];
+  peers_csv = "comparison,peer,setting,max_rel_error,seconds,ratio_to_dilute\n";
+  // --- integrand throughput
+  const int lines_n = quick ? 8192 : 1 << 17;
+  std::vector<std::array<double, 2>> offsets(lines_n);
+  peers::NativeLines nl;
+  nl.g = 0.9;
+  {
+    Scene s = base_scene(512, 300, 0.0091, 0.0089, 0.9);
+    for (int i = 0; i < lines_n; ++i) {
+      const double rho = 0.5 * std::pow(600.0, (i + 0.5) / lines_n), a = 2.399 * i;
+      offsets[i] = {rho * std::cos(a), rho * std::sin(a)};
+      nl.t0.push_back(std::tan(0.5 * std::atan2(rho, 125.0)));
+      nl.sigma_rho.push_back(0.0091 * rho);
+    }
+    for (Precision p : {Precision::FP32, Precision::FP64}) {
+      ForwardModel fm(ctx, s, p, default_quadrature(p));
+      fm.trace(offsets);
+      double evaluations = 0;
+      std::vector<LineValues> lines;
+      const double t = seconds_of([&] { lines = fm.trace(offsets); }, quick ? 1 : 3);
+      const int nodes = default_quadrature(p).panel_nodes;
+      for (const auto& l : lines) evaluations += l.loops * nodes / (nodes + 1.0);  // one channel (grey medium)
+      const double shader_rate = evaluations / t;
+      const double tn = seconds_of([&] {
+        auto q = p == Precision::FP32 ? peers::native_q_float(nl) : peers::native_q_double(nl);
+        volatile double sink = q[0];
+        (void)sink;
+      }, quick ? 1 : 3);
+      const double native_rate = double(lines_n) * nl.panels * peers::kNativeNodes / tn;
+      std::snprintf(buf, sizeof buf,
+                    "integrand throughput %s: shader %.3g evaluations/s (%s), native vectorised kernel %.3g/s "
+                    "(-O3 -march=native, %u threads): shader/native = %.2f\n",
+                    precision_name(p), shader_rate, ctx.info().name.c_str(), native_rate,
+                    std::max(1u, std::thread::hardware_concurrency()), shader_rate / native_rate);
+      summary += buf;
+      std::snprintf(buf, sizeof buf, "throughput,native kernel,%s,,%.6g,%.6g\n", precision_name(p), 1 / native_rate,
+                    native_rate / shader_rate);
+      peers_csv += buf;
+    }
+  }
+  // --- full fit at equal accuracy, at two image sizes (the peers' cost grows with pixels and
+  // with the Simpson intervals the pixels next to the source need)
+  for (int n : quick ? std::vector<int>{20} : std::vector<int>{40, 128}) {
+    Scene s = base_scene(n, 300, 0.012, 0.011, 0.9);
+    QuadratureSettings centre = default_quadrature(Precision::FP64);
+    centre.footprint_tol = 10;  // one sample per pixel, at its centre
+    RgbImage img;
+    {
+      QuadratureSettings q = centre;
+      q.panel_step = 0.5;
+      ForwardModel truth(ctx, s, Precision::FP64, q);
+      img = truth.render(EvalPath::Pixel);
+    }
+    auto mask = fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel);
+    const std::string scene = "peers: fit, point g 0.9, " + std::to_string(n) + "^2";
+    auto error_of = [&](double sigma, double beta, double g) {
+      return std::max({std::abs(sigma / 0.012 - 1), std::abs(beta / 0.011 - 1), std::abs(g - 0.9)});
+    };
+    Scene start = s;
+    start.medium = Medium{{0.01, 0.01, 0.01}, {0.005, 0.005, 0.005}, {0.5, 0.5, 0.5}};
+    ForwardModel fm(ctx, start, Precision::FP64, centre);
+    fit::FitOptions o;
+    fit::fit_image(fm, img, mask.mask, o);  // warm: pipelines
+    fit::FitResult r = fit::fit_image(fm, img, mask.mask, o);
+    const double dilute_err = error_of(r.channels[0].extinction, r.channels[0].scattering, r.channels[0].g);
+    rep.add(scene, "dilute lm (GPU)", "defaults", dilute_err, r.seconds);
+    std::snprintf(buf, sizeof buf, "fit %dx%d,dilute lm,defaults,%.6g,%.6g,1\n", n, n, dilute_err, r.seconds);
+    peers_csv += buf;
+    peers::PixelData d;
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        const size_t k = size_t(j) * n + i;
+        if (!mask.mask[k]) continue;
+        const double x = s.camera.origin_mm[0] + (i + 0.5) * s.camera.mm_per_pixel - 150;
+        const double y = s.camera.origin_mm[1] + (j + 0.5) * s.camera.mm_per_pixel - 150;
+        d.rho.push_back(std::hypot(x, y));
+        d.value.push_back(img.channel[0][k]);
+      }
+    const char* names[2] = {"scalar Simpson + Nelder-Mead", "Ceres LM (autodiff, 2 threads)"};
+    const double budget = quick ? 5 : 60;  // seconds one peer fit may take
+    for (int peer = 0; peer < 2; ++peer) {
+      double best_t = HUGE_VAL, best_e = HUGE_VAL, last_t = 0;
+      int best_n = 0;
+      for (int intervals = 16; intervals <= 4096; intervals *= 4) {
+        if (last_t * 4 > budget) {
+          std::snprintf(buf, sizeof buf, "  (%s: %d intervals skipped, predicted over %.0f s)\n", names[peer], intervals, budget);
+          summary += buf;
+          break;
+        }
+        peers::PeerFit f;
+        const double t = seconds_of([&] {
+          f = peer == 0 ? peers::scalar_nelder_mead_fit(d, intervals, 0.01, 0.005, 0.5) : peers::ceres_fit(d, intervals, 0.01, 0.005, 0.5);
+        }, 1);
+        last_t = t;
+        const double e = error_of(f.sigma, f.beta, f.g);
+        rep.add(scene, names[peer], std::to_string(intervals) + " intervals", e, t);
+        std::snprintf(buf, sizeof buf, "fit %dx%d,%s,%d intervals,%.6g,%.6g,%.6g\n", n, n, names[peer], intervals, e, t, t / r.seconds);
+        peers_csv += buf;
+        best_e = std::min(best_e, e);
+        if (e <= 2 * dilute_err) {  // equal accuracy: within 2x (both sit near the float32 data floor)
+          best_t = t, best_n = intervals;
+          break;
+        }
+      }
+      if (best_t < HUGE_VAL)
+        std::snprintf(buf, sizeof buf, "fit %dx%d: %s reaches dilute's accuracy (%.2g, within 2x) with %d intervals in %.3g s = %.2f x dilute's %.3g s\n",
+                      n, n, names[peer], dilute_err, best_n, best_t, best_t / r.seconds, r.seconds);
+      else
+        std::snprintf(buf, sizeof buf, "fit %dx%d: %s did not reach dilute's accuracy %.2g (its best %.2g, last fit %.3g s); dilute %.3g s\n",
+                      n, n, names[peer], dilute_err, best_e, last_t, r.seconds);
+      summary += buf;
+    }
+  }
+  return summary;
+}
+
+int run_accuracy(bool quick, const std::string& out_dir) {
+  std::error_code ec;
+  if (!std::filesystem::is_directory(out_dir, ec))
+    throw Error(kExitOutput, out_dir + ": no such directory (create it first)");
+  vk::Context ctx;
+  const int pixels = quick ? 48 : 128, probes = quick ? 8 : 40;
+  std::printf("dilute-bench accuracy%s on %s: images %d x %d, error at %d probe lines against the adaptive float64 oracle\n",
+              quick ? " --quick" : "", ctx.info().name.c_str(), pixels, pixels, probes);
+  std::printf("  %-28s %-22s %12s %12s\n", "knob", "setting", "max rel err", "time");
+  Report rep;
+  for (const Case& c : cases(pixels, probes)) {
+    std::printf("%s\n", c.name.c_str());
+    sweep_model(ctx, c, quick, rep);
+  }
+  std::printf("fit\n");
+  sweep_fit(ctx, quick, rep);
+  std::printf("peers\n");
+  std::string peers_csv;
+  const std::string peer_summary = run_peers(ctx, quick, rep, peers_csv);
+  write_text_atomically(out_dir + "/peers.csv", peers_csv);
+  const std::string csv_path = out_dir + "/accuracy.csv";
+  std::string csv = "scene,knob,setting,max_rel_error,seconds\n";
+  for (const auto& r : rep.rows) {
+    char buf[400];
+    std::snprintf(buf, sizeof buf, "\"%s\",\"%s\",\"%s\",%.6g,%.6g\n", r.scene.c_str(), r.knob.c_str(), r.setting.c_str(),
+                  r.max_rel_error, r.seconds);
+    csv += buf;
+  }
+  write_text_atomically(csv_path, csv);
+  std::printf("\nPareto fronts (fastest first):\n");
+  std::vector<std::string> scenes;
+  for (const auto& r : rep.rows)
+    if (std::find(scenes.begin(), scenes.end(), r.scene) == scenes.end()) scenes.push_back(r.scene);
+  for (const auto& s : scenes) {
+    std::printf("%s\n", s.c_str());
+    for (size_t k : bench::pareto_front(rep.rows, s))
+      std::printf("  %-28s %-22s %12.3g %10.4f s\n", rep.rows[k].knob.c_str(), rep.rows[k].setting.c_str(),
+                  rep.rows[k].max_rel_error, rep.rows[k].seconds);
+  }
+  bench::write_pareto_plot(out_dir + "/accuracy.png", rep.rows,
+                           std::string("dilute: accuracy against time on ") + ctx.info().name);
+  std::printf("\nPeers (same run, same machine):\n%s", peer_summary.c_str());
+  std::printf("wrote %s, %s/peers.csv and %s/accuracy.png\n", csv_path.c_str(), out_dir.c_str(), out_dir.c_str());
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"dilute-bench: what accuracy costs in time"};
+  app.require_subcommand(1);
+  bool quick = false;
+  std::string out;
+  auto* acc = app.add_subcommand("accuracy", "Sweep every accuracy knob; CSV, table and accuracy-vs-time plot");
+  acc->add_flag("--quick", quick, "A seconds-long version (small images, fewer settings)");
+  acc->add_option("--out", out, "Output directory (must exist)")->required();
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::fprintf(stderr, "dilute-bench: %s\n", e.what());
+    return kExitUsage;
+  }
+  try {
+    return run_accuracy(quick, out);
+  } catch (const Error& e) {
+    std::fprintf(stderr, "dilute-bench: %s\n", e.what());
+    return e.code;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "dilute-bench: internal error: %s\n", e.what());
+    return kExitInternal;
+  }
+}
