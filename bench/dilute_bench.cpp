@@ -88,12 +88,18 @@ double max_rel(const std::vector<Rgb>& got, const std::vector<double>& want) {
   return e;
 }
 
-// Largest relative difference of two images over pixels above 1e-9 of the brightest.
+// Largest relative difference of two float32 images over pixels above 1e-9 of the brightest,
+// beyond their own rounding (half an ulp each): a difference the float32 output cannot show
+// counts as 0, so the figure is the method's error, not the file format's.
 double image_rel(const RgbImage& a, const RgbImage& b) {
   double mx = 0, e = 0;
   for (float v : b.channel[0]) mx = std::max(mx, double(v));
-  for (size_t k = 0; k < b.channel[0].size(); ++k)
-    if (b.channel[0][k] > 1e-9 * mx) e = std::max(e, std::abs(double(a.channel[0][k]) - b.channel[0][k]) / b.channel[0][k]);
+  for (size_t k = 0; k < b.channel[0].size(); ++k) {
+    const float x = a.channel[0][k], y = b.channel[0][k];
+    if (!(y > 1e-9 * mx)) continue;
+    const double rounding = 0.5 * (std::nextafter(x, INFINITY) - x) + 0.5 * (std::nextafter(y, INFINITY) - y);
+    e = std::max(e, std::max(std::abs(double(x) - y) - rounding, 0.0) / y);
+  }
   return e;
 }
 
@@ -148,6 +154,46 @@ void sweep_model(vk::Context& ctx, const Case& c, bool quick, Report& rep) {
       s.source.samples = {n, n};
       measure("area samples (fp64)", std::to_string(n) + "x" + std::to_string(n), s, Precision::FP64, d, EvalPath::Pixel);
     }
+  // The presets users pick (--quality): the path they get (radial for these scenes); error as
+  // for the footprint rule below, against the tight footprint image.
+  {
+    QuadratureSettings tight = d;
+    tight.footprint_tol = 1e-10;
+    tight.panel_step = 0.5;
+    ForwardModel ref(ctx, c.scene, Precision::FP64, tight);
+    RgbImage want = ref.render(EvalPath::Auto);
+    for (const char* name : {"fast", "balanced", "exact"}) {
+      const QualityPreset pr = *quality_preset(name);
+      ForwardModel fm(ctx, c.scene, pr.precision, pr.quadrature);
+      RgbImage img;
+      fm.render(EvalPath::Auto, img);
+      const double t = seconds_of([&] { fm.render(EvalPath::Auto, img); }, reps);
+      const double line = max_rel(fm.radiance_at(c.points, EvalPath::Pixel), c.oracle);
+      rep.add(c.name, "--quality preset", name, std::max(line, image_rel(img, want)), t);
+    }
+  }
+  // The footprint rule (pixel = average over its footprint, s x s samples where the radiance
+  // bends): images against the same image at tolerance 1e-10, radial path.
+  double line_err64 = 0;
+  {
+    ForwardModel fm(ctx, c.scene, Precision::FP64, d);
+    line_err64 = max_rel(fm.radiance_at(c.points, EvalPath::Pixel), c.oracle);
+  }
+  {
+    QuadratureSettings tight = d;
+    tight.footprint_tol = 1e-10;
+    ForwardModel ref(ctx, c.scene, Precision::FP64, tight);
+    RgbImage want = ref.render(EvalPath::Radial);
+    for (double tol : quick ? std::vector<double>{1e-3, 1e-6} : std::vector<double>{1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8}) {
+      QuadratureSettings q = d;
+      q.footprint_tol = tol;
+      ForwardModel fm(ctx, c.scene, Precision::FP64, q);
+      RgbImage img;
+      fm.render(EvalPath::Radial, img);
+      const double t = seconds_of([&] { fm.render(EvalPath::Radial, img); }, reps);
+      rep.add(c.name, "footprint tol (fp64, radial)", fmt(tol), std::max(image_rel(img, want), line_err64), t);
+    }
+  }
   // The radial path: its lines are the per-pixel path's; its error is the profile's
   // interpolation, measured against the per-pixel image with the same quadrature.
   for (Precision p : {Precision::FP32, Precision::FP64}) {
@@ -225,7 +271,7 @@ std::string run_peers(vk::Context& ctx, bool quick, Report& rep, std::string& pe
   char buf[512];
   peers_csv = "comparison,peer,setting,max_rel_error,seconds,ratio_to_dilute\n";
   // --- integrand throughput
-  const int lines_n = quick ? 8192 : 1 << 17;
+  const int lines_n = quick ? 1 << 16 : 1 << 19;
   std::vector<std::array<double, 2>> offsets(lines_n);
   peers::NativeLines nl;
   nl.g = 0.9;
@@ -237,28 +283,43 @@ std::string run_peers(vk::Context& ctx, bool quick, Report& rep, std::string& pe
       nl.t0.push_back(std::tan(0.5 * std::atan2(rho, 125.0)));
       nl.sigma_rho.push_back(0.0091 * rho);
     }
+    // Marginal rates: the same lines at two panel sizes (3x the evaluations), so per-line
+    // fixed costs (dispatch, buffers, readback; the native side's threads) cancel.
     for (Precision p : {Precision::FP32, Precision::FP64}) {
-      ForwardModel fm(ctx, s, p, default_quadrature(p));
-      fm.trace(offsets);
-      double evaluations = 0;
-      std::vector<LineValues> lines;
-      const double t = seconds_of([&] { lines = fm.trace(offsets); }, quick ? 1 : 3);
-      const int nodes = default_quadrature(p).panel_nodes;
-      for (const auto& l : lines) evaluations += l.loops * nodes / (nodes + 1.0);  // one channel (grey medium)
-      const double shader_rate = evaluations / t;
-      const double tn = seconds_of([&] {
-        auto q = p == Precision::FP32 ? peers::native_q_float(nl) : peers::native_q_double(nl);
-        volatile double sink = q[0];
-        (void)sink;
-      }, quick ? 1 : 3);
-      const double native_rate = double(lines_n) * nl.panels * peers::kNativeNodes / tn;
+      double ev[2] = {0, 0}, ts[2] = {0, 0};
+      for (int v = 0; v < 2; ++v) {
+        QuadratureSettings q = default_quadrature(p);
+        q.panel_step /= v == 0 ? 1.0 : 3.0;
+        ForwardModel fm(ctx, s, p, q);
+        fm.trace(offsets);
+        std::vector<LineValues> lines;
+        ts[v] = seconds_of([&] { lines = fm.trace(offsets); }, quick ? 2 : 5);
+        for (const auto& l : lines) ev[v] += l.loops * q.panel_nodes / (q.panel_nodes + 1.0);  // one channel (grey)
+      }
+      const double shader_rate = (ev[1] - ev[0]) / (ts[1] - ts[0]);
+      double tn[2];
+      for (int v = 0; v < 2; ++v) {
+        nl.panels = v == 0 ? 32 : 96;
+        tn[v] = seconds_of([&] {
+          auto q = p == Precision::FP32 ? peers::native_q_float(nl) : peers::native_q_double(nl);
+          volatile double sink = q[0];
+          (void)sink;
+        }, quick ? 2 : 5);
+      }
+      const double native_rate = double(lines_n) * 64 * peers::kNativeNodes / (tn[1] - tn[0]);
+      if (!(ts[1] > ts[0]) || !(tn[1] > tn[0])) {
+        std::snprintf(buf, sizeof buf, "integrand throughput %s: not resolved (the timings' difference is below their noise)\n",
+                      precision_name(p));
+        summary += buf;
+        continue;
+      }
       std::snprintf(buf, sizeof buf,
-                    "integrand throughput %s: shader %.3g evaluations/s (%s), native vectorised kernel %.3g/s "
+                    "integrand throughput %s (marginal): shader %.3g evaluations/s (%s), native vectorised kernel %.3g/s "
                     "(-O3 -march=native, %u threads): shader/native = %.2f\n",
                     precision_name(p), shader_rate, ctx.info().name.c_str(), native_rate,
                     std::max(1u, std::thread::hardware_concurrency()), shader_rate / native_rate);
       summary += buf;
-      std::snprintf(buf, sizeof buf, "throughput,native kernel,%s,,%.6g,%.6g\n", precision_name(p), 1 / native_rate,
+      std::snprintf(buf, sizeof buf, "throughput,native kernel / shader,%s,,%.6g,%.6g\n", precision_name(p), 1 / native_rate,
                     native_rate / shader_rate);
       peers_csv += buf;
     }

@@ -52,9 +52,10 @@ void write_pareto_plot(const std::string& path, const std::vector<Measurement>& 
   cairo_show_text(cr, title.c_str());
   auto colour = [&](const std::string& knob) {
     static const double pal[][3] = {{0.85, 0.1, 0.1}, {0.1, 0.55, 0.1}, {0.1, 0.2, 0.85}, {0.8, 0.5, 0.0},
-                                    {0.6, 0.1, 0.7}, {0.0, 0.6, 0.65}, {0.45, 0.45, 0.45}, {0.9, 0.3, 0.6}};
+                                    {0.6, 0.1, 0.7}, {0.0, 0.6, 0.65}, {0.45, 0.45, 0.45}, {0.9, 0.3, 0.6},
+                                    {0.55, 0.35, 0.15}, {0.0, 0.0, 0.0}, {0.55, 0.75, 0.1}, {0.3, 0.6, 1.0}};
     size_t i = std::find(knobs.begin(), knobs.end(), knob) - knobs.begin();
-    return pal[i % 8];
+    return pal[i % 12];
   };
   for (size_t s = 0; s < scenes.size(); ++s) {
     const double ox = (s % cols) * PW, oy = head + (s / cols) * PH;

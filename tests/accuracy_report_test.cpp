@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -60,7 +61,7 @@ TEST(AccuracyReport, QuickRunWritesCsvAndPlotWithSensibleFigures) {
     EXPECT_GT(r.seconds, 0);
     err[r.scene][r.knob + "/" + r.setting] = r.error;
   }
-  EXPECT_EQ(err.size(), 5u);  // four model scenes and the fit
+  EXPECT_EQ(err.size(), 6u);  // four model scenes, the fit, the peers
   for (auto& [scene, e] : err) {
     if (scene.rfind("easy", 0) == 0 || scene.rfind("hard", 0) == 0 || scene.rfind("absorber", 0) == 0) {
       EXPECT_LT(e["precision/fp64"], 1e-9) << scene;
@@ -68,8 +69,15 @@ TEST(AccuracyReport, QuickRunWritesCsvAndPlotWithSensibleFigures) {
       EXPECT_GT(e["panel nodes (fp64)/3"], 100 * e["panel nodes (fp64)/8"]) << scene;
       EXPECT_GT(e["panel step (fp64)/2"], e["panel step (fp64)/0.5"]) << scene;
     }
-    if (scene.rfind("sphere", 0) == 0) EXPECT_GT(e["area samples (fp64)/4x4"], e["area samples (fp64)/10x10"]);
-    if (scene.rfind("fit", 0) == 0) EXPECT_LT(e["fit method/lm fp64 tol 1e-10"], 1e-5) << scene;
+    if (scene.rfind("sphere", 0) == 0) {
+      EXPECT_GT(e["area samples (fp64)/4x4"], e["area samples (fp64)/10x10"]);
+    }
+    if (scene.rfind("fit", 0) == 0) {
+      EXPECT_LT(e["fit method/lm fp64 tol 1e-10"], 1e-5) << scene;
+    }
+    if (scene.rfind("easy", 0) == 0) {  // the profile's interpolation converges with its bins
+      EXPECT_LT(e["radial path, bins (fp64)/2048"], 1e-9) << scene;
+    }
   }
   std::ifstream png(dir / "accuracy.png", std::ios::binary);
   char sig[8] = {};

@@ -110,6 +110,29 @@ TEST_F(Cli, RenderWritesAFloatExrOfTheCameraSize) {
   EXPECT_EQ(img.channel[1], b.channel[1]);
 }
 
+// --quality presets: each agrees with `exact` to its documented accuracy, and an explicit
+// --precision overrides the preset's.
+TEST_F(Cli, QualityPresetsAgreeToTheirAccuracy) {
+  for (const char* q : {"fast", "balanced", "exact"})
+    ASSERT_EQ(run("render " + path("scene.json") + " -o " + path(std::string(q) + ".exr") + " --quality " + q).code, 0) << q;
+  auto worst = [&](const std::string& name) {
+    auto a = dilute::read_rgb_exr(path(name)), b = dilute::read_rgb_exr(path("exact.exr"));
+    double e = 0;
+    for (size_t k = 0; k < a.channel[0].size(); ++k)
+      if (b.channel[0][k] > 0) e = std::max(e, std::abs(double(a.channel[0][k]) / b.channel[0][k] - 1));
+    return e;
+  };
+  // Pixels next to the source: the footprint rule's tolerance (1e-5 against exact's 1e-8).
+  EXPECT_LT(worst("fast.exr"), 5e-5);
+  EXPECT_LT(worst("balanced.exr"), 5e-5);
+  EXPECT_GT(worst("balanced.exr"), 0.0);
+  Result r = run("render " + path("scene.json") + " -o " + path("f64.exr") + " --quality fast --precision fp64");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(dilute::read_rgb_exr(path("f64.exr")).channel[0], dilute::read_rgb_exr(path("balanced.exr")).channel[0]);
+  r = run("render " + path("scene.json") + " -o " + path("x.exr") + " --quality best");
+  EXPECT_EQ(r.code, 2);
+}
+
 TEST_F(Cli, BadInputsGiveOneLineNonZeroExitAndNoOutput) {
   write("bad.json", "{\"tank\": ");
   write("beta.json", R"({"tank": {"size_mm": [300, 300, 250]},

@@ -6,6 +6,8 @@
 #include <cmath>
 #include <thread>
 
+#include <xmmintrin.h>
+
 namespace dilute::peers {
 
 namespace {
@@ -21,6 +23,9 @@ constexpr double kW[8] = {0.1012285362903763, 0.2223810344533745, 0.313706685899
 template <class R>
 void kernel(const NativeLines& L, std::vector<double>& out, size_t begin, size_t end) {
   constexpr int W = 64 / sizeof(R);  // two AVX2 registers per lane array
+  // libmvec's exp leaves the vector path for arguments that underflow: keep them above that
+  // (e^-80 is below anything the sum can show; the shaders stop at their cutoff instead).
+  const R kMinExp = R(sizeof(R) == 4 ? -80 : -700);
   const R g = R(L.g), omg = R(1) - g, opg = R(1) + g, grade = omg / opg, step = R(L.step);
   const R norm = omg * opg / R(2 * M_PI), omg2 = omg * omg, opg2 = opg * opg;
   R x[8], w[8];
@@ -43,7 +48,7 @@ void kernel(const NativeLines& L, std::vector<double>& out, size_t begin, size_t
         for (int l = 0; l < W; ++l) {
           const R off = mid[l] + hw[l] * x[n], t = t0[l] + off, t2 = t * t;
           const R den = omg2 + opg2 * t2;
-          acc[l] += hw[l] * w[n] * std::exp(-sr[l] * off) * norm * std::sqrt(R(1) + t2) / (den * std::sqrt(den));
+          acc[l] += hw[l] * w[n] * std::exp(std::max(-sr[l] * off, kMinExp)) * norm * std::sqrt(R(1) + t2) / (den * std::sqrt(den));
         }
       }
 #pragma omp simd
@@ -59,7 +64,13 @@ std::vector<double> run(const NativeLines& L, int threads) {
   std::vector<double> out(n);
   const int t = threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency()));
   std::vector<std::thread> pool;
-  for (int k = 0; k < t; ++k) pool.emplace_back([&, k] { kernel<R>(L, out, n * k / t, n * (k + 1) / t); });
+  for (int k = 0; k < t; ++k)
+    pool.emplace_back([&, k] {
+      // Flush denormals to zero, as the GPU drivers (and lavapipe) do: float32 exp(-x) of the
+      // far tail is denormal and costs ~100x per operation otherwise.
+      _mm_setcsr(_mm_getcsr() | 0x8040);
+      kernel<R>(L, out, n * k / t, n * (k + 1) / t);
+    });
   for (auto& th : pool) th.join();
   return out;
 }
