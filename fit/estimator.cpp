@@ -52,7 +52,8 @@ Shape clamp(Shape x) {
 // Evaluates the three channels at once: beta, sigma, g per channel -> sums.
 class Evaluator {
  public:
-  Evaluator(ForwardModel& model, Weighting w, double floor) : model_(model), weighting_(w), floor_(floor) {}
+  Evaluator(ForwardModel& model, Weighting w, double floor, bool need_max)
+      : model_(model), weighting_(w), floor_(floor), need_max_(need_max) {}
   std::array<ChannelSums, 3> operator()(const std::array<Shape, 3>& x, const Rgb& beta) {
     Medium m;
     for (int c = 0; c < 3; ++c) {
@@ -62,7 +63,7 @@ class Evaluator {
     }
     model_.set_medium(shape_only(m));
     ++evaluations;
-    return model_.reduce(weighting_, floor_);
+    return model_.reduce(weighting_, floor_, need_max_);
   }
   // The weight model mu = beta R at the current estimate (IRLS round).
   void reweight(const std::array<Shape, 3>& x, const Rgb& beta) {
@@ -81,6 +82,7 @@ class Evaluator {
   ForwardModel& model_;
   Weighting weighting_;
   double floor_;
+  bool need_max_;  // the paper's objective normalises by max R: every pixel is visited
 };
 
 double cost(const ChannelSums& s, double beta) { return s.EE - 2 * beta * s.ER + beta * beta * s.RR; }
@@ -318,13 +320,13 @@ std::array<Candidates, 3> grid_start(ForwardModel& model, const RgbImage& image,
 // The optimiser with its reweighting rounds (IRLS for Poisson/relative weights), from st.
 void run_rounds(ForwardModel& model, Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o,
                 FitResult& result, const Rgb& data_max, double floor) {
-  // Linear least squares for beta at the start (uniform weights: no weight model yet).
+  // Linear least squares for beta at the start, under whatever weights the device holds (a
+  // weight model's scale does not move beta* = sum wER / sum wRR; its shape barely matters
+  // for a start, and one weighting keeps one projection).
   {
-    Evaluator uniform(model, Weighting::Uniform, floor);
     std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
-    auto sums = uniform(at, {1, 1, 1});
+    auto sums = eval(at, {1, 1, 1});
     for (int c = 0; c < 3; ++c) st[c].beta = sums[c].RR > 0 && sums[c].ER > 0 ? sums[c].ER / sums[c].RR : 1e-6;
-    eval.evaluations += uniform.evaluations;
   }
   const bool reweight = result.weighting != Weighting::Uniform;
   const int rounds = reweight ? (o.method == Method::LevenbergMarquardt ? 8 : 4) : 1;
@@ -382,7 +384,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
   model.upload_measurement(image, mask);
   // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
   const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
-  Evaluator eval(model, result.weighting, floor);
+  Evaluator eval(model, result.weighting, floor, o.method == Method::Paper);
 
   std::array<ChannelState, 3> st;
   const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium

@@ -1,6 +1,8 @@
 #include "forward_model.h"
 
 #include <algorithm>
+#include <bit>
+#include <chrono>
 #include <cmath>
 #include <numbers>
 
@@ -255,8 +257,8 @@ EvalPath ForwardModel::resolve(EvalPath requested) const {
   return requested;
 }
 
-vk::Pipeline& ForwardModel::pipeline(ShaderId id, bool derivatives, int weighting) {
-  auto key = std::make_tuple(id, derivatives, weighting);
+vk::Pipeline& ForwardModel::pipeline(ShaderId id, bool derivatives, int weighting, bool listed) {
+  auto key = std::make_tuple(id, derivatives, weighting, listed);
   auto it = pipelines_.find(key);
   if (it != pipelines_.end()) return *it->second;
   const bool sphere = scene_.source.kind == Source::Kind::Sphere;
@@ -275,9 +277,10 @@ vk::Pipeline& ForwardModel::pipeline(ShaderId id, bool derivatives, int weightin
       {10, max_panels(quad_, legendre ? scene_.phase.terms : 0)},
       {11, derivatives},
       {12, weighting},
+      {13, listed},
       {20, kWorkgroup},
   };
-  const uint32_t buffers = id == ShaderId::Points ? 3 : id == ShaderId::FitReduce ? 10 : 6;
+  const uint32_t buffers = id == ShaderId::Points ? 3 : (id == ShaderId::FitReduce || id == ShaderId::FitProject) ? 11 : 6;
   auto p = std::make_unique<vk::Pipeline>(ctx_, shader_spirv(id, precision_), buffers, sc, sizeof(Push));
   return *pipelines_.emplace(key, std::move(p)).first->second;
 }
@@ -373,6 +376,7 @@ void ForwardModel::update_weight_model() {
 }
 
 void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage* out) {
+  projection_.valid = false;  // the device planes (the fit's weights) are about to change
   const auto& cam = scene_.camera;
   const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
   RgbImage scratch;
@@ -493,7 +497,7 @@ void ForwardModel::build_profile(bool derivatives) {
       rho_max = std::max(rho_max, std::hypot(x - sp[0], y - sp[1]));
   rho_max = std::max(rho_max * 1.001, 1e-3);
   const double rho_min = sphere ? 1e-3 * std::min(p, scene_.source.radius_mm) : 0.499 * p;
-  const int bins = quad_.radial_bins;
+  const int bins = derivatives ? fit_bins() : quad_.radial_bins;
   const double u0 = std::log(rho_min), du = (std::log(rho_max) - u0) / (bins - 1);
   params_[P_LOG_RHO0] = u0;
   params_[P_LOG_RHO_STEP] = du;
@@ -523,6 +527,8 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
   const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
   if (image.width != cam.pixels[0] || image.height != cam.pixels[1] || mask.size() != n)
     throw Error(kExitInternal, "internal: measurement does not match the camera");
+  projection_.valid = false;
+  projection_useless_sigma_ = -1;
   for (int c = 0; c < 3; ++c) {
     measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
     std::copy(image.channel[c].begin(), image.channel[c].end(), measured_[c]->as<float>().data());
@@ -534,30 +540,161 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
     if (mask[k]) bits[k >> 5] |= 1u << (k & 31);
 }
 
-std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor) {
+// The fit's profile: the projection interpolates f = e^{-sigma h0} q, whose attenuation must
+// be smooth across a bin (projection_applies()). 2048 bins: the projection pass costs twice as
+// much at 4096 (1.0 vs 2.0 s at 3504 x 2336 on lavapipe) and covers sigma <= ~0.045 in the
+// paper's tank at full resolution.
+int ForwardModel::fit_bins() const { return std::max(quad_.radial_bins, 2048); }
+
+// Interpolating the attenuation across a bin costs ~0.023 (sigma rho du)^4 (cubic Lagrange):
+// below 1e-6 relative when sigma rho_max du <= 0.08; beyond, the exact path.
+bool ForwardModel::projection_applies() const {
+  const double du = params_[P_LOG_RHO_STEP], rho_max = std::exp(params_[P_LOG_RHO0] + (profile_bins_ - 1) * du);
+  double s = 0;
+  for (int c = 0; c < 3; ++c) s = std::max(s, medium_.extinction[c]);
+  return scene_.symmetric() && s * rho_max * du <= 0.08;
+}
+
+std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor, bool need_max) {
   if (!mask_) throw Error(kExitInternal, "internal: reduce() before upload_measurement()");
   if (!scene_.symmetric())
     throw Error(kExitUsage, scene_.origin + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
   params_[P_WEIGHT_FLOOR] = weight_floor;
   if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
   build_profile(true);                     // also uploads the parameters
+  // Whether pixels need the listed pass depends on the mask and the footprint rule only: a
+  // projection found useless stays so until either changes.
+  const bool useless = projection_useless_sigma_ == params_[P_FOOTPRINT_SIGMA];
+  last_projected_ = !need_max && !useless && projection_applies();
+  if (last_projected_ && (!projection_.valid || projection_.weighting != weighting || projection_.floor != weight_floor ||
+                          projection_.footprint_sigma != params_[P_FOOTPRINT_SIGMA] ||
+                          int(projection_.D[0].size()) != profile_bins_))
+    project(weighting);
+  // Where most pixels need s x s > 1 footprints (coarse pixels: sigma p large), the listed
+  // pass is the whole image again: the plain pass is then the cheaper one.
+  last_projected_ = last_projected_ && projection_.useful;
+  if (!last_projected_) return dispatch_reduce(weighting, false);
+  auto out = dispatch_reduce(weighting, true);  // the listed pixels next to the source
+  // The rest from the projection: f_i = I0 e^{-sigma h0_i} q_i and its derivatives.
+  const int n = profile_bins_;
+  const bool d = precision_ == Precision::FP64;
+  const double u0 = params_[P_LOG_RHO0], du = params_[P_LOG_RHO_STEP], zs = scene_.source.position_mm[2];
+  std::vector<double> f(n), fs(n), fg(n);
+  for (int c = 0; c < 3; ++c) {
+    const double sigma = medium_.extinction[c], I0 = scene_.source.intensity[c];
+    for (int i = 0; i < n; ++i) {
+      auto at = [&](int col) {
+        const size_t k = size_t(i) * kLineStride + col + c;
+        return d ? profile_->as<double>()[k] : double(profile_->as<float>()[k]);
+      };
+      const double h0 = std::hypot(std::exp(u0 + i * du), zs), att = I0 * std::exp(-sigma * h0);
+      f[i] = att * at(0);
+      fs[i] = att * (at(8) - h0 * at(0));
+      fg[i] = att * at(11);
+    }
+    const auto& D = projection_.D[c];
+    const auto& G = projection_.G[c];
+    auto dot = [&](const std::vector<double>& u) {
+      double sum = 0;
+      for (int i = 0; i < n; ++i) sum += D[i] * u[i];
+      return sum;
+    };
+    auto form = [&](const std::vector<double>& u, const std::vector<double>& v) {
+      double sum = 0;
+      for (int i = 0; i < n; ++i) {
+        sum += G[4 * i] * u[i] * v[i];
+        for (int b = 1; b < 4 && i + b < n; ++b) sum += G[4 * i + b] * (u[i] * v[i + b] + u[i + b] * v[i]);
+      }
+      return sum;
+    };
+    ChannelSums& s = out[c];
+    s.EE += projection_.EE[c];
+    s.count += projection_.count[c];
+    s.ER += dot(f), s.ERs += dot(fs), s.ERg += dot(fg);
+    s.RR += form(f, f), s.RRs += form(f, fs), s.RRg += form(f, fg);
+    s.RsRs += form(fs, fs), s.RsRg += form(fs, fg), s.RgRg += form(fg, fg);
+  }
+  return out;
+}
+
+void ForwardModel::project(Weighting weighting) {
   const auto& cam = scene_.camera;
-  const size_t n = size_t(cam.pixels[0]) * cam.pixels[1];
+  const size_t npix = size_t(cam.pixels[0]) * cam.pixels[1];
+  const int n = profile_bins_, groups = n - 3;
+  constexpr int kSums = 48;
+  const bool d = precision_ == Precision::FP64;
+  const size_t elem = d ? 8 : 4;
+  // The near list holds at most the pixels with s x s > 1 footprints: bounded by the disk the
+  // footprint rule needs, but a small image may list all of them.
+  if (!near_list_ || near_list_->size() < (npix + 2) * sizeof(uint32_t))
+    near_list_ = std::make_unique<vk::Buffer>(ctx_, (npix + 2) * sizeof(uint32_t));
+  std::fill_n(near_list_->as<uint32_t>().data(), 2, 0u);
+  if (!project_partial_ || project_partial_->size() != size_t(groups) * kSums * elem)
+    project_partial_ = std::make_unique<vk::Buffer>(ctx_, size_t(groups) * kSums * elem);
+  vk::Pipeline& pipe = pipeline(ShaderId::FitProject, false, int(weighting));
+  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
+                        measured_[2].get(),  mask_.get(),    project_partial_.get(), planes_[0].get(),
+                        planes_[1].get(),    planes_[2].get(), near_list_.get()};
+  pipe.bind(bufs);
+  const double p = cam.mm_per_pixel;
+  const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
+  const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
+  Push push{cam.pixels[0], cam.pixels[1], 0, n, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
+  ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, uint32_t(groups), 1); });
+  Projection& pr = projection_;
+  for (int c = 0; c < 3; ++c) {
+    pr.D[c].assign(n, 0.0);
+    pr.G[c].assign(size_t(n) * 4, 0.0);
+    pr.EE[c] = pr.count[c] = 0;
+  }
+  // Upper triangle of each 4 x 4 block: (0,0) (0,1) (0,2) (0,3) (1,1) (1,2) (1,3) (2,2) (2,3) (3,3).
+  static constexpr int kRow[10] = {0, 0, 0, 0, 1, 1, 1, 2, 2, 3}, kCol[10] = {0, 1, 2, 3, 1, 2, 3, 2, 3, 3};
+  for (int k = 0; k < groups; ++k)
+    for (int c = 0; c < 3; ++c) {
+      double v[16];
+      for (int q = 0; q < 16; ++q) {
+        const size_t at = size_t(k) * kSums + c * 16 + q;
+        v[q] = d ? project_partial_->as<double>()[at] : double(project_partial_->as<float>()[at]);
+      }
+      for (int a = 0; a < 4; ++a) pr.D[c][k + a] += v[a];
+      for (int e = 0; e < 10; ++e) pr.G[c][4 * (k + kRow[e]) + (kCol[e] - kRow[e])] += v[4 + e];
+      pr.EE[c] += v[14];
+      pr.count[c] += v[15];
+    }
+  pr.valid = true;
+  double used = 0;
+  for (uint32_t w : mask_->as<uint32_t>()) used += std::popcount(w);
+  pr.useful = near_list_->as<uint32_t>()[0] < 0.5 * used;
+  if (!pr.useful) projection_useless_sigma_ = params_[P_FOOTPRINT_SIGMA];
+  pr.weighting = weighting;
+  pr.floor = params_[P_WEIGHT_FLOOR];
+  pr.footprint_sigma = params_[P_FOOTPRINT_SIGMA];
+}
+
+std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bool listed) {
+  const auto& cam = scene_.camera;
+  const size_t n = listed ? near_list_->as<uint32_t>()[0] : size_t(cam.pixels[0]) * cam.pixels[1];
+  std::array<ChannelSums, 3> out{};
+  if (n == 0) return out;
   const uint32_t groups = uint32_t(std::clamp<size_t>((n + kWorkgroup - 1) / kWorkgroup, 1, 512));
   constexpr int kSums = 36;
   const bool d = precision_ == Precision::FP64;
   const size_t elem = d ? 8 : 4;
   if (!partial_ || partial_->size() != groups * kSums * elem) partial_ = std::make_unique<vk::Buffer>(ctx_, groups * kSums * elem);
-  vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting));
-  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(), measured_[2].get(),
-                        mask_.get(),  partial_.get(),      planes_[0].get(),   planes_[1].get(),   planes_[2].get()};
+  if (!near_list_) {  // bound even when unread
+    near_list_ = std::make_unique<vk::Buffer>(ctx_, 2 * sizeof(uint32_t));
+    std::fill_n(near_list_->as<uint32_t>().data(), 2, 0u);
+  }
+  vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting), listed);
+  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
+                        measured_[2].get(),  mask_.get(),    partial_.get(),     planes_[0].get(),
+                        planes_[1].get(),    planes_[2].get(), near_list_.get()};
   pipe.bind(bufs);
   const double p = cam.mm_per_pixel;
   const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
   const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
   Push push{cam.pixels[0], cam.pixels[1], 0, profile_bins_, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
   ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, groups, 1); });
-  std::array<ChannelSums, 3> out{};
   for (uint32_t g = 0; g < groups; ++g)
     for (int c = 0; c < 3; ++c) {
       double v[12];

@@ -64,13 +64,23 @@ class ForwardModel {
 
   // The fit: the measured image and its mask (1 = use) go to the device once; each call of
   // reduce() evaluates the current medium over all masked pixels and returns the sums.
+  // Symmetric scenes project the data onto the profile's basis once per weighting round
+  // (fit_project.comp), after which a call costs one profile trace, the few pixels next to
+  // the source, and O(bins) on the host; need_max (the paper's objective: max R) or a medium
+  // too attenuating for the projection's basis visits every pixel instead (exact path).
   void upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask);
-  std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor);
+  std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor, bool need_max = false);
+  // For tests and benchmarks: whether the last reduce() used the projection.
+  bool last_reduce_projected() const { return last_projected_; }
   // Renders the current medium into the device planes that Poisson/relative weights read.
   void update_weight_model();
 
  private:
-  vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0);
+  vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0, bool listed = false);
+  std::array<ChannelSums, 3> dispatch_reduce(Weighting weighting, bool listed);
+  void project(Weighting weighting);
+  bool projection_applies() const;
+  int fit_bins() const;
   void build_profile(bool derivatives);  // radial profile on the log grid into profile_
   void upload_params();
   Rgb finish(double rho, const LineValues& v) const;
@@ -86,7 +96,18 @@ class ForwardModel {
   std::vector<double> params_;
   std::unique_ptr<vk::Buffer> param_buffer_;
   std::unique_ptr<vk::Buffer> planes_[3], status_;
-  std::map<std::tuple<ShaderId, bool, int>, std::unique_ptr<vk::Pipeline>> pipelines_;
+  std::map<std::tuple<ShaderId, bool, int, bool>, std::unique_ptr<vk::Pipeline>> pipelines_;
+  // The projection of the data (per channel: D_i, G_i,i..i+3 at the fit's profile nodes).
+  struct Projection {
+    bool valid = false, useful = false;  // useful: most pixels are in it, not listed
+    Weighting weighting = Weighting::Uniform;
+    double floor = 0, footprint_sigma = 0;
+    std::array<std::vector<double>, 3> D, G;  // G: 4 per node (band 0..3)
+    std::array<double, 3> EE{}, count{};
+  } projection_;
+  std::unique_ptr<vk::Buffer> near_list_, project_partial_;
+  bool last_projected_ = false;
+  double projection_useless_sigma_ = -1;  // footprint sigma at which the projection was useless
   std::unique_ptr<vk::Buffer> profile_;
   int profile_bins_ = 0;
   std::unique_ptr<vk::Buffer> measured_[3], mask_, partial_;

@@ -4,6 +4,8 @@
 
 #include "fill_fp32.h"
 #include "fill_fp64.h"
+#include "fit_project_fp32.h"
+#include "fit_project_fp64.h"
 #include "fit_reduce_fp32.h"
 #include "fit_reduce_fp64.h"
 #include "image_fp32.h"
@@ -21,6 +23,8 @@ std::span<const uint32_t> shader_spirv(ShaderId id, Precision p) {
     case ShaderId::Fill: return d ? std::span<const uint32_t>(fill_fp64_spirv) : std::span<const uint32_t>(fill_fp32_spirv);
     case ShaderId::FitReduce:
       return d ? std::span<const uint32_t>(fit_reduce_fp64_spirv) : std::span<const uint32_t>(fit_reduce_fp32_spirv);
+    case ShaderId::FitProject:
+      return d ? std::span<const uint32_t>(fit_project_fp64_spirv) : std::span<const uint32_t>(fit_project_fp32_spirv);
   }
   return {};
 }

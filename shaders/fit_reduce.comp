@@ -13,6 +13,9 @@ layout(local_size_x_id = 20) in;
 // the estimate of the previous reweighting round: fixed while the optimiser runs, so the
 // iterations converge to the maximum-likelihood equations - IRLS).
 layout(constant_id = 12) const int WEIGHTING = 0;
+// LISTED: only the pixels fit_project.comp listed (footprints of s x s > 1, next to the
+// source); the others are in the projection.
+layout(constant_id = 13) const bool LISTED = false;
 
 layout(std430, set = 0, binding = 2) readonly buffer MeasuredR { float measured_r[]; };
 layout(std430, set = 0, binding = 3) readonly buffer MeasuredG { float measured_g[]; };
@@ -22,6 +25,7 @@ layout(std430, set = 0, binding = 6) writeonly buffer Partial { REAL partial[]; 
 layout(std430, set = 0, binding = 7) readonly buffer WeightR { float weight_r[]; };
 layout(std430, set = 0, binding = 8) readonly buffer WeightG { float weight_g[]; };
 layout(std430, set = 0, binding = 9) readonly buffer WeightB { float weight_b[]; };
+layout(std430, set = 0, binding = 10) readonly buffer Near { uint near_list[]; };
 
 // Per channel: EE, ER, ERs, ERg, RR, RRs, RRg, RsRs, RsRg, RgRg, max R, count.
 const int SUMS = 12;
@@ -34,12 +38,13 @@ float weight_model(int c, int k) { return c == 0 ? weight_r[k] : c == 1 ? weight
 void main() {
   REAL acc[3 * SUMS];
   for (int q = 0; q < 3 * SUMS; ++q) acc[q] = REAL(0);
-  const int n = pc.width * pc.height;
+  const int n = LISTED ? int(near_list[0]) : pc.width * pc.height;
   const int stride = int(gl_NumWorkGroups.x * gl_WorkGroupSize.x);
   const REAL p = P(P_MM_PER_PIXEL), zs = P(P_SOURCE_Z);
-  for (int k = int(gl_GlobalInvocationID.x); k < n; k += stride) {
+  for (int t = int(gl_GlobalInvocationID.x); t < n; t += stride) {
     ++loop_count;
-    if ((mask[k >> 5] & (1u << (k & 31))) == 0u) continue;
+    int k = LISTED ? int(near_list[2 + t] & ((1u << 27) - 1u)) : t;
+    if (!LISTED && (mask[k >> 5] & (1u << (k & 31))) == 0u) continue;
     int i = k % pc.width, j = k / pc.width;
     REAL ox, oy, near_px;
     pixel_offset(i, j, ox, oy, near_px);

@@ -124,6 +124,51 @@ TEST(Fit, TruncatedLegendrePhaseRecoversStrongForwardScattering) {
   recover(s, sets, fit::Method::LevenbergMarquardt, "point Legendre N=50");
 }
 
+// Fine pixels (p <= 0.18 mm: one footprint sample away from the source) use the projection
+// onto the profile's basis: its sums must equal the plain pass over every pixel, for each
+// weighting, and a fit through it must recover the medium.
+TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+  s.camera.pixels = {400, 300};
+  s.camera.mm_per_pixel = 0.15;
+  s.camera.origin_mm = {147, 147};  // the source 20 pixels from a corner: most pixels far from it
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  fm.set_medium(truth);
+  RgbImage img = fm.render(EvalPath::Radial);
+  auto mask = fit::build_mask(s, img, nullptr, exclusion(s));
+  fm.upload_measurement(img, mask.mask);
+  double worst = 0;
+  for (Weighting w : {Weighting::Uniform, Weighting::Poisson, Weighting::Relative}) {
+    fm.set_medium(Medium{{0.015, 0.015, 0.02}, {0.015, 0.015, 0.02}, {0.7, 0.3, 0.1}});
+    fm.update_weight_model();
+    auto exact = fm.reduce(w, 1e-9, true);
+    ASSERT_FALSE(fm.last_reduce_projected());
+    auto proj = fm.reduce(w, 1e-9);
+    ASSERT_TRUE(fm.last_reduce_projected());
+    for (int c = 0; c < 3; ++c) {
+      const double a[] = {exact[c].EE, exact[c].ER, exact[c].ERs, exact[c].ERg, exact[c].RR, exact[c].RRs,
+                          exact[c].RRg, exact[c].RsRs, exact[c].RsRg, exact[c].RgRg, exact[c].count};
+      const double b[] = {proj[c].EE, proj[c].ER, proj[c].ERs, proj[c].ERg, proj[c].RR, proj[c].RRs,
+                          proj[c].RRg, proj[c].RsRs, proj[c].RsRg, proj[c].RgRg, proj[c].count};
+      for (int k = 0; k < 11; ++k) {
+        EXPECT_NEAR(b[k], a[k], 1e-6 * std::abs(a[k])) << "weighting " << int(w) << " channel " << c << " sum " << k;
+        worst = std::max(worst, std::abs(b[k] / a[k] - 1));
+      }
+    }
+  }
+  std::printf("projected vs plain sums: worst relative difference %.2g\n", worst);
+  fit::FitOptions o;
+  o.start = Medium{{0.02, 0.01, 0.02}, {0.01, 0.005, 0.01}, {0.5, 0.2, 0.1}};
+  fit::FitResult r = fit::fit_image(fm, img, mask.mask, o);
+  EXPECT_TRUE(fm.last_reduce_projected());
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_NEAR(r.channels[c].extinction, truth.extinction[c], 1e-5 * truth.extinction[c]);
+    EXPECT_NEAR(r.channels[c].scattering, truth.scattering[c], 1e-5 * truth.scattering[c]);
+    EXPECT_NEAR(r.channels[c].g, truth.g[c], 1e-5);
+  }
+}
+
 // The water calibration's verdict: a disk dimmer than single scattering predicts is fine, a
 // brighter one (light the model lacks: multiple scattering) or a much dimmer one is said.
 TEST(Fit, CalibrationWarnsWhereTheDimmingDisagreesWithTheFit) {
