@@ -9,6 +9,7 @@
 #include "app_support.h"
 #include "atomic_file.h"
 #include "fit_command.h"
+#include "simulate_command.h"
 #include "errors.h"
 #include "exr_io.h"
 #include "forward_model.h"
@@ -70,6 +71,8 @@ int main(int argc, char** argv) {
   std::optional<double> q_step, q_cutoff, q_footprint, q_far, q_legendre;
   cmd::FitCommand fit_args;
   auto* fitcmd = cmd::add_fit_command(app, fit_args);
+  cmd::SimulateCommand sim_args;
+  auto* simcmd = cmd::add_simulate_command(app, sim_args);
 
   // dilute material list|show|mix|save
   auto* material = app.add_subcommand("material", "The paper's 40 measured media (Table 1) and your own");
@@ -222,6 +225,7 @@ int main(int argc, char** argv) {
       return kExitOk;
     }
     if (fitcmd->parsed()) return cmd::run_fit(fit_args);
+    if (simcmd->parsed()) return cmd::run_simulate(sim_args);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute: %s\n", e.what());
     return e.code;

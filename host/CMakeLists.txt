@@ -3,6 +3,7 @@ add_library(dilute_host
   cpu_reference.cpp
   exr_io.cpp
   forward_model.cpp
+  monte_carlo.cpp
   gauss_legendre.cpp
   material_catalogue.cpp
   noise.cpp

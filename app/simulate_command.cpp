@@ -1,0 +1,98 @@
+#include "simulate_command.h"
+
+#include <CLI/CLI.hpp>
+#include <unistd.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+
+#include "app_support.h"
+#include "atomic_file.h"
+#include "errors.h"
+#include "monte_carlo.h"
+#include "scene.h"
+#include "vulkan_context.h"
+
+namespace dilute::cmd {
+
+namespace {
+std::atomic<bool> g_stop{false};
+extern "C" void on_sigint(int) { g_stop = true; }
+}  // namespace
+
+CLI::App* add_simulate_command(CLI::App& app, SimulateCommand& a) {
+  auto* s = app.add_subcommand("simulate", "Monte Carlo of all scattering orders: radial profile of single and multiple scattering (CSV)");
+  s->add_option("scene", a.scene, "Scene JSON (point source)")->required();
+  s->add_option("-o,--output", a.output, "Output CSV (stdout without)");
+  s->add_option("--photons", a.photons, "Photons per channel (default 2^22; at most 2^40)");
+  s->add_option("--seed", a.seed, "Seed: same seed, same output, bit for bit");
+  s->add_option("--bins", a.bins, "Log-spaced radial bins (1..64)");
+  s->add_option("--rho-min-mm", a.rho_min_mm, "Inner edge of the first bin, mm");
+  s->add_option("--rho-max-mm", a.rho_max_mm, "Outer edge of the last bin, mm (the annuli must lie on the tank's face)");
+  s->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  return s;
+}
+
+int run_simulate(const SimulateCommand& a) {
+  Scene scene = load_scene(a.scene);
+  const Medium& m = scene.require_medium();
+  if (!a.output.empty()) check_not_input(a.output, {a.scene});
+  // The annuli's areas are exact only where they lie on the tank's face.
+  const auto& sp = scene.source.position_mm;
+  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  if (a.rho_max_mm > room)
+    throw Error(kExitUsage, "--rho-max-mm " + std::to_string(a.rho_max_mm) + " reaches past the tank's face (the source is " +
+                                std::to_string(room) + " mm from its nearest side)");
+  vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
+  MonteCarloSettings set;
+  set.photons = a.photons;
+  set.seed = a.seed;
+  set.bins = a.bins;
+  set.rho_min_mm = a.rho_min_mm;
+  set.rho_max_mm = a.rho_max_mm;
+  set.stop = &g_stop;
+  const bool tty = isatty(STDERR_FILENO);
+  std::signal(SIGINT, on_sigint);
+  std::array<MonteCarloProfile, 3> ch;
+  for (int c = 0; c < 3 && !g_stop; ++c) {
+    set.channel = c;
+    // Equal channels share one simulation.
+    if (c > 0 && m.extinction[c] == m.extinction[0] && m.scattering[c] == m.scattering[0] && m.g[c] == m.g[0] &&
+        scene.source.intensity[c] == scene.source.intensity[0]) {
+      ch[c] = ch[0];
+      continue;
+    }
+    set.progress = [&](uint64_t done, uint64_t total) {
+      if (tty) std::fprintf(stderr, "\rdilute: simulate channel %c: %5.1f %%", "RGB"[c], 100.0 * double(done) / double(total));
+    };
+    ch[c] = run_monte_carlo(ctx, scene, set);
+    if (tty) std::fprintf(stderr, "\n");
+  }
+  std::signal(SIGINT, SIG_DFL);
+  if (g_stop) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
+  std::string csv = "rho_min_mm,rho_max_mm";
+  for (const char* c : {"R", "G", "B"})
+    csv += std::string(",single_") + c + ",single_" + c + "_se,multiple_" + c + ",multiple_" + c + "_se";
+  csv += "\n";
+  char buf[128];
+  for (int b = 0; b < a.bins; ++b) {
+    std::snprintf(buf, sizeof buf, "%.9g,%.9g", ch[0].rho_edges_mm[b], ch[0].rho_edges_mm[b + 1]);
+    csv += buf;
+    for (int c = 0; c < 3; ++c) {
+      std::snprintf(buf, sizeof buf, ",%.9g,%.3g,%.9g,%.3g", ch[c].radiance[0][b], ch[c].std_error[0][b], ch[c].radiance[1][b],
+                    ch[c].std_error[1][b]);
+      csv += buf;
+    }
+    csv += "\n";
+  }
+  if (a.output.empty()) std::fwrite(csv.data(), 1, csv.size(), stdout);
+  else write_text_atomically(a.output, csv);
+  for (int c = 0; c < 3; ++c)
+    std::fprintf(stderr, "dilute: channel %c: %llu photons in %.2f s; escaped %.6g, absorbed %.6g of %.6g W emitted (capped %.2g)\n",
+                 "RGB"[c], (unsigned long long)ch[c].photons, ch[c].seconds, ch[c].escaped, ch[c].absorbed, ch[c].emitted,
+                 ch[c].capped);
+  return kExitOk;
+}
+
+}  // namespace dilute::cmd

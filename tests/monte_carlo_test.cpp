@@ -1,0 +1,150 @@
+// The Monte Carlo against independent oracles: its first order against the analytic single
+// scattering (the float64 adaptive oracle, averaged over each radial bin), the energy balance,
+// the escape of a pure absorber against a quadrature over the sphere of directions, and
+// bit-for-bit reproducibility whatever the dispatch size.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+
+#include "cpu_reference.h"
+#include "gauss_legendre.h"
+#include "monte_carlo.h"
+#include "test_support.h"
+
+namespace dilute {
+namespace {
+
+using testing::context;
+
+Scene centre_scene(double sigma, double beta, double g) { return testing::point_scene(sigma, beta, g, {150, 150, 125}); }
+
+// The analytic radiance averaged over an annulus (area weights 2 pi rho), by Gauss-Legendre in rho.
+double annulus_mean(const Scene& s, double r0, double r1) {
+  const auto rule = gauss_legendre(12);
+  const Medium& m = *s.medium;
+  reference::Channel ch{m.extinction[0], m.scattering[0], m.g[0], s.source.intensity[0]};
+  double num = 0, den = 0;
+  for (size_t k = 0; k < rule.nodes.size(); ++k) {
+    const double rho = 0.5 * (r0 + r1) + 0.5 * (r1 - r0) * rule.nodes[k], w = rule.weights[k] * rho;
+    num += w * reference::point_radiance(ch, 0, s.source.position_mm[2], s.tank.size_mm[2], rho, 1e-10);
+    den += w;
+  }
+  return num / den;
+}
+
+TEST(MonteCarlo, FirstOrderEqualsTheAnalyticSingleScattering) {
+  for (double g : {0.0, 0.9, -0.5}) {
+    Scene s = centre_scene(0.01, 0.008, g);
+    MonteCarloSettings set;
+    set.photons = 1 << 21;
+    set.bins = 20;
+    set.batches = 64;  // batch means: more batches, a steadier error estimate
+    set.rho_min_mm = 2;
+    set.rho_max_mm = 140;
+    MonteCarloProfile mc = run_monte_carlo(context(), s, set);
+    double chi2 = 0, worst = 0;
+    for (int b = 0; b < set.bins; ++b) {
+      const double want = annulus_mean(s, mc.rho_edges_mm[b], mc.rho_edges_mm[b + 1]);
+      const double z = (mc.radiance[0][b] - want) / mc.std_error[0][b];
+      chi2 += z * z;
+      worst = std::max(worst, std::abs(z));
+      EXPECT_LT(std::abs(z), 4.5) << "g=" << g << " bin " << b << " rho " << mc.rho_edges_mm[b] << ": MC " << mc.radiance[0][b]
+                                  << " +- " << mc.std_error[0][b] << ", analytic " << want;
+      EXPECT_LT(mc.std_error[0][b], 0.2 * want) << "the test needs resolving power, bin " << b;
+    }
+    std::printf("g=%g: first order vs analytic over %d bins: chi2/bins %.2f, worst |z| %.2f, %.2f s (%.3g photons/s)\n", g,
+                set.bins, chi2 / set.bins, worst, mc.seconds, double(mc.photons) / mc.seconds);
+    EXPECT_LT(chi2 / set.bins, 2.5) << "g=" << g;
+    EXPECT_GT(chi2 / set.bins, 0.2) << "g=" << g << ": errors far larger than the scatter (overstated)";
+  }
+}
+
+TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
+  // kappa = 0: everything emitted leaves through the walls.
+  {
+    MonteCarloSettings set;
+    set.photons = 1 << 18;
+    MonteCarloProfile mc = run_monte_carlo(context(), centre_scene(0.02, 0.02, 0.7), set);
+    EXPECT_NEAR(mc.escaped + mc.capped, mc.emitted, 1e-5 * mc.emitted);
+    EXPECT_EQ(mc.absorbed, 0.0);
+    EXPECT_LT(mc.capped, 1e-6 * mc.emitted);
+  }
+  // kappa > 0: escaped + absorbed = emitted, each with its error.
+  {
+    MonteCarloSettings set;
+    set.photons = 1 << 18;
+    MonteCarloProfile mc = run_monte_carlo(context(), centre_scene(0.03, 0.02, 0.5), set);
+    const double se = std::hypot(mc.escaped_se, mc.absorbed_se);
+    EXPECT_NEAR(mc.escaped + mc.absorbed + mc.capped, mc.emitted, 4 * se + 1e-5 * mc.emitted);
+    EXPECT_GT(mc.absorbed, 0.1 * mc.emitted);
+  }
+}
+
+// A pure absorber: a photon escapes with probability e^{-sigma r} along its first flight, so
+// the escaped fraction is sum over the six walls of (1/4 pi) int e^{-sigma r} h / r^3 dA (h the
+// source's distance to the wall's plane): 2D Gauss-Legendre on each wall, split at the foot
+// of the perpendicular where the integrand peaks.
+double escape_fraction(const Scene& s, double sigma) {
+  const auto rule = gauss_legendre(64);
+  const auto& p = s.source.position_mm;
+  const double size[3] = {s.tank.size_mm[0], s.tank.size_mm[1], s.tank.size_mm[2]};
+  double total = 0;
+  for (int axis = 0; axis < 3; ++axis)
+    for (int side = 0; side < 2; ++side) {
+      const double h = side == 0 ? p[axis] : size[axis] - p[axis];
+      const int u = (axis + 1) % 3, v = (axis + 2) % 3;
+      // The wall spans [0, size[u]] x [0, size[v]]; offsets from the foot (p[u], p[v]).
+      const double us[2][2] = {{-p[u], 0}, {0, size[u] - p[u]}}, vs[2][2] = {{-p[v], 0}, {0, size[v] - p[v]}};
+      for (const auto& ur : us)
+        for (const auto& vr : vs)
+          for (size_t i = 0; i < rule.nodes.size(); ++i)
+            for (size_t j = 0; j < rule.nodes.size(); ++j) {
+              const double x = 0.5 * (ur[0] + ur[1]) + 0.5 * (ur[1] - ur[0]) * rule.nodes[i];
+              const double y = 0.5 * (vr[0] + vr[1]) + 0.5 * (vr[1] - vr[0]) * rule.nodes[j];
+              const double r = std::sqrt(x * x + y * y + h * h);
+              const double w = 0.25 * (ur[1] - ur[0]) * (vr[1] - vr[0]) * rule.weights[i] * rule.weights[j];
+              total += w * std::exp(-sigma * r) * h / (r * r * r) / (4 * std::numbers::pi);
+            }
+    }
+  return total;
+}
+
+TEST(MonteCarlo, PureAbsorberEscapesAsTheWallIntegral) {
+  const double sigma = 0.01;
+  Scene s = centre_scene(sigma, 0.0, 0.0);
+  s.source.position_mm = {100, 170, 80};  // off-centre: the six walls at different distances
+  EXPECT_NEAR(escape_fraction(s, 0.0), 1.0, 1e-9);  // the walls close the solid angle
+  MonteCarloSettings set;
+  set.photons = 1 << 20;
+  set.batches = 64;
+  MonteCarloProfile mc = run_monte_carlo(context(), s, set);
+  const double want = escape_fraction(s, sigma);
+  const double got = mc.escaped / mc.emitted, se = mc.escaped_se / mc.emitted;
+  std::printf("pure absorber: escaped fraction %.6f +- %.6f, wall integral %.6f (z %.2f)\n", got, se, want, (got - want) / se);
+  EXPECT_LT(std::abs(got - want), 4 * se);
+  EXPECT_NEAR(mc.escaped + mc.absorbed, mc.emitted, 1e-5 * mc.emitted);
+}
+
+TEST(MonteCarlo, SameSeedSameOutputBitForBitWhateverTheSplit) {
+  Scene s = centre_scene(0.02, 0.018, 0.8);
+  MonteCarloSettings a;
+  a.photons = 100000;  // not a multiple of the dispatch or block size
+  MonteCarloSettings b = a;
+  b.photons_per_dispatch = 4096 + 16 * 3;
+  auto ra = run_monte_carlo(context(), s, a), rb = run_monte_carlo(context(), s, b), rc = run_monte_carlo(context(), s, a);
+  EXPECT_EQ(ra.radiance[0], rc.radiance[0]);
+  EXPECT_EQ(ra.radiance[1], rc.radiance[1]);
+  EXPECT_EQ(ra.radiance[0], rb.radiance[0]);
+  EXPECT_EQ(ra.radiance[1], rb.radiance[1]);
+  EXPECT_EQ(ra.escaped, rb.escaped);
+  MonteCarloSettings c = a;
+  c.seed = 2;
+  auto rd = run_monte_carlo(context(), s, c);
+  EXPECT_NE(ra.radiance[1], rd.radiance[1]);
+}
+
+}  // namespace
+}  // namespace dilute
