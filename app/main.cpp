@@ -10,6 +10,7 @@
 #include "atomic_file.h"
 #include "fit_command.h"
 #include "simulate_command.h"
+#include "sweep_command.h"
 #include "errors.h"
 #include "exr_io.h"
 #include "forward_model.h"
@@ -73,6 +74,8 @@ int main(int argc, char** argv) {
   auto* fitcmd = cmd::add_fit_command(app, fit_args);
   cmd::SimulateCommand sim_args;
   auto* simcmd = cmd::add_simulate_command(app, sim_args);
+  cmd::SweepCommand sweep_args;
+  auto* sweepcmd = cmd::add_sweep_command(app, sweep_args);
 
   // dilute material list|show|mix|save
   auto* material = app.add_subcommand("material", "The paper's 40 measured media (Table 1) and your own");
@@ -226,6 +229,7 @@ int main(int argc, char** argv) {
     }
     if (fitcmd->parsed()) return cmd::run_fit(fit_args);
     if (simcmd->parsed()) return cmd::run_simulate(sim_args);
+    if (sweepcmd->parsed()) return cmd::run_sweep(sweep_args);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute: %s\n", e.what());
     return e.code;

@@ -10,16 +10,12 @@
 #include "app_support.h"
 #include "atomic_file.h"
 #include "errors.h"
+#include "interrupt.h"
 #include "monte_carlo.h"
 #include "scene.h"
 #include "vulkan_context.h"
 
 namespace dilute::cmd {
-
-namespace {
-std::atomic<bool> g_stop{false};
-extern "C" void on_sigint(int) { g_stop = true; }
-}  // namespace
 
 CLI::App* add_simulate_command(CLI::App& app, SimulateCommand& a) {
   auto* s = app.add_subcommand("simulate", "Monte Carlo of all scattering orders: radial profile of single and multiple scattering (CSV)");
@@ -51,11 +47,11 @@ int run_simulate(const SimulateCommand& a) {
   set.bins = a.bins;
   set.rho_min_mm = a.rho_min_mm;
   set.rho_max_mm = a.rho_max_mm;
-  set.stop = &g_stop;
+  InterruptScope interrupt;
+  set.stop = &InterruptScope::flag();
   const bool tty = isatty(STDERR_FILENO);
-  std::signal(SIGINT, on_sigint);
   std::array<MonteCarloProfile, 3> ch;
-  for (int c = 0; c < 3 && !g_stop; ++c) {
+  for (int c = 0; c < 3 && !InterruptScope::interrupted(); ++c) {
     set.channel = c;
     // Equal channels share one simulation.
     if (c > 0 && m.extinction[c] == m.extinction[0] && m.scattering[c] == m.scattering[0] && m.g[c] == m.g[0] &&
@@ -69,8 +65,7 @@ int run_simulate(const SimulateCommand& a) {
     ch[c] = run_monte_carlo(ctx, scene, set);
     if (tty) std::fprintf(stderr, "\n");
   }
-  std::signal(SIGINT, SIG_DFL);
-  if (g_stop) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
+  if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
   std::string csv = "rho_min_mm,rho_max_mm";
   for (const char* c : {"R", "G", "B"})
     csv += std::string(",single_") + c + ",single_" + c + "_se,multiple_" + c + ",multiple_" + c + "_se";

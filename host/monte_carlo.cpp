@@ -100,6 +100,27 @@ MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const Mo
               out.std_error[o][b]);
     }
   }
+  {
+    // Ratio of means over the batches, error by the delta method with the batch covariance.
+    std::vector<double> M(s.batches, 0.0), T(s.batches, 0.0);
+    double Mbar = 0, Tbar = 0;
+    for (int k = 0; k < s.batches; ++k) {
+      if (batch_photons[k] == 0) continue;
+      for (int b = 0; b < s.bins; ++b) {
+        M[k] += sums[k][s.bins + b] / batch_photons[k];
+        T[k] += (sums[k][b] + sums[k][s.bins + b]) / batch_photons[k];
+      }
+      Mbar += M[k] / used, Tbar += T[k] / used;
+    }
+    out.multiple_fraction = Tbar > 0 ? Mbar / Tbar : 0;
+    double v = 0;
+    for (int k = 0; k < s.batches; ++k)
+      if (batch_photons[k] > 0) {
+        const double d = M[k] - out.multiple_fraction * T[k];
+        v += d * d / (used - 1);
+      }
+    out.multiple_fraction_se = Tbar > 0 && used > 1 ? std::sqrt(v / used) / Tbar : HUGE_VAL;
+  }
   const int e = 2 * s.bins;
   mean_se([&](int k) { return power * sums[k][e] / batch_photons[k]; }, out.escaped, out.escaped_se);
   mean_se([&](int k) { return power * sums[k][e + 1] / batch_photons[k]; }, out.absorbed, out.absorbed_se);

@@ -34,6 +34,9 @@ struct MonteCarloProfile {
   uint64_t photons = 0;                             // simulated (fewer than asked if stopped)
   double emitted = 0, escaped = 0, absorbed = 0, capped = 0;  // W (source power 4 pi I0)
   double escaped_se = 0, absorbed_se = 0;
+  // Over all bins (area-weighted, i.e. energy through the annuli): multiple / (single +
+  // multiple), the paper's Fig. 5 measure, with its batch-means (delta-method) error.
+  double multiple_fraction = 0, multiple_fraction_se = 0;
   double seconds = 0;
 };
 

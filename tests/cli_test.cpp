@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 
 #include <ImfChannelList.h>
@@ -321,6 +322,59 @@ TEST_F(Cli, WaterCalibrationGivesAbsoluteScatteringAndSigmaHat) {
     EXPECT_EQ(std::count(e.err.begin(), e.err.end(), '\n'), 1) << e.err;
     EXPECT_FALSE(fs::exists(path("out.json")));
   }
+}
+
+TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
+  write("centre.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.8},
+      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  Result r = run("simulate " + path("centre.json") + " --photons 65536 --bins 12 -o " + path("mc.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream mc(path("mc.csv"));
+  std::string line;
+  std::getline(mc, line);
+  EXPECT_EQ(line.rfind("rho_min_mm,rho_max_mm,single_R,single_R_se,multiple_R", 0), 0u) << line;
+  int rows = 0;
+  while (std::getline(mc, line)) ++rows;
+  EXPECT_EQ(rows, 12);
+  r = run("sweep validity --scene " + path("centre.json") + " --extinction 0.01:0.03:2 --absorption 0:0.004:2 --g 0.5 "
+          "--photons 65536 -o " + path("v.csv") + " --plot " + path("v.png"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream v(path("v.csv"));
+  std::getline(v, line);
+  EXPECT_EQ(line, "extinction,absorption,g,energy_difference,std_error");
+  std::map<std::pair<double, double>, double> e;
+  while (std::getline(v, line)) {
+    double s, k, g, d, se;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf", &s, &k, &g, &d, &se), 5) << line;
+    EXPECT_GT(d, 0);
+    EXPECT_LT(d, 1);
+    EXPECT_GT(se, 0);
+    e[{s, k}] = d;
+  }
+  EXPECT_EQ(e.size(), 4u);
+  auto at = [&](double s, double k) { return e[std::make_pair(s, k)]; };
+  EXPECT_GT(at(0.03, 0.0), at(0.01, 0.0));    // denser: more multiple scattering
+  EXPECT_LT(at(0.01, 0.004), at(0.01, 0.0));  // absorbing: less
+  EXPECT_TRUE(fs::exists(path("v.png")));
+  struct Case {
+    std::string args, says;
+  } cases[] = {
+      {"--extinction a:b --absorption 0 --g 0.5", "--extinction a:b: expected A:B:N"},
+      {"--extinction 0.01 --absorption 0 --g 1.2", "|g| must be below 1"},
+      {"--extinction 0.01 --absorption 0 --g 0.5 --exclude-mm 500", "--exclude-mm must be in"},
+  };
+  for (auto& c : cases) {
+    Result b = run("sweep validity --scene " + path("centre.json") + " " + c.args + " -o " + path("bad.csv"));
+    EXPECT_EQ(b.code, 2) << c.args << "\n" << b.err;
+    EXPECT_NE(b.err.find(c.says), std::string::npos) << b.err;
+    EXPECT_EQ(std::count(b.err.begin(), b.err.end(), '\n'), 1) << b.err;
+    EXPECT_FALSE(fs::exists(path("bad.csv")));
+  }
+  r = run("simulate " + path("centre.json") + " --rho-max-mm 200 -o " + path("bad.csv"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_FALSE(fs::exists(path("bad.csv")));
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
