@@ -7,8 +7,8 @@
 #include <cstdio>
 #include <map>
 
-#include "atomic_file.h"
 #include "errors.h"
+#include "png_canvas.h"
 
 namespace dilute::cmd {
 
@@ -23,18 +23,11 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
   std::sort(ys.begin(), ys.end());
   if (xs.empty() || ys.empty()) throw OutputError(path + ": nothing to plot");
   const int PW = 520, PH = 440, head = 40, W = PW * int(gs.size()) + 90, H = head + PH;
-  cairo_surface_t* surf = cairo_image_surface_create(CAIRO_FORMAT_RGB24, W, H);
-  cairo_t* cr = cairo_create(surf);
-  cairo_set_source_rgb(cr, 1, 1, 1);
-  cairo_paint(cr);
-  cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
-  cairo_set_source_rgb(cr, 0, 0, 0);
-  cairo_set_font_size(cr, 15);
-  cairo_move_to(cr, 20, 26);
-  cairo_show_text(cr, title.c_str());
-  // Colour: energy difference 0 -> 1 on a log-ish ramp (0.5 % .. 100 %), white -> dark red.
+  PngCanvas canvas(W, H, title);
+  cairo_t* cr = canvas.cr();
+  // Colour: energy difference 0 -> 1, linear, white -> dark red.
   auto colour = [](double v, double rgb[3]) {
-    const double t = std::clamp((std::log10(std::max(v, 0.005)) + 2.301) / 2.301, 0.0, 1.0);
+    const double t = std::clamp(v, 0.0, 1.0);
     rgb[0] = 1 - 0.45 * t, rgb[1] = 1 - 0.95 * t, rgb[2] = 1 - 0.9 * t;
   };
   const double x0 = xs.front(), x1 = xs.back(), y0 = ys.front(), y1 = ys.back();
@@ -114,13 +107,9 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
   }
   cairo_set_font_size(cr, 11);
   cairo_move_to(cr, 20, H - 12);
-  cairo_show_text(cr, "colour: energy single scattering misses (0.5 % white .. 100 % dark red); black: 5 % contour; "
+  cairo_show_text(cr, "colour: energy single scattering misses (0 white .. 100 % dark red, linear); black: 5 % contour; "
                       "blue dashed: the paper's claimed valid domain; grey: kappa >= sigma");
-  cairo_destroy(cr);
-  write_atomically(path, [&](const std::string& temp) {
-    if (cairo_surface_write_to_png(surf, temp.c_str()) != CAIRO_STATUS_SUCCESS) throw OutputError(path + ": cannot write the PNG");
-  });
-  cairo_surface_destroy(surf);
+  canvas.save(path);
 }
 
 }  // namespace dilute::cmd

@@ -7,8 +7,8 @@
 #include <cstdio>
 #include <map>
 
-#include "atomic_file.h"
 #include "errors.h"
+#include "png_canvas.h"
 
 namespace dilute::bench {
 
@@ -41,15 +41,8 @@ void write_pareto_plot(const std::string& path, const std::vector<Measurement>& 
   if (scenes.empty()) throw OutputError(path + ": nothing to plot");
   const int cols = 2, rows_n = int(scenes.size() + 1) / 2, PW = 560, PH = 420, head = 40, legend = 150;
   const int W = cols * PW, H = head + rows_n * PH + legend;
-  cairo_surface_t* surf = cairo_image_surface_create(CAIRO_FORMAT_RGB24, W, H);
-  cairo_t* cr = cairo_create(surf);
-  cairo_set_source_rgb(cr, 1, 1, 1);
-  cairo_paint(cr);
-  cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
-  cairo_set_source_rgb(cr, 0, 0, 0);
-  cairo_set_font_size(cr, 16);
-  cairo_move_to(cr, 20, 26);
-  cairo_show_text(cr, title.c_str());
+  PngCanvas canvas(W, H, title, 16);
+  cairo_t* cr = canvas.cr();
   auto colour = [&](const std::string& knob) {
     static const double pal[][3] = {{0.85, 0.1, 0.1}, {0.1, 0.55, 0.1}, {0.1, 0.2, 0.85}, {0.8, 0.5, 0.0},
                                     {0.6, 0.1, 0.7}, {0.0, 0.6, 0.65}, {0.45, 0.45, 0.45}, {0.9, 0.3, 0.6},
@@ -140,11 +133,7 @@ void write_pareto_plot(const std::string& path, const std::vector<Measurement>& 
   cairo_set_source_rgb(cr, 0, 0, 0);
   cairo_move_to(cr, 30, H - 20);
   cairo_show_text(cr, "ringed, joined: the Pareto front (nothing else is both faster and more accurate)");
-  cairo_destroy(cr);
-  write_atomically(path, [&](const std::string& temp) {
-    if (cairo_surface_write_to_png(surf, temp.c_str()) != CAIRO_STATUS_SUCCESS) throw OutputError(path + ": cannot write the PNG");
-  });
-  cairo_surface_destroy(surf);
+  canvas.save(path);
 }
 
 }  // namespace dilute::bench

@@ -6,8 +6,8 @@
 #include <cmath>
 #include <cstdio>
 
-#include "atomic_file.h"
 #include "errors.h"
+#include "png_canvas.h"
 
 namespace dilute::fit {
 
@@ -57,11 +57,8 @@ void write_profile_plot(const std::string& path, const RadialProfile& measured, 
   auto X = [&](double x) { return left + (W - left - right) * x / xmax; };
   auto Y = [&](double v) { return top + (H - top - bottom) * (ly1 - std::log10(v)) / std::max(ly1 - ly0, 1.0); };
 
-  cairo_surface_t* surf = cairo_image_surface_create(CAIRO_FORMAT_RGB24, W, H);
-  cairo_t* cr = cairo_create(surf);
-  cairo_set_source_rgb(cr, 1, 1, 1);
-  cairo_paint(cr);
-  cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
+  PngCanvas canvas(W, H, title);
+  cairo_t* cr = canvas.cr();
   cairo_set_font_size(cr, 13);
   // axes, decade grid and labels
   cairo_set_line_width(cr, 1);
@@ -93,9 +90,6 @@ void write_profile_plot(const std::string& path, const RadialProfile& measured, 
   cairo_rotate(cr, -M_PI / 2);
   cairo_show_text(cr, "radiance (W mm^-2 sr^-1 for the scene's intensity in W/sr)");
   cairo_restore(cr);
-  cairo_set_font_size(cr, 15);
-  cairo_move_to(cr, left, 30);
-  cairo_show_text(cr, title.c_str());
   // data: dots; fit: lines
   const double colour[3][3] = {{0.85, 0.1, 0.1}, {0.1, 0.6, 0.1}, {0.1, 0.2, 0.85}};
   cairo_rectangle(cr, left, top, W - left - right, H - top - bottom);
@@ -126,12 +120,7 @@ void write_profile_plot(const std::string& path, const RadialProfile& measured, 
     std::string label = std::string(names[c]) + ": measured (dots), fit (line)";
     cairo_show_text(cr, label.c_str());
   }
-  cairo_destroy(cr);
-  write_atomically(path, [&](const std::string& temp) {
-    if (cairo_surface_write_to_png(surf, temp.c_str()) != CAIRO_STATUS_SUCCESS)
-      throw OutputError(path + ": cannot write the PNG");
-  });
-  cairo_surface_destroy(surf);
+  canvas.save(path);
 }
 
 }  // namespace dilute::fit
