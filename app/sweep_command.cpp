@@ -7,11 +7,16 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <random>
 #include <sstream>
 
 #include "app_support.h"
 #include "atomic_file.h"
 #include "errors.h"
+#include "estimator.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "noise.h"
 #include "interrupt.h"
 #include "monte_carlo.h"
 #include "scene.h"
@@ -76,10 +81,26 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   v->add_option("-o,--output", a.output, "CSV: extinction,absorption,g,energy_difference,std_error")->required();
   v->add_option("--plot", a.plot, "Map with the 5 % contour (PNG)");
   v->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  v->callback([&a] { a.mode = "validity"; });
+  auto* acc = sweep->add_subcommand("accuracy", "Fit error per (extinction, g) on noisy synthetic images: the paper's Fig. 8");
+  acc->add_option("--scene", a.scene, "Scene JSON: tank, source, camera (its medium is replaced)")->required();
+  acc->add_option("--extinction", a.extinction, "sigma grid A:B:N, mm^-1");
+  acc->add_option("--g", a.g, "g grid A:B:N (or one value)");
+  acc->add_option("--albedo", a.albedo, "beta / sigma of every point (default 0.9)");
+  acc->add_option("--noise", a.noise, "gaussian:STD or poisson:GAIN (default poisson:1e9)");
+  acc->add_option("--seeds", a.seeds, "Noise seeds (and random starts) per point (default 4)");
+  acc->add_option("--method", a.method, "lm, nelder-mead or paper")->check(CLI::IsMember({"lm", "nelder-mead", "paper"}));
+  acc->add_option("-o,--output", a.output, "CSV: extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max")->required();
+  acc->add_option("--plot", a.plot, "Map of the sigma error (PNG)");
+  acc->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  acc->callback([&a] { a.mode = "accuracy"; });
   return sweep;
 }
 
+int run_accuracy_sweep(const SweepCommand& a);
+
 int run_sweep(const SweepCommand& a) {
+  if (a.mode == "accuracy") return run_accuracy_sweep(a);
   Scene scene = load_scene(a.scene);
   const auto sigmas = parse_range("--extinction", a.extinction), kappas = parse_range("--absorption", a.absorption);
   const auto gs = parse_list("--g", a.g);
@@ -133,6 +154,84 @@ int run_sweep(const SweepCommand& a) {
     write_validity_plot(a.plot, pts, buf);
   }
   std::fprintf(stderr, "dilute: %zu points written to %s\n", pts.size(), a.output.c_str());
+  return kExitOk;
+}
+
+// Random starts from the seed: sigma log-uniform over 0.002..0.04, g uniform -0.8..0.8.
+static Medium random_start(uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  const double s = 0.002 * std::pow(20.0, u(rng)), g = -0.8 + 1.6 * u(rng);
+  return Medium{{s, s, s}, {0.5 * s, 0.5 * s, 0.5 * s}, {g, g, g}};
+}
+
+int run_accuracy_sweep(const SweepCommand& a) {
+  Scene scene = load_scene(a.scene);
+  const auto sigmas = parse_range("--extinction", a.extinction), gs = parse_range("--g", a.g);
+  for (double s : sigmas)
+    if (!(s > 0 && s <= 10)) throw Error(kExitUsage, "--extinction " + a.extinction + ": values must be in (0, 10] mm^-1");
+  for (double g : gs)
+    if (!(std::abs(g) < 1)) throw Error(kExitUsage, "--g " + a.g + ": |g| must be below 1");
+  if (!(a.albedo > 0 && a.albedo <= 1)) throw Error(kExitUsage, "--albedo must be in (0, 1]");
+  if (a.seeds < 1 || a.seeds > 1000) throw Error(kExitUsage, "--seeds must be 1..1000");
+  if (!scene.symmetric()) throw Error(kExitUsage, a.scene + ": the fit needs a radially symmetric scene");
+  const NoiseModel noise = parse_noise(a.noise);
+  for (const auto& out : {a.output, a.plot})
+    if (!out.empty()) check_not_input(out, {a.scene});
+  vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
+  scene.medium = Medium{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.009}, {0.5, 0.5, 0.5}};
+  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  const double excl = (scene.source.kind == Source::Kind::Sphere ? scene.source.radius_mm : 0.0) + 3 * scene.camera.mm_per_pixel;
+  fit::FitOptions opt;
+  opt.method = a.method == "paper" ? fit::Method::Paper : a.method == "nelder-mead" ? fit::Method::NelderMead : fit::Method::LevenbergMarquardt;
+  InterruptScope interrupt;
+  const bool tty = isatty(STDERR_FILENO);
+  std::vector<ValidityPoint> map;  // (extinction, g) drawn as (x, y)
+  std::string csv = "extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max\n";
+  const size_t total = sigmas.size() * gs.size();
+  size_t done = 0;
+  char buf[200];
+  for (double s : sigmas)
+    for (double g : gs) {
+      if (InterruptScope::interrupted()) break;
+      const Medium truth{{s, s, s}, {a.albedo * s, a.albedo * s, a.albedo * s}, {g, g, g}};
+      fm.set_medium(truth);
+      const RgbImage clean = fm.render(EvalPath::Auto);
+      double es = 0, eg = 0, es_max = 0, eg_max = 0;
+      for (int k = 0; k < a.seeds && !InterruptScope::interrupted(); ++k) {
+        RgbImage img = clean;
+        const uint32_t seed = a.seed * 1000003u + uint32_t(done * 1009 + k);
+        add_noise(img, noise, seed);
+        auto mask = fit::build_mask(scene, img, nullptr, excl);
+        opt.start = random_start(seed);
+        fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+        const double e1 = std::abs(r.channels[0].extinction / s - 1), e2 = std::abs(r.channels[0].g - g);
+        es += e1 / a.seeds, eg += e2 / a.seeds, es_max = std::max(es_max, e1), eg_max = std::max(eg_max, e2);
+      }
+      std::snprintf(buf, sizeof buf, "%.6g,%.6g,%d,%.4g,%.4g,%.4g,%.4g\n", s, g, a.seeds, es, eg, es_max, eg_max);
+      csv += buf;
+      map.push_back({s, g, 0.0, es, 0.0});
+      ++done;
+      if (tty) std::fprintf(stderr, "\rdilute: sweep accuracy: %zu / %zu points", done, total);
+    }
+  if (tty) std::fprintf(stderr, "\n");
+  if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
+  write_text_atomically(a.output, csv);
+  if (!a.plot.empty()) {
+    MapStyle style;
+    style.y_label = "g";
+    double worst = 0;
+    for (const auto& p : map) worst = std::max(worst, p.energy_difference);
+    style.full_scale = std::max(worst, 1e-12);
+    std::snprintf(buf, sizeof buf, "colour: mean relative error of sigma (0 white .. %.2g dark red); black: 1 %% contour", worst);
+    style.legend = buf;
+    style.contour = 0.01;
+    style.paper_domain = false;
+    std::snprintf(buf, sizeof buf, "%s: fit error of sigma, %s, %d seeds, albedo %g (%s)", a.scene.c_str(), a.noise.c_str(), a.seeds,
+                  a.albedo, a.method.c_str());
+    write_validity_plot(a.plot, map, buf, style);
+  }
+  std::fprintf(stderr, "dilute: %zu points written to %s\n", done, a.output.c_str());
   return kExitOk;
 }
 

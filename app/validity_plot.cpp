@@ -12,7 +12,8 @@
 
 namespace dilute::cmd {
 
-void write_validity_plot(const std::string& path, const std::vector<ValidityPoint>& pts, const std::string& title) {
+void write_validity_plot(const std::string& path, const std::vector<ValidityPoint>& pts, const std::string& title,
+                         const MapStyle& style) {
   std::vector<double> gs, xs, ys;
   for (const auto& p : pts) {
     if (std::find(gs.begin(), gs.end(), p.g) == gs.end()) gs.push_back(p.g);
@@ -26,8 +27,8 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
   PngCanvas canvas(W, H, title);
   cairo_t* cr = canvas.cr();
   // Colour: energy difference 0 -> 1, linear, white -> dark red.
-  auto colour = [](double v, double rgb[3]) {
-    const double t = std::clamp(v, 0.0, 1.0);
+  auto colour = [&](double v, double rgb[3]) {
+    const double t = std::clamp(v / style.full_scale, 0.0, 1.0);
     rgb[0] = 1 - 0.45 * t, rgb[1] = 1 - 0.95 * t, rgb[2] = 1 - 0.9 * t;
   };
   const double x0 = xs.front(), x1 = xs.back(), y0 = ys.front(), y1 = ys.back();
@@ -57,7 +58,7 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
     for (const auto& [ij, v] : value) {
       auto edge = [&](size_t i2, size_t j2, double ax, double ay, double bx, double by) {
         auto it = value.find({i2, j2});
-        if (it != value.end() && ((v < 0.05) != (it->second < 0.05))) {
+        if (style.contour > 0 && it != value.end() && ((v < style.contour) != (it->second < style.contour))) {
           cairo_move_to(cr, X(ax), Y(ay));
           cairo_line_to(cr, X(bx), Y(by));
           cairo_stroke(cr);
@@ -67,15 +68,16 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
       edge(ij.first + 1, ij.second, cx + 0.5 * dx, cy - 0.5 * dy, cx + 0.5 * dx, cy + 0.5 * dy);
       edge(ij.first, ij.second + 1, cx - 0.5 * dx, cy + 0.5 * dy, cx + 0.5 * dx, cy + 0.5 * dy);
     }
-    // The paper's claim: sigma < 0.04 for kappa < 0.004 (dashed).
-    const double dash[] = {6, 4};
-    cairo_set_dash(cr, dash, 2, 0);
-    cairo_set_source_rgb(cr, 0.1, 0.3, 0.9);
-    cairo_set_line_width(cr, 1.5);
-    cairo_rectangle(cr, X(std::max(0.0, x0 - 0.5 * dx)), Y(std::min(0.004, y1 + 0.5 * dy)), X(std::min(0.04, x1 + 0.5 * dx)) - X(std::max(0.0, x0 - 0.5 * dx)),
-                    Y(std::max(0.0, y0 - 0.5 * dy)) - Y(std::min(0.004, y1 + 0.5 * dy)));
-    cairo_stroke(cr);
-    cairo_set_dash(cr, nullptr, 0, 0);
+    if (style.paper_domain) {  // the paper's claim: sigma < 0.04 for kappa < 0.004 (dashed)
+      const double dash[] = {6, 4};
+      cairo_set_dash(cr, dash, 2, 0);
+      cairo_set_source_rgb(cr, 0.1, 0.3, 0.9);
+      cairo_set_line_width(cr, 1.5);
+      cairo_rectangle(cr, X(std::max(0.0, x0 - 0.5 * dx)), Y(std::min(0.004, y1 + 0.5 * dy)), X(std::min(0.04, x1 + 0.5 * dx)) - X(std::max(0.0, x0 - 0.5 * dx)),
+                      Y(std::max(0.0, y0 - 0.5 * dy)) - Y(std::min(0.004, y1 + 0.5 * dy)));
+      cairo_stroke(cr);
+      cairo_set_dash(cr, nullptr, 0, 0);
+    }
     cairo_set_source_rgb(cr, 0, 0, 0);
     cairo_set_line_width(cr, 1);
     cairo_rectangle(cr, l, t, r - l, b - t);
@@ -94,11 +96,11 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
     }
     cairo_set_font_size(cr, 12);
     cairo_move_to(cr, l + 40, b + 36);
-    cairo_show_text(cr, "extinction sigma (mm^-1)");
+    cairo_show_text(cr, style.x_label.c_str());
     cairo_save(cr);
     cairo_move_to(cr, l - 60, b - 60);
     cairo_rotate(cr, -M_PI / 2);
-    cairo_show_text(cr, "absorption kappa (mm^-1)");
+    cairo_show_text(cr, style.y_label.c_str());
     cairo_restore(cr);
     std::snprintf(buf, sizeof buf, "g = %g", gs[gi]);
     cairo_set_font_size(cr, 13);
@@ -107,8 +109,7 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
   }
   cairo_set_font_size(cr, 11);
   cairo_move_to(cr, 20, H - 12);
-  cairo_show_text(cr, "colour: energy single scattering misses (0 white .. 100 % dark red, linear); black: 5 % contour; "
-                      "blue dashed: the paper's claimed valid domain; grey: kappa >= sigma");
+  cairo_show_text(cr, style.legend.c_str());
   canvas.save(path);
 }
 

@@ -375,6 +375,23 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   r = run("simulate " + path("centre.json") + " --rho-max-mm 200 -o " + path("bad.csv"));
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_FALSE(fs::exists(path("bad.csv")));
+  // sweep accuracy, noise-free: every fit from its random start lands on the truth.
+  r = run("sweep accuracy --scene " + path("centre.json") + " --extinction 0.01:0.03:2 --g -0.5:0.9:2 --seeds 2 "
+          "--noise none -o " + path("acc.csv") + " --plot " + path("acc.png"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream acc(path("acc.csv"));
+  std::getline(acc, line);
+  EXPECT_EQ(line, "extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max");
+  rows = 0;
+  while (std::getline(acc, line)) {
+    double s, g, n, es, eg, esm, egm;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf", &s, &g, &n, &es, &eg, &esm, &egm), 7) << line;
+    EXPECT_LT(esm, 1e-5) << line;
+    EXPECT_LT(egm, 1e-5) << line;
+    ++rows;
+  }
+  EXPECT_EQ(rows, 4);
+  EXPECT_TRUE(fs::exists(path("acc.png")));
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
