@@ -18,6 +18,8 @@
 #include "estimator.h"
 #include "fit_mask.h"
 #include "forward_model.h"
+#include "gauss_legendre.h"
+#include "monte_carlo.h"
 #include "native_kernel.h"
 #include "pareto_plot.h"
 #include "peer_fits.h"
@@ -216,6 +218,40 @@ void sweep_model(vk::Context& ctx, const Case& c, bool quick, Report& rep) {
 // The fit: method and precision, on a noise-free image rendered by the per-pixel float64
 // path (so the error includes the fitted model's own); error = worst of sigma, beta (relative)
 // and g (absolute) over the channels.
+// Monte Carlo photons: the first-order radial profile against the analytic model (the
+// float64 oracle averaged over each annulus), worst relative error over the bins, and time.
+void sweep_monte_carlo(vk::Context& ctx, bool quick, Report& rep) {
+  Scene s = base_scene(128, 300, 0.01, 0.008, 0.5);
+  MonteCarloSettings set;
+  set.bins = 12;
+  set.rho_min_mm = 2;
+  set.rho_max_mm = 140;
+  std::vector<double> want;
+  {
+    const auto rule = gauss_legendre(12);
+    reference::Channel ch{0.01, 0.008, 0.5, 1.0};
+    const double u0 = std::log(set.rho_min_mm), du = (std::log(set.rho_max_mm) - u0) / set.bins;
+    for (int b = 0; b < set.bins; ++b) {
+      const double r0 = std::exp(u0 + b * du), r1 = std::exp(u0 + (b + 1) * du);
+      double num = 0, den = 0;
+      for (size_t k = 0; k < rule.nodes.size(); ++k) {
+        const double rho = 0.5 * (r0 + r1) + 0.5 * (r1 - r0) * rule.nodes[k], w = rule.weights[k] * rho;
+        num += w * reference::point_radiance(ch, 0, 125, 250, rho, 1e-10);
+        den += w;
+      }
+      want.push_back(num / den);
+    }
+  }
+  const std::string name = "Monte Carlo (point, g 0.5, sigma 0.01, first order)";
+  for (int e = quick ? 14 : 14; e <= (quick ? 16 : 22); e += 2) {
+    set.photons = uint64_t(1) << e;
+    MonteCarloProfile mc = run_monte_carlo(ctx, s, set);
+    double err = 0;
+    for (int b = 0; b < set.bins; ++b) err = std::max(err, std::abs(mc.radiance[0][b] / want[b] - 1));
+    rep.add(name, "Monte Carlo photons", "2^" + std::to_string(e), err, mc.seconds);
+  }
+}
+
 void sweep_fit(vk::Context& ctx, bool quick, Report& rep) {
   const int n = quick ? 48 : 128;
   Scene s = base_scene(n, 300, 0.01, 0.008, 0.5);
@@ -416,6 +452,8 @@ int run_accuracy(bool quick, const std::string& out_dir) {
   }
   std::printf("fit\n");
   sweep_fit(ctx, quick, rep);
+  std::printf("Monte Carlo\n");
+  sweep_monte_carlo(ctx, quick, rep);
   std::printf("peers\n");
   std::string peers_csv;
   const std::string peer_summary = run_peers(ctx, quick, rep, peers_csv);

@@ -529,6 +529,7 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
     throw Error(kExitInternal, "internal: measurement does not match the camera");
   projection_.valid = false;
   projection_useless_sigma_ = -1;
+  used_pixels_ = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
   for (int c = 0; c < 3; ++c) {
     measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
     std::copy(image.channel[c].begin(), image.channel[c].end(), measured_[c]->as<float>().data());
@@ -565,7 +566,9 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
   // Whether pixels need the listed pass depends on the mask and the footprint rule only: a
   // projection found useless stays so until either changes.
   const bool useless = projection_useless_sigma_ == params_[P_FOOTPRINT_SIGMA];
-  last_projected_ = !need_max && !useless && projection_applies();
+  // Small images: the plain pass is cheaper than the projection's fixed cost (a workgroup per
+  // stencil): measured 0.26 s plain vs 0.50 s projected for a 40^2 fit on lavapipe.
+  last_projected_ = !need_max && !useless && used_pixels_ >= kProjectionMinPixels && projection_applies();
   if (last_projected_ && (!projection_.valid || projection_.weighting != weighting || projection_.floor != weight_floor ||
                           projection_.footprint_sigma != params_[P_FOOTPRINT_SIGMA] ||
                           int(projection_.D[0].size()) != profile_bins_))

@@ -108,6 +108,8 @@ class ForwardModel {
   std::unique_ptr<vk::Buffer> near_list_, project_partial_;
   bool last_projected_ = false;
   double projection_useless_sigma_ = -1;  // footprint sigma at which the projection was useless
+  size_t used_pixels_ = 0;                 // in the uploaded mask
+  static constexpr size_t kProjectionMinPixels = 65536;
   std::unique_ptr<vk::Buffer> profile_;
   int profile_bins_ = 0;
   std::unique_ptr<vk::Buffer> measured_[3], mask_, partial_;

@@ -61,7 +61,7 @@ TEST(AccuracyReport, QuickRunWritesCsvAndPlotWithSensibleFigures) {
     EXPECT_GT(r.seconds, 0);
     err[r.scene][r.knob + "/" + r.setting] = r.error;
   }
-  EXPECT_EQ(err.size(), 6u);  // four model scenes, the fit, the peers
+  EXPECT_EQ(err.size(), 7u);  // four model scenes, the fit, the peers, the Monte Carlo
   for (auto& [scene, e] : err) {
     if (scene.rfind("easy", 0) == 0 || scene.rfind("hard", 0) == 0 || scene.rfind("absorber", 0) == 0) {
       EXPECT_LT(e["precision/fp64"], 1e-9) << scene;
@@ -74,6 +74,10 @@ TEST(AccuracyReport, QuickRunWritesCsvAndPlotWithSensibleFigures) {
     }
     if (scene.rfind("fit", 0) == 0) {
       EXPECT_LT(e["fit method/lm fp64 tol 1e-10"], 1e-5) << scene;
+    }
+    if (scene.rfind("Monte Carlo", 0) == 0) {  // 4x the photons: half the error, in expectation
+      EXPECT_LT(e["Monte Carlo photons/2^16"], e["Monte Carlo photons/2^14"] * 1.2) << scene;
+      EXPECT_LT(e["Monte Carlo photons/2^16"], 0.2) << scene;
     }
     if (scene.rfind("easy", 0) == 0) {  // the profile's interpolation converges with its bins
       EXPECT_LT(e["radial path, bins (fp64)/2048"], 1e-9) << scene;
