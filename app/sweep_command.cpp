@@ -5,7 +5,6 @@
 
 #include <atomic>
 #include <cmath>
-#include <csignal>
 #include <cstdio>
 #include <random>
 #include <sstream>

@@ -18,7 +18,6 @@
 #include "estimator.h"
 #include "fit_mask.h"
 #include "forward_model.h"
-#include "gauss_legendre.h"
 #include "monte_carlo.h"
 #include "native_kernel.h"
 #include "pareto_plot.h"
@@ -227,23 +226,12 @@ void sweep_monte_carlo(vk::Context& ctx, bool quick, Report& rep) {
   set.rho_min_mm = 2;
   set.rho_max_mm = 140;
   std::vector<double> want;
-  {
-    const auto rule = gauss_legendre(12);
-    reference::Channel ch{0.01, 0.008, 0.5, 1.0};
-    const double u0 = std::log(set.rho_min_mm), du = (std::log(set.rho_max_mm) - u0) / set.bins;
-    for (int b = 0; b < set.bins; ++b) {
-      const double r0 = std::exp(u0 + b * du), r1 = std::exp(u0 + (b + 1) * du);
-      double num = 0, den = 0;
-      for (size_t k = 0; k < rule.nodes.size(); ++k) {
-        const double rho = 0.5 * (r0 + r1) + 0.5 * (r1 - r0) * rule.nodes[k], w = rule.weights[k] * rho;
-        num += w * reference::point_radiance(ch, 0, 125, 250, rho, 1e-10);
-        den += w;
-      }
-      want.push_back(num / den);
-    }
-  }
+  const double u0 = std::log(set.rho_min_mm), du = (std::log(set.rho_max_mm) - u0) / set.bins;
+  for (int b = 0; b < set.bins; ++b)
+    want.push_back(reference::point_radiance_annulus({0.01, 0.008, 0.5, 1.0}, 0, 125, 250, std::exp(u0 + b * du),
+                                                      std::exp(u0 + (b + 1) * du)));
   const std::string name = "Monte Carlo (point, g 0.5, sigma 0.01, first order)";
-  for (int e = quick ? 14 : 14; e <= (quick ? 16 : 22); e += 2) {
+  for (int e = 14; e <= (quick ? 16 : 22); e += 2) {
     set.photons = uint64_t(1) << e;
     MonteCarloProfile mc = run_monte_carlo(ctx, s, set);
     double err = 0;

@@ -318,8 +318,8 @@ std::array<Candidates, 3> grid_start(ForwardModel& model, const RgbImage& image,
 }
 
 // The optimiser with its reweighting rounds (IRLS for Poisson/relative weights), from st.
-void run_rounds(ForwardModel& model, Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o,
-                FitResult& result, const Rgb& data_max, double floor) {
+void run_rounds(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptions& o, FitResult& result,
+                const Rgb& data_max) {
   // Linear least squares for beta at the start, under whatever weights the device holds (a
   // weight model's scale does not move beta* = sum wER / sum wRR; its shape barely matters
   // for a start, and one weighting keeps one projection).
@@ -411,7 +411,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     return chi2;
   };
   for (int c = 0; c < 3; ++c) st[c].x = from[c], st[c].beta = 1;
-  run_rounds(model, eval, st, o, result, data_max, floor);
+  run_rounds(eval, st, o, result, data_max);
   if (second) {
     auto first = st;
     for (int c = 0; c < 3; ++c) {
@@ -419,7 +419,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
       st[c].x = cand[c].cost[1] < 10 * cand[c].cost[0] ? cand[c].x[1] : first[c].x;
       st[c].beta = 1;
     }
-    run_rounds(model, eval, st, o, result, data_max, floor);
+    run_rounds(eval, st, o, result, data_max);
     // Compare both answers under the same weights, keep the better per channel, and renew
     // the weights at what was kept.
     auto chi2_second = chi2_at(st), chi2_first = chi2_at(first);

@@ -1,5 +1,7 @@
 #include "cpu_reference.h"
 
+#include "gauss_legendre.h"
+
 #include <cmath>
 #include <numbers>
 #include <queue>
@@ -177,6 +179,18 @@ double scene_radiance(const Scene& s, int c, double dx, double dy, double rel_to
     e += L0 * emission(s.source.emission, Vec{dx / r, dy / r, -w / r}) * std::exp(-ch.sigma * (zs - w));
   }
   return e;
+}
+
+double point_radiance_annulus(const Channel& ch, int legendre_terms, double zs, double depth, double r0, double r1,
+                              double rel_tol) {
+  const auto rule = gauss_legendre(12);
+  double num = 0, den = 0;
+  for (size_t k = 0; k < rule.nodes.size(); ++k) {
+    const double rho = 0.5 * (r0 + r1) + 0.5 * (r1 - r0) * rule.nodes[k], w = rule.weights[k] * rho;
+    num += w * point_radiance(ch, legendre_terms, zs, depth, rho, rel_tol);
+    den += w;
+  }
+  return num / den;
 }
 
 }  // namespace dilute::reference

@@ -23,6 +23,11 @@ double phase(const Channel& ch, int legendre_terms, double cos_a, double versine
 double point_radiance(const Channel& ch, int legendre_terms, double zs, double depth, double rho,
                       double rel_tol = 1e-13);
 
+// point_radiance averaged over the annulus r0 <= rho <= r1 (area weights 2 pi rho; Gauss-
+// Legendre, 12 nodes): a radial bin of the Monte Carlo.
+double point_radiance_annulus(const Channel& ch, int legendre_terms, double zs, double depth, double r0, double r1,
+                              double rel_tol = 1e-10);
+
 // A scene's radiance in channel c at offset (dx, dy) mm from the source, for any source and
 // the scene's effects ("single", "direct"). Sphere sources integrate the visible cap adaptively.
 double scene_radiance(const Scene& scene, int c, double dx, double dy, double rel_tol = 1e-11);

@@ -1,8 +1,6 @@
 #include "forward_model.h"
 
 #include <algorithm>
-#include <bit>
-#include <chrono>
 #include <cmath>
 #include <numbers>
 
@@ -42,6 +40,15 @@ void validate_quadrature(const QuadratureSettings& q) {
   if (!(q.footprint_tol > 0)) bad("footprint tolerance must be positive");
   if (!(q.far_tol >= 0)) bad("far tolerance must be >= 0");
   if (q.radial_bins < 16 || q.radial_bins > (1 << 20)) bad("radial bins must be 16..1048576");
+}
+
+// Push constants of the fit shaders (whole image, the profile's length, the source's pixel).
+Push fit_push(const Scene& scene, int bins) {
+  const auto& cam = scene.camera;
+  const double p = cam.mm_per_pixel;
+  const double si = (scene.source.position_mm[0] - cam.origin_mm[0]) / p;
+  const double sj = (scene.source.position_mm[1] - cam.origin_mm[1]) / p;
+  return Push{cam.pixels[0], cam.pixels[1], 0, bins, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
 }
 
 }  // namespace
@@ -565,17 +572,17 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
   build_profile(true);                     // also uploads the parameters
   // Whether pixels need the listed pass depends on the mask and the footprint rule only: a
   // projection found useless stays so until either changes.
-  const bool useless = projection_useless_sigma_ == params_[P_FOOTPRINT_SIGMA];
+  // Where most pixels need s x s > 1 footprints (coarse pixels: sigma p large), the listed
+  // pass is the whole image again and the plain pass is the cheaper one (project() notes it).
+  auto useless = [&] { return projection_useless_sigma_ == params_[P_FOOTPRINT_SIGMA]; };
   // Small images: the plain pass is cheaper than the projection's fixed cost (a workgroup per
   // stencil): measured 0.26 s plain vs 0.50 s projected for a 40^2 fit on lavapipe.
-  last_projected_ = !need_max && !useless && used_pixels_ >= kProjectionMinPixels && projection_applies();
+  last_projected_ = !need_max && !useless() && used_pixels_ >= kProjectionMinPixels && projection_applies();
   if (last_projected_ && (!projection_.valid || projection_.weighting != weighting || projection_.floor != weight_floor ||
                           projection_.footprint_sigma != params_[P_FOOTPRINT_SIGMA] ||
                           int(projection_.D[0].size()) != profile_bins_))
     project(weighting);
-  // Where most pixels need s x s > 1 footprints (coarse pixels: sigma p large), the listed
-  // pass is the whole image again: the plain pass is then the cheaper one.
-  last_projected_ = last_projected_ && projection_.useful;
+  last_projected_ = last_projected_ && !useless();
   if (!last_projected_) return dispatch_reduce(weighting, false);
   auto out = dispatch_reduce(weighting, true);  // the listed pixels next to the source
   // The rest from the projection: f_i = I0 e^{-sigma h0_i} q_i and its derivatives.
@@ -620,6 +627,14 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
   return out;
 }
 
+// The fit shaders' bindings (fit_reduce.comp, fit_project.comp share them) and push constants.
+void ForwardModel::bind_fit_buffers(vk::Pipeline& pipe, vk::Buffer& partial) {
+  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
+                        measured_[2].get(),  mask_.get(),    &partial,           planes_[0].get(),
+                        planes_[1].get(),    planes_[2].get(), near_list_.get()};
+  pipe.bind(bufs);
+}
+
 void ForwardModel::project(Weighting weighting) {
   const auto& cam = scene_.camera;
   const size_t npix = size_t(cam.pixels[0]) * cam.pixels[1];
@@ -635,14 +650,8 @@ void ForwardModel::project(Weighting weighting) {
   if (!project_partial_ || project_partial_->size() != size_t(groups) * kSums * elem)
     project_partial_ = std::make_unique<vk::Buffer>(ctx_, size_t(groups) * kSums * elem);
   vk::Pipeline& pipe = pipeline(ShaderId::FitProject, false, int(weighting));
-  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
-                        measured_[2].get(),  mask_.get(),    project_partial_.get(), planes_[0].get(),
-                        planes_[1].get(),    planes_[2].get(), near_list_.get()};
-  pipe.bind(bufs);
-  const double p = cam.mm_per_pixel;
-  const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
-  const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
-  Push push{cam.pixels[0], cam.pixels[1], 0, n, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
+  bind_fit_buffers(pipe, *project_partial_);
+  const Push push = fit_push(scene_, profile_bins_);
   ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, uint32_t(groups), 1); });
   Projection& pr = projection_;
   for (int c = 0; c < 3; ++c) {
@@ -665,10 +674,7 @@ void ForwardModel::project(Weighting weighting) {
       pr.count[c] += v[15];
     }
   pr.valid = true;
-  double used = 0;
-  for (uint32_t w : mask_->as<uint32_t>()) used += std::popcount(w);
-  pr.useful = near_list_->as<uint32_t>()[0] < 0.5 * used;
-  if (!pr.useful) projection_useless_sigma_ = params_[P_FOOTPRINT_SIGMA];
+  if (near_list_->as<uint32_t>()[0] >= 0.5 * double(used_pixels_)) projection_useless_sigma_ = params_[P_FOOTPRINT_SIGMA];
   pr.weighting = weighting;
   pr.floor = params_[P_WEIGHT_FLOOR];
   pr.footprint_sigma = params_[P_FOOTPRINT_SIGMA];
@@ -689,14 +695,8 @@ std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bo
     std::fill_n(near_list_->as<uint32_t>().data(), 2, 0u);
   }
   vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting), listed);
-  vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
-                        measured_[2].get(),  mask_.get(),    partial_.get(),     planes_[0].get(),
-                        planes_[1].get(),    planes_[2].get(), near_list_.get()};
-  pipe.bind(bufs);
-  const double p = cam.mm_per_pixel;
-  const double si = (scene_.source.position_mm[0] - cam.origin_mm[0]) / p;
-  const double sj = (scene_.source.position_mm[1] - cam.origin_mm[1]) / p;
-  Push push{cam.pixels[0], cam.pixels[1], 0, profile_bins_, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
+  bind_fit_buffers(pipe, *partial_);
+  const Push push = fit_push(scene_, profile_bins_);
   ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, groups, 1); });
   for (uint32_t g = 0; g < groups; ++g)
     for (int c = 0; c < 3; ++c) {

@@ -79,6 +79,7 @@ class ForwardModel {
   vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0, bool listed = false);
   std::array<ChannelSums, 3> dispatch_reduce(Weighting weighting, bool listed);
   void project(Weighting weighting);
+  void bind_fit_buffers(vk::Pipeline& pipe, vk::Buffer& partial);
   bool projection_applies() const;
   int fit_bins() const;
   void build_profile(bool derivatives);  // radial profile on the log grid into profile_
@@ -99,7 +100,7 @@ class ForwardModel {
   std::map<std::tuple<ShaderId, bool, int, bool>, std::unique_ptr<vk::Pipeline>> pipelines_;
   // The projection of the data (per channel: D_i, G_i,i..i+3 at the fit's profile nodes).
   struct Projection {
-    bool valid = false, useful = false;  // useful: most pixels are in it, not listed
+    bool valid = false;
     Weighting weighting = Weighting::Uniform;
     double floor = 0, footprint_sigma = 0;
     std::array<std::vector<double>, 3> D, G;  // G: 4 per node (band 0..3)

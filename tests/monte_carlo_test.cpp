@@ -21,18 +21,11 @@ using testing::context;
 
 Scene centre_scene(double sigma, double beta, double g) { return testing::point_scene(sigma, beta, g, {150, 150, 125}); }
 
-// The analytic radiance averaged over an annulus (area weights 2 pi rho), by Gauss-Legendre in rho.
+// The analytic radiance averaged over an annulus.
 double annulus_mean(const Scene& s, double r0, double r1) {
-  const auto rule = gauss_legendre(12);
   const Medium& m = *s.medium;
   reference::Channel ch{m.extinction[0], m.scattering[0], m.g[0], s.source.intensity[0]};
-  double num = 0, den = 0;
-  for (size_t k = 0; k < rule.nodes.size(); ++k) {
-    const double rho = 0.5 * (r0 + r1) + 0.5 * (r1 - r0) * rule.nodes[k], w = rule.weights[k] * rho;
-    num += w * reference::point_radiance(ch, 0, s.source.position_mm[2], s.tank.size_mm[2], rho, 1e-10);
-    den += w;
-  }
-  return num / den;
+  return reference::point_radiance_annulus(ch, 0, s.source.position_mm[2], s.tank.size_mm[2], r0, r1);
 }
 
 TEST(MonteCarlo, FirstOrderEqualsTheAnalyticSingleScattering) {
