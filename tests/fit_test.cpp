@@ -169,6 +169,45 @@ TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
   }
 }
 
+// The same equality at the hard media (g = +-0.99, sigma 1e-6, sigma at 0.04 with beta tiny)
+// and in float32 too, where both passes sum in float32 per invocation (so their agreement is
+// float32's, not the projection's).
+TEST(Fit, ProjectedSumsHoldAtHardMediaInBothPrecisions) {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+  s.camera.pixels = {400, 300};
+  s.camera.mm_per_pixel = 0.15;
+  s.camera.origin_mm = {147, 147};
+  const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  const Medium hard{{1e-6, 0.005, 0.04}, {1e-6, 0.005, 1e-7}, {0.99, -0.99, 0.0}};
+  for (Precision p : {Precision::FP64, Precision::FP32}) {
+    ForwardModel fm(context(), s, p, default_quadrature(p));
+    fm.set_medium(truth);
+    RgbImage img = fm.render(EvalPath::Radial);
+    auto mask = fit::build_mask(s, img, nullptr, exclusion(s));
+    fm.upload_measurement(img, mask.mask);
+    fm.set_medium(hard, false);
+    fm.update_weight_model();
+    double worst = 0;
+    for (Weighting w : {Weighting::Uniform, Weighting::Poisson}) {
+      auto exact = fm.reduce(w, 1e-12, true);
+      auto proj = fm.reduce(w, 1e-12);
+      ASSERT_TRUE(fm.last_reduce_projected());
+      for (int c = 0; c < 3; ++c) {
+        const double a[] = {exact[c].ER, exact[c].ERs, exact[c].ERg, exact[c].RR, exact[c].RRs, exact[c].RsRs, exact[c].RgRg};
+        const double b[] = {proj[c].ER, proj[c].ERs, proj[c].ERg, proj[c].RR, proj[c].RRs, proj[c].RsRs, proj[c].RgRg};
+        for (int k = 0; k < 7; ++k) {
+          ASSERT_TRUE(std::isfinite(b[k])) << precision_name(p) << " channel " << c << " sum " << k;
+          const double e = std::abs(b[k] / a[k] - 1);
+          worst = std::max(worst, e);
+          EXPECT_LT(e, p == Precision::FP64 ? 1e-6 : 1e-5) << precision_name(p) << " weighting " << int(w) << " channel " << c
+                                                            << " sum " << k << ": " << b[k] << " vs " << a[k];
+        }
+      }
+    }
+    std::printf("%s, hard media: projected vs plain sums, worst relative difference %.2g\n", precision_name(p), worst);
+  }
+}
+
 // The water calibration's verdict: a disk dimmer than single scattering predicts is fine, a
 // brighter one (light the model lacks: multiple scattering) or a much dimmer one is said.
 TEST(Fit, CalibrationWarnsWhereTheDimmingDisagreesWithTheFit) {

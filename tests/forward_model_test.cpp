@@ -334,8 +334,6 @@ TEST(ForwardModel, SphereAndLegendreDerivativesMatchDifferencesOfTheOracle) {
   auto check = [](Scene s, std::vector<std::array<double, 2>> at, double tol, const char* what) {
     const Medium m = *s.medium;
     const double sigma = m.extinction[0], g = m.g[0], zs = s.source.position_mm[2];
-    ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
-    auto lines = fm.trace(at, true);
     auto oracle = [&](double ds, double dg) {
       Scene t = s;
       for (int c = 0; c < 3; ++c) t.medium->extinction[c] = sigma + ds, t.medium->g[c] = g + dg;
@@ -358,6 +356,12 @@ TEST(ForwardModel, SphereAndLegendreDerivativesMatchDifferencesOfTheOracle) {
       return fine;
     };
     auto ds = richardson(hs, true), dgs = richardson(hg, false), e0 = oracle(0, 0);
+    // Both precisions against the same differences (float32 to 1e-5: measured 1e-6;
+    // hg-legendre requests run in float64, ForwardModel's note).
+    for (Precision prec : {Precision::FP64, Precision::FP32}) {
+    ForwardModel fm(context(), s, prec, default_quadrature(prec));
+    auto lines = fm.trace(at, true);
+    const double bound = prec == Precision::FP64 ? tol : std::max(tol, 1e-5);
     double worst = 0;
     for (size_t k = 0; k < at.size(); ++k) {
       const double rho = std::max(std::hypot(at[k][0], at[k][1]), 1e-6), h0 = std::hypot(rho, zs);
@@ -366,11 +370,13 @@ TEST(ForwardModel, SphereAndLegendreDerivativesMatchDifferencesOfTheOracle) {
       const double want_s = ds[k], want_g = dgs[k];
       const double es = std::abs(de_ds - want_s) / (100 * e0[k]), eg = std::abs(de_dg - want_g) / e0[k];
       worst = std::max({worst, es, eg});
-      EXPECT_LE(std::max(es, eg), tol) << what << " g=" << g << " sigma=" << sigma << " at (" << at[k][0] << ", "
+      EXPECT_LE(std::max(es, eg), bound) << what << " " << precision_name(prec) << " g=" << g << " sigma=" << sigma << " at (" << at[k][0] << ", "
                                        << at[k][1] << "): dE/dsigma " << de_ds << " vs " << want_s << ", dE/dg " << de_dg
                                        << " vs " << want_g;
     }
-    std::printf("%s g=%g sigma=%g: derivatives vs oracle differences, worst %.2g\n", what, g, sigma, worst);
+    std::printf("%s %s g=%g sigma=%g: derivatives vs oracle differences, worst %.2g\n", what, precision_name(prec), g, sigma,
+                worst);
+    }
   };
   // Lines of sight that pass next to the bulb and far from it (cap 16 x 16), and for g = 0 one
   // that ends on it (for g = 0.5 the 16 x 16 cap rule's own error there is 2e-5 of dE/dg: the
