@@ -20,113 +20,234 @@ struct Push {
   int32_t width, height, row0, nbins, source_i, source_j, pad0, pad1;
 };
 constexpr int kWorkgroup = 256;
-}  // namespace
+constexpr int kPerInvocation = 16;
+constexpr int kScalars = 4;  // escaped, absorbed, capped, bulb
 
-MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s) {
-  const auto t0 = std::chrono::steady_clock::now();
-  if (scene.source.kind != Source::Kind::Point)
-    throw Error(kExitUsage, scene.origin + ": the Monte Carlo simulates a point source so far");
+// Mean of 1 + sum e_k mu^k over the sphere (mu uniform on [-1, 1]): odd powers vanish.
+double emission_mean(const Emission& e) {
+  double m = 1;
+  for (size_t k = 0; k < e.coefficients.size(); ++k)
+    if ((k + 1) % 2 == 0) m += e.coefficients[k] / double(k + 2);
+  return m;
+}
+
+// Largest 1 + sum |e_k| / mean: the largest photon weight.
+double emission_max_weight(const Emission& e) {
+  double m = 1;
+  for (double c : e.coefficients) m += std::abs(c);
+  return m / emission_mean(e);
+}
+
+void check_settings(const Scene& scene, const MonteCarloSettings& s) {
   if (s.photons == 0 || s.photons > (uint64_t(1) << 40))
     throw Error(kExitUsage, "photons must be 1..2^40 (asked " + std::to_string(s.photons) + ")");
-  if (s.bins < 1 || s.bins > 64 || !(s.rho_min_mm > 0) || !(s.rho_max_mm > s.rho_min_mm) || s.batches < 2 || s.batches > 256)
-    throw Error(kExitUsage, "Monte Carlo: bins 1..64, 0 < rho_min < rho_max, batches 2..256");
-  const Medium& m0 = scene.require_medium();
-  Medium m;  // the simulated channel in channel 0
-  for (int c = 0; c < 3; ++c)
-    m.extinction[c] = m0.extinction[s.channel], m.scattering[c] = m0.scattering[s.channel], m.g[c] = m0.g[s.channel];
-  std::vector<double> P = build_params(scene, m, default_quadrature(Precision::FP32));
-  const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
-  P[P_LOG_RHO0] = u0;
-  P[P_LOG_RHO_STEP] = du;
+  if (s.batches < 2 || s.batches > 256) throw Error(kExitUsage, "Monte Carlo: batches must be 2..256");
+  if (s.channel < 0 || s.channel > 2) throw Error(kExitInternal, "Monte Carlo: channel must be 0..2");
+  if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
+    throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
+}
+
+// Per batch (block index mod batches): the per-invocation scalars (and radial bins), photons.
+struct BatchSums {
+  std::vector<std::vector<double>> sums;
+  std::vector<double> photons;
+  int used() const {
+    int n = 0;
+    for (double p : photons) n += p > 0;
+    return n;
+  }
+  // Batch-means estimate of the mean of value(k) over batches with photons, and its error.
+  void mean_se(const std::function<double(int)>& value, double& mean, double& se) const {
+    const int n = used();
+    double sum = 0, sum2 = 0;
+    for (size_t k = 0; k < photons.size(); ++k)
+      if (photons[k] > 0) {
+        const double v = value(int(k));
+        sum += v, sum2 += v * v;
+      }
+    mean = n ? sum / n : 0;
+    se = n > 1 ? std::sqrt(std::max(sum2 / n - mean * mean, 0.0) / (n - 1)) : HUGE_VAL;
+  }
+};
+
+// Runs the shader over all photons, dispatch by dispatch; `extra` is bound at binding 2.
+BatchSums dispatch_all(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s, const std::vector<double>& P,
+                       int bins, bool image, bool single_too, int batches, vk::Buffer& extra, uint64_t& done) {
   vk::Buffer params(ctx, (P.size() + 3) / 4 * 4 * sizeof(float));
   for (size_t i = 0; i < P.size(); ++i) params.as<float>()[i] = float(P[i]);
-  constexpr int kPerInvocation = 16;
-  const int stride = 2 * s.bins + 3;
+  const int stride = 2 * bins + kScalars;
   // Dispatches are whole blocks of kPerInvocation photons (the last may be short), so a block
   // - and the float sum in it - is the same however the work is split.
   const uint64_t per_dispatch = std::max<uint64_t>(kPerInvocation, s.photons_per_dispatch / kPerInvocation * kPerInvocation);
   const size_t slots = (per_dispatch + kPerInvocation - 1) / kPerInvocation;
   vk::Buffer tally(ctx, slots * stride * sizeof(float));
-  vk::Pipeline pipe(ctx, shader_spirv(ShaderId::MonteCarlo, Precision::FP32), 2,
-                    {{0, s.bins}, {1, s.max_bounces}, {2, kPerInvocation}, {20, kWorkgroup}}, sizeof(Push));
-  vk::Buffer* bufs[] = {&params, &tally};
+  const bool sphere = scene.source.kind == Source::Kind::Sphere;
+  vk::Pipeline pipe(ctx, shader_spirv(ShaderId::MonteCarlo, Precision::FP32), 3,
+                    {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {4, image}, {5, single_too},
+                     {6, batches}, {20, kWorkgroup}},
+                    sizeof(Push));
+  vk::Buffer* bufs[] = {&params, &tally, &extra};
   pipe.bind(bufs);
-  // Per batch (block index mod batches): bins x orders, escaped, absorbed, capped; photons.
-  std::vector<std::vector<double>> sums(s.batches, std::vector<double>(stride, 0.0));
-  std::vector<double> batch_photons(s.batches, 0.0);
-  uint64_t done = 0;
+  BatchSums out{std::vector<std::vector<double>>(batches, std::vector<double>(stride, 0.0)), std::vector<double>(batches, 0.0)};
+  done = 0;
   while (done < s.photons) {
     if (s.stop && s.stop->load()) break;
     const uint64_t lo = done & 0x7fffffffu, hi = done >> 31;
     const uint64_t n = std::min({per_dispatch, s.photons - done, (uint64_t(1) << 31) - lo});
-    Push push{int32_t(n), 1, int32_t(lo), s.bins, 0, 0, int32_t(s.seed), int32_t(hi)};
+    const uint64_t first_block = done / kPerInvocation;
+    Push push{int32_t(n), int32_t(first_block % uint64_t(batches)), int32_t(lo), bins, 0, 0, int32_t(s.seed), int32_t(hi)};
     const uint32_t invocations = uint32_t((n + kPerInvocation - 1) / kPerInvocation);
     ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, 1); });
     auto t = tally.as<float>();
     for (uint32_t v = 0; v < invocations; ++v) {
-      const uint64_t block = done / kPerInvocation + v;
-      const int batch = int(block % uint64_t(s.batches));
-      for (int k = 0; k < stride; ++k) sums[batch][k] += t[size_t(v) * stride + k];
-      batch_photons[batch] += double(std::min<uint64_t>(kPerInvocation, n - uint64_t(v) * kPerInvocation));
+      const int batch = int((first_block + v) % uint64_t(batches));
+      for (int k = image ? 2 * bins : 0; k < stride; ++k) out.sums[batch][k] += t[size_t(v) * stride + k];
+      out.photons[batch] += double(std::min<uint64_t>(kPerInvocation, n - uint64_t(v) * kPerInvocation));
     }
     done += n;
     if (s.progress) s.progress(done, s.photons);
   }
+  return out;
+}
+
+// The simulated channel in channel 0 of the parameters.
+std::vector<double> channel_params(const Scene& scene, const MonteCarloSettings& s) {
+  const Medium& m0 = scene.require_medium();
+  Medium m;
+  for (int c = 0; c < 3; ++c)
+    m.extinction[c] = m0.extinction[s.channel], m.scattering[c] = m0.scattering[s.channel], m.g[c] = m0.g[s.channel];
+  std::vector<double> P = build_params(scene, m, default_quadrature(Precision::FP32));
+  P[P_MC_EMISSION_MEAN] = emission_mean(scene.source.emission);
+  return P;
+}
+
+void fill_energy(MonteCarloEnergy& e, const Scene& scene, const MonteCarloSettings& s, const BatchSums& b, int offset,
+                 double seconds) {
+  e.emitted = 4 * std::numbers::pi * scene.source.intensity[s.channel];
+  if (scene.source.kind == Source::Kind::Sphere) e.emitted *= emission_mean(scene.source.emission);
+  auto scalar = [&](int i) { return [&, i](int k) { return e.emitted * b.sums[k][offset + i] / b.photons[k]; }; };
+  double unused;
+  b.mean_se(scalar(0), e.escaped, e.escaped_se);
+  b.mean_se(scalar(1), e.absorbed, e.absorbed_se);
+  b.mean_se(scalar(2), e.capped, unused);
+  b.mean_se(scalar(3), e.bulb, e.bulb_se);
+  e.seconds = seconds;
+}
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s) {
+  const auto t0 = std::chrono::steady_clock::now();
+  check_settings(scene, s);
+  if (!scene.symmetric())
+    throw Error(kExitUsage, scene.origin + ": radial Monte Carlo bins need a scene symmetric about the source's z line");
+  if (s.bins < 1 || s.bins > 64 || !(s.rho_min_mm > 0) || !(s.rho_max_mm > s.rho_min_mm))
+    throw Error(kExitUsage, "Monte Carlo: bins 1..64, 0 < rho_min < rho_max");
+  std::vector<double> P = channel_params(scene, s);
+  const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
+  P[P_LOG_RHO0] = u0;
+  P[P_LOG_RHO_STEP] = du;
+  vk::Buffer unused(ctx, 16);
+  uint64_t done = 0;
+  BatchSums b = dispatch_all(ctx, scene, s, P, s.bins, false, true, s.batches, unused, done);
   MonteCarloProfile out;
   out.photons = done;
-  for (int b = 0; b <= s.bins; ++b) out.rho_edges_mm.push_back(std::exp(u0 + b * du));
+  for (int k = 0; k <= s.bins; ++k) out.rho_edges_mm.push_back(std::exp(u0 + k * du));
   if (done == 0) return out;
-  const double power = 4 * std::numbers::pi * scene.source.intensity[s.channel];
-  out.emitted = power;
-  int used = 0;  // batches with photons (a stopped run may leave some empty)
-  for (int k = 0; k < s.batches; ++k) used += batch_photons[k] > 0;
-  auto mean_se = [&](const std::function<double(int)>& value, double& mean, double& se) {
-    double sum = 0, sum2 = 0;
-    for (int k = 0; k < s.batches; ++k)
-      if (batch_photons[k] > 0) {
-        const double v = value(k);
-        sum += v, sum2 += v * v;
-      }
-    mean = sum / used;
-    se = used > 1 ? std::sqrt(std::max(sum2 / used - mean * mean, 0.0) / (used - 1)) : HUGE_VAL;
-  };
+  fill_energy(out, scene, s, b, 2 * s.bins, 0);
+  const double power = out.emitted;
   for (int o = 0; o < 2; ++o) {
     out.radiance[o].assign(s.bins, 0.0);
     out.std_error[o].assign(s.bins, 0.0);
-    for (int b = 0; b < s.bins; ++b) {
-      const double r0 = out.rho_edges_mm[b], r1 = out.rho_edges_mm[b + 1];
+    for (int i = 0; i < s.bins; ++i) {
+      const double r0 = out.rho_edges_mm[i], r1 = out.rho_edges_mm[i + 1];
       const double area = std::numbers::pi * (r1 * r1 - r0 * r0);
-      mean_se([&](int k) { return power * sums[k][o * s.bins + b] / (batch_photons[k] * area); }, out.radiance[o][b],
-              out.std_error[o][b]);
+      b.mean_se([&](int k) { return power * b.sums[k][o * s.bins + i] / (b.photons[k] * area); }, out.radiance[o][i],
+                out.std_error[o][i]);
     }
   }
   {
     // Ratio of means over the batches, error by the delta method with the batch covariance.
+    const int used = b.used();
     std::vector<double> M(s.batches, 0.0), T(s.batches, 0.0);
     double Mbar = 0, Tbar = 0;
     for (int k = 0; k < s.batches; ++k) {
-      if (batch_photons[k] == 0) continue;
-      for (int b = 0; b < s.bins; ++b) {
-        M[k] += sums[k][s.bins + b] / batch_photons[k];
-        T[k] += (sums[k][b] + sums[k][s.bins + b]) / batch_photons[k];
+      if (b.photons[k] == 0) continue;
+      for (int i = 0; i < s.bins; ++i) {
+        M[k] += b.sums[k][s.bins + i] / b.photons[k];
+        T[k] += (b.sums[k][i] + b.sums[k][s.bins + i]) / b.photons[k];
       }
       Mbar += M[k] / used, Tbar += T[k] / used;
     }
     out.multiple_fraction = Tbar > 0 ? Mbar / Tbar : 0;
     double v = 0;
     for (int k = 0; k < s.batches; ++k)
-      if (batch_photons[k] > 0) {
+      if (b.photons[k] > 0) {
         const double d = M[k] - out.multiple_fraction * T[k];
         v += d * d / (used - 1);
       }
     out.multiple_fraction_se = Tbar > 0 && used > 1 ? std::sqrt(v / used) / Tbar : HUGE_VAL;
   }
-  const int e = 2 * s.bins;
-  mean_se([&](int k) { return power * sums[k][e] / batch_photons[k]; }, out.escaped, out.escaped_se);
-  mean_se([&](int k) { return power * sums[k][e + 1] / batch_photons[k]; }, out.absorbed, out.absorbed_se);
-  double unused;
-  mean_se([&](int k) { return power * sums[k][e + 2] / batch_photons[k]; }, out.capped, unused);
-  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.seconds = since(t0);
+  return out;
+}
+
+MonteCarloImage run_monte_carlo_image(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s, bool single_too) {
+  const auto t0 = std::chrono::steady_clock::now();
+  check_settings(scene, s);
+  if (!ctx.info().int64_atomics)
+    throw Error(kExitNoDevice, "Vulkan device " + ctx.info().name +
+                                   " has no 64-bit integer buffer atomics: per-pixel Monte Carlo images need them");
+  const int w = scene.camera.pixels[0], h = scene.camera.pixels[1];
+  const uint64_t npix = uint64_t(w) * uint64_t(h);
+  const int slots = single_too ? 2 : 1;
+  const uint64_t per_batch = npix * slots * sizeof(int64_t);
+  const uint64_t limit = ctx.info().max_storage_buffer_range;
+  const int batches = int(std::min<uint64_t>(uint64_t(s.batches), limit / per_batch));
+  if (batches < 4)
+    throw Error(kExitUsage, scene.origin + ": camera " + std::to_string(w) + " x " + std::to_string(h) +
+                                " is too large for per-pixel Monte Carlo tallies (4 batches need " +
+                                std::to_string(4 * per_batch >> 20) + " MiB; the device's buffer limit is " +
+                                std::to_string(limit >> 20) + " MiB)");
+  std::vector<double> P = channel_params(scene, s);
+  P[P_MC_ORIGIN_X] = scene.camera.origin_mm[0];
+  P[P_MC_ORIGIN_Y] = scene.camera.origin_mm[1];
+  P[P_MC_PIXELS_X] = w;
+  P[P_MC_PIXELS_Y] = h;
+  // Fixed point: the largest possible contribution (the phase's peak x the largest weight)
+  // maps to 2^36, leaving 2^27 such contributions per pixel and batch before overflow.
+  const double g = std::abs(scene.require_medium().g[s.channel]);
+  const double peak = (1 + g) / (4 * std::numbers::pi * (1 - g) * (1 - g)) *
+                      (scene.source.kind == Source::Kind::Sphere ? emission_max_weight(scene.source.emission) : 1.0);
+  const double scale = std::ldexp(1.0, 36) / peak;
+  P[P_MC_FIXED_SCALE] = scale;
+  vk::Buffer pixels(ctx, per_batch * batches);
+  std::memset(pixels.data(), 0, pixels.size());
+  uint64_t done = 0;
+  BatchSums b = dispatch_all(ctx, scene, s, P, 1, true, single_too, batches, pixels, done);
+  MonteCarloImage out;
+  out.width = w, out.height = h, out.batches = batches, out.photons = done;
+  if (done == 0) return out;
+  fill_energy(out, scene, s, b, 2, 0);
+  const double p = scene.camera.mm_per_pixel;
+  const auto tallies = pixels.as<int64_t>();
+  for (int64_t v : tallies)
+    if (v < 0 || v > (int64_t(1) << 62))
+      throw Error(kExitInternal, "Monte Carlo: a per-pixel tally overflowed its 64-bit fixed point");
+  for (int o = 2 - slots; o < 2; ++o) {
+    const int slot = single_too ? o : 0;
+    out.radiance[o].assign(npix, 0.0);
+    out.std_error[o].assign(npix, 0.0);
+    for (uint64_t i = 0; i < npix; ++i)
+      b.mean_se([&](int k) {
+        return out.emitted * double(tallies[(uint64_t(k) * slots + slot) * npix + i]) / (scale * b.photons[k] * p * p);
+      }, out.radiance[o][i], out.std_error[o][i]);
+  }
+  out.seconds = since(t0);
   return out;
 }
 

@@ -1,6 +1,7 @@
-// Volumetric Monte Carlo of the tank (shaders/monte_carlo.comp): the radiance the camera sees
-// per radial bin, split into single (first collision) and multiple (>= 2) scattering, with
-// batch-mean standard errors, and the energy balance (escaped through the walls, absorbed).
+// Volumetric Monte Carlo of the tank (shaders/monte_carlo.comp): the radiance the camera sees,
+// per radial bin or per pixel, split into single (first collision) and multiple (>= 2)
+// scattering, with batch-mean standard errors, and the energy balance (escaped through the
+// walls, absorbed by the medium, absorbed by the bulb).
 #pragma once
 #include <array>
 #include <atomic>
@@ -20,27 +21,44 @@ struct MonteCarloSettings {
   int channel = 0;            // R, G or B of the scene's medium
   int batches = 16;           // batch means for the standard errors
   int max_bounces = 3000;     // weight still alive there is tallied as `capped`
-  int bins = 48;              // log-spaced radial bins over [rho_min, rho_max], <= 64
+  int bins = 48;              // radial: log-spaced bins over [rho_min, rho_max], <= 64
   double rho_min_mm = 1, rho_max_mm = 140;
   uint64_t photons_per_dispatch = 1 << 18;
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch
   std::function<void(uint64_t done, uint64_t total)> progress;  // after each dispatch
 };
 
-struct MonteCarloProfile {
-  std::vector<double> rho_edges_mm;                 // bins + 1
-  std::array<std::vector<double>, 2> radiance;      // [0] single, [1] multiple: W mm^-2 sr^-1 per bin
-  std::array<std::vector<double>, 2> std_error;
-  uint64_t photons = 0;                             // simulated (fewer than asked if stopped)
-  double emitted = 0, escaped = 0, absorbed = 0, capped = 0;  // W (source power 4 pi I0)
-  double escaped_se = 0, absorbed_se = 0;
-  // Over all bins (area-weighted, i.e. energy through the annuli): multiple / (single +
-  // multiple), the paper's Fig. 5 measure, with its batch-means (delta-method) error.
-  double multiple_fraction = 0, multiple_fraction_se = 0;
+// Energy balance of a run, W (the source emits 4 pi I0 times the emission's mean).
+struct MonteCarloEnergy {
+  uint64_t photons = 0;  // simulated (fewer than asked if stopped)
+  double emitted = 0, escaped = 0, absorbed = 0, capped = 0, bulb = 0;  // bulb: absorbed by the sphere source
+  double escaped_se = 0, absorbed_se = 0, bulb_se = 0;
   double seconds = 0;
 };
 
-// Point source, symmetric scene; bins must lie on the tank's face (annulus areas are exact).
+struct MonteCarloProfile : MonteCarloEnergy {
+  std::vector<double> rho_edges_mm;                 // bins + 1
+  std::array<std::vector<double>, 2> radiance;      // [0] single, [1] multiple: W mm^-2 sr^-1 per bin
+  std::array<std::vector<double>, 2> std_error;
+  // Over all bins (area-weighted, i.e. energy through the annuli): multiple / (single +
+  // multiple), the paper's Fig. 5 measure, with its batch-means (delta-method) error.
+  double multiple_fraction = 0, multiple_fraction_se = 0;
+};
+
+struct MonteCarloImage : MonteCarloEnergy {
+  int width = 0, height = 0, batches = 0;            // batches: fewer than asked where memory is short
+  std::array<std::vector<double>, 2> radiance;       // [0] single (empty unless asked), [1] multiple; row-major
+  std::array<std::vector<double>, 2> std_error;
+};
+
+// Symmetric scene (point source, or a sphere whose emission is symmetric about z); the bins
+// must lie on the tank's face (annulus areas are exact).
 MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& settings);
+
+// Any scene: the camera's pixels (footprint averages), multiple scattering and, with
+// `single_too`, the first order as well. Needs 64-bit integer atomics on the device; refuses
+// images whose tallies (pixels x orders x 4 batches or more, 8 bytes each) exceed one buffer.
+MonteCarloImage run_monte_carlo_image(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& settings,
+                                      bool single_too);
 
 }  // namespace dilute

@@ -60,6 +60,16 @@ int preference(VkPhysicalDeviceType t) {
   }
 }
 
+bool has_extension(VkPhysicalDevice pd, const char* name) {
+  uint32_t n = 0;
+  vkEnumerateDeviceExtensionProperties(pd, nullptr, &n, nullptr);
+  std::vector<VkExtensionProperties> ext(n);
+  if (n) vkEnumerateDeviceExtensionProperties(pd, nullptr, &n, ext.data());
+  for (const auto& e : ext)
+    if (std::string(e.extensionName) == name) return true;
+  return false;
+}
+
 DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   VkPhysicalDeviceSubgroupProperties sub{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
   VkPhysicalDeviceDriverProperties drv{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_DRIVER_PROPERTIES};
@@ -67,14 +77,19 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   VkPhysicalDeviceProperties2 props{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   props.pNext = &sub;
   vkGetPhysicalDeviceProperties2(pd, &props);
-  VkPhysicalDeviceFeatures features{};
-  vkGetPhysicalDeviceFeatures(pd, &features);
+  VkPhysicalDeviceShaderAtomicInt64FeaturesKHR atomics{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_INT64_FEATURES_KHR};
+  VkPhysicalDeviceFeatures2 features2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
+  const bool has_atomics = has_extension(pd, VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME);
+  if (has_atomics) features2.pNext = &atomics;
+  vkGetPhysicalDeviceFeatures2(pd, &features2);
+  const VkPhysicalDeviceFeatures& features = features2.features;
   DeviceInfo info;
   info.index = index;
   info.name = props.properties.deviceName;
   info.type = type_name(props.properties.deviceType);
   info.driver = std::string(drv.driverName) + " " + drv.driverInfo;
   info.float64 = features.shaderFloat64 == VK_TRUE;
+  info.int64_atomics = has_atomics && features.shaderInt64 == VK_TRUE && atomics.shaderBufferInt64Atomics == VK_TRUE;
   info.max_storage_buffer_range = props.properties.limits.maxStorageBufferRange;
   info.subgroup_size = sub.subgroupSize;
   info.max_workgroup_count_x = props.properties.limits.maxComputeWorkGroupCount[0];
@@ -147,10 +162,19 @@ Context::Context(std::optional<uint32_t> device_index) {
   qci.pQueuePriorities = &priority;
   VkPhysicalDeviceFeatures features{};
   features.shaderFloat64 = info_.float64 ? VK_TRUE : VK_FALSE;
+  features.shaderInt64 = info_.int64_atomics ? VK_TRUE : VK_FALSE;
+  VkPhysicalDeviceShaderAtomicInt64FeaturesKHR atomics{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_INT64_FEATURES_KHR};
+  atomics.shaderBufferInt64Atomics = VK_TRUE;
+  const char* extensions[] = {VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME};
   VkDeviceCreateInfo dci{VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
   dci.queueCreateInfoCount = 1;
   dci.pQueueCreateInfos = &qci;
   dci.pEnabledFeatures = &features;
+  if (info_.int64_atomics) {
+    dci.pNext = &atomics;
+    dci.enabledExtensionCount = 1;
+    dci.ppEnabledExtensionNames = extensions;
+  }
   VkResult r = vkCreateDevice(physical_, &dci, nullptr, &device_);
   if (r != VK_SUCCESS) {
     vkDestroyInstance(instance_, nullptr);

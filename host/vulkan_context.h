@@ -17,6 +17,8 @@ struct DeviceInfo {
   std::string type;  // "discrete", "integrated", "virtual", "cpu", "other"
   std::string driver;
   bool float64 = false;
+  // 64-bit integer atomics on storage buffers (the Monte Carlo's per-pixel fixed-point tallies).
+  bool int64_atomics = false;
   uint64_t max_storage_buffer_range = 0;
   uint32_t subgroup_size = 0;
   uint32_t max_workgroup_count_x = 0;

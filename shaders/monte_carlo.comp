@@ -1,25 +1,36 @@
 #version 450
 #extension GL_GOOGLE_include_directive : require
-// Volumetric Monte Carlo in the tank (DESIGN.md §5), float32: photons from a point source,
-// free flights ~ sigma e^{-sigma t}, Henyey-Greenstein scattering, absorbing walls, weights
-// multiplied by the albedo at each collision (absorption tallied), Russian roulette below
-// 1e-3, a bounce cap. Next-event estimation to the orthographic camera: a collision at U with
-// direction w and weight W adds W * albedo * P(g, angle(w, -z)) * e^{-sigma z_U} to the radial
-// bin of U (the host divides by the bin's area and the photon count), per order (1: single,
-// >= 2: multiple). Bit-for-bit reproducible: random numbers are a counter-based hash of (seed,
-// photon id, draw), each invocation sums a fixed block of PER_INVOCATION photons in a fixed
-// order into its own slot (no atomics), and the host adds the slots in block order; so the
-// output depends on neither the dispatch size nor the device's scheduling. Channel 0 of the
-// parameters is the one simulated.
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+#extension GL_EXT_shader_atomic_int64 : require
+// Volumetric Monte Carlo in the tank (DESIGN.md §5), float32: photons from a point source or
+// a Lambertian sphere's surface, free flights ~ sigma e^{-sigma t}, Henyey-Greenstein
+// scattering, absorbing walls and bulb, weights multiplied by the albedo at each collision
+// (absorption tallied), Russian roulette below 1e-3, a bounce cap. Next-event estimation to
+// the orthographic camera: a collision at U with direction w and weight W adds
+// W * albedo * P(g, angle(w, -z)) * e^{-sigma z_U} (zero where the bulb hides U) to the
+// radial bin - or, with IMAGE, the pixel - of U (the host divides by the area and the photon
+// count), per order (1: single, >= 2: multiple).
+// Bit-for-bit reproducible: random numbers are a counter-based hash of (seed, photon id,
+// draw); radial bins are summed per invocation over a fixed block of PER_INVOCATION photons
+// into its own slot (no atomics) and the host adds the slots in block order; pixels are
+// summed in 64-bit fixed point with integer atomics (integer addition is exact and
+// commutative). So the output depends on neither the dispatch size nor the scheduling.
+// Channel 0 of the parameters is the one simulated.
 layout(local_size_x_id = 20) in;
 #include "common.glsl"
 
-layout(constant_id = 0) const int BINS = 48;  // <= 64
+layout(constant_id = 0) const int BINS = 48;  // <= 64 (1 with IMAGE: unused)
 layout(constant_id = 1) const int MAX_BOUNCES = 3000;  // x PER_INVOCATION within lavapipe's loop budget
 layout(constant_id = 2) const int PER_INVOCATION = 16;
+layout(constant_id = 3) const bool SPHERE = false;      // photons leave a sphere's surface
+layout(constant_id = 4) const bool IMAGE = false;       // tally per pixel instead of per radial bin
+layout(constant_id = 5) const bool TALLY_SINGLE = true; // IMAGE: also the first order (else multiple only)
+layout(constant_id = 6) const int BATCHES = 16;         // IMAGE: batch-mean images
 
-// Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped (2 BINS + 3 floats).
+// Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
+// IMAGE: [batch][order slot][pixel], fixed point.
+layout(std430, set = 0, binding = 2) buffer Pixels { int64_t pixels[]; };
 
 uint pcg(uint v) {
   uint state = v * 747796405u + 2891336453u;
@@ -44,54 +55,118 @@ float exit_distance(vec3 x, vec3 d) {
   return max(t, 0.0);
 }
 
+// Distance from x (outside) along unit d to the bulb, 1e30 if the ray misses it.
+float bulb_distance(vec3 x, vec3 d, vec3 centre, float r) {
+  vec3 m = x - centre;
+  float b = dot(m, d), c = dot(m, m) - r * r;
+  if (b >= 0.0) return 1e30;  // moving away
+  float disc = b * b - c;
+  if (disc <= 0.0) return 1e30;
+  return max(c / (-b + sqrt(disc)), 0.0);  // the near root, without cancellation
+}
+
 vec3 isotropic() {
   float z = 2.0 * uniform01() - 1.0, phi = 6.283185307179586 * uniform01();
   float s = sqrt(max(0.0, 1.0 - z * z));
   return vec3(s * cos(phi), s * sin(phi), z);
 }
 
-// A new direction at cos theta from d (HG), azimuth uniform.
-vec3 scatter(vec3 d, float g) {
-  float u = uniform01(), ct;
-  if (abs(g) < 1e-4) ct = 2.0 * u - 1.0;
-  else {
-    float f = (1.0 - g * g) / (1.0 - g + 2.0 * g * u);
-    ct = clamp((1.0 + g * g - f * f) / (2.0 * g), -1.0, 1.0);
-  }
-  float st = sqrt(max(0.0, 1.0 - ct * ct)), phi = 6.283185307179586 * uniform01();
+// The direction at versine v = 1 - cos theta from d, azimuth uniform.
+vec3 turn(vec3 d, float v) {
+  float ct = 1.0 - v, st = sqrt(max(0.0, v * (2.0 - v))), phi = 6.283185307179586 * uniform01();
   vec3 a = abs(d.z) < 0.9 ? vec3(0, 0, 1) : vec3(1, 0, 0);
   vec3 e1 = normalize(cross(a, d)), e2 = cross(d, e1);
   return normalize(ct * d + st * (cos(phi) * e1 + sin(phi) * e2));
 }
 
-float hg(float g, float cos_a) {
-  float den = 1.0 + g * g - 2.0 * g * cos_a;
-  return (1.0 - g * g) * 0.07957747154594767 / (den * sqrt(den));
+// HG sampling in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g with f = (1-g^2) / (1-g+2gu),
+// no cancellation as g -> 1 (the forward peak's angles stay resolved).
+vec3 scatter(vec3 d, float g) {
+  float u = uniform01(), v;
+  if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
+  else {
+    float omg = ch(PC_ONE_MINUS_G), opg = ch(PC_ONE_PLUS_G);
+    float f = omg * opg / (omg + 2.0 * g * u);
+    v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
+  }
+  return turn(d, v);
+}
+
+// HG per steradian towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
+float hg_to_camera(float g, vec3 d) {
+  float omg = ch(PC_ONE_MINUS_G);
+  float den = omg * omg + 2.0 * g * (1.0 + d.z);
+  return omg * ch(PC_ONE_PLUS_G) * 0.07957747154594767 / (den * sqrt(den));
+}
+
+// 1 + sum e_k mu^k at the bulb's surface normal n (the photon's weight, with the mean).
+float emission_weight(vec3 n) {
+  float mu = dot(n, vec3(par(P_EMISSION_AXIS), par(P_EMISSION_AXIS + 1), par(P_EMISSION_AXIS + 2)));
+  float sum = 1.0, mk = 1.0;
+  for (int k = 0; k < P_EMISSION_TERMS; ++k) {
+    mk *= mu;
+    sum += par(P_EMISSION_COEF + k) * mk;
+  }
+  return sum / par(P_MC_EMISSION_MEAN);
 }
 
 float acc[2 * BINS];
-float escaped = 0.0, absorbed = 0.0, capped = 0.0;
+float escaped = 0.0, absorbed = 0.0, capped = 0.0, bulb = 0.0;
+int batch = 0;
+
+void tally_pixel(vec3 x, int order, float value) {
+  if (!TALLY_SINGLE && order == 1) return;
+  float p = par(P_MM_PER_PIXEL);
+  float fi = floor((x.x - par(P_MC_ORIGIN_X)) / p), fj = floor((x.y - par(P_MC_ORIGIN_Y)) / p);
+  int w = int(par(P_MC_PIXELS_X)), h = int(par(P_MC_PIXELS_Y));
+  if (fi < 0.0 || fj < 0.0 || fi >= float(w) || fj >= float(h)) return;
+  const int slots = TALLY_SINGLE ? 2 : 1;
+  int slot = TALLY_SINGLE ? min(order, 2) - 1 : 0;
+  int index = ((batch * slots + slot) * h + int(fj)) * w + int(fi);
+  atomicAdd(pixels[index], int64_t(value * par(P_MC_FIXED_SCALE) + 0.5));
+}
 
 void trace_photon(uint id) {
   rng = pcg(id ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
   const float sigma = ch(PC_SIGMA), albedo = sigma > 0.0 ? ch(PC_BETA) / sigma : 0.0, g = ch(PC_G);
   const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
-  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP);
+  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
   vec3 x = src, d = isotropic();
   float w = 1.0;
+  if (SPHERE) {  // a point of the surface, uniform; its Lambertian (cosine) direction
+    vec3 n = d;
+    x = src + r * n;
+    w = emission_weight(n);
+    d = turn(n, 1.0 - sqrt(uniform01()));
+  }
   int order = 0;
   for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
     ++loop_count;
     float t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
-    if (t >= exit_distance(x, d)) {
+    float wall = exit_distance(x, d);
+    if (SPHERE) {
+      float tb = bulb_distance(x, d, src, r);
+      if (tb < wall && t >= tb) {
+        bulb += w;
+        return;
+      }
+    }
+    if (t >= wall) {
       escaped += w;
       return;
     }
     x += t * d;
     ++order;
     float rho = length(x.xy - src.xy);
-    float b = (log(max(rho, 1e-30)) - u0) / du;
-    if (b >= 0.0 && b < float(BINS)) acc[(min(order, 2) - 1) * BINS + int(b)] += w * albedo * hg(g, -d.z) * exp(-sigma * x.z);
+    bool hidden = SPHERE && rho < r && x.z > src.z;  // the bulb stands between U and the camera
+    if (!hidden) {
+      float value = w * albedo * hg_to_camera(g, d) * exp(-sigma * x.z);
+      if (IMAGE) tally_pixel(x, order, value);
+      else {
+        float b = (log(max(rho, 1e-30)) - u0) / du;
+        if (b >= 0.0 && b < float(BINS)) acc[(min(order, 2) - 1) * BINS + int(b)] += value;
+      }
+    }
     absorbed += w * (1.0 - albedo);
     w *= albedo;
     if (w < 1e-3) {  // Russian roulette: survive with 1/10 at weight x 10 (unbiased)
@@ -105,17 +180,21 @@ void trace_photon(uint id) {
 
 void main() {
   uint gid = gl_GlobalInvocationID.x;
-  // pc.width: photons in this dispatch; pc.row0: id of its first (low word), pc.pad1: high word.
+  // pc.width: photons in this dispatch; pc.row0: id of its first (low word), pc.pad1: high
+  // word; pc.height: the batch of this dispatch's first block (IMAGE).
   if (int(gid) * PER_INVOCATION >= pc.width) return;
+  batch = int((uint(pc.height) + gid) % uint(BATCHES));
   for (int k = 0; k < 2 * BINS; ++k) acc[k] = 0.0;
   for (int j = 0; j < PER_INVOCATION; ++j) {
     int local = int(gid) * PER_INVOCATION + j;
     if (local >= pc.width) break;
     trace_photon(uint(pc.row0) + uint(local));
   }
-  const int stride = 2 * BINS + 3;
-  for (int k = 0; k < 2 * BINS; ++k) tally[int(gid) * stride + k] = acc[k];
+  const int stride = 2 * BINS + 4;
+  if (!IMAGE)
+    for (int k = 0; k < 2 * BINS; ++k) tally[int(gid) * stride + k] = acc[k];
   tally[int(gid) * stride + 2 * BINS] = escaped;
   tally[int(gid) * stride + 2 * BINS + 1] = absorbed;
   tally[int(gid) * stride + 2 * BINS + 2] = capped;
+  tally[int(gid) * stride + 2 * BINS + 3] = bulb;
 }

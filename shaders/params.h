@@ -49,6 +49,14 @@
 #define P_EMISSION_COEF 64  // up to P_EMISSION_TERMS values
 #define P_EMISSION_TERMS 4
 
+// Monte Carlo only (shaders/monte_carlo.comp).
+#define P_MC_EMISSION_MEAN 68  // mean of 1 + sum e_k mu^k over the bulb's surface (photon weights)
+#define P_MC_ORIGIN_X 69       // camera: x, y of pixel (0, 0)'s corner, mm
+#define P_MC_ORIGIN_Y 70
+#define P_MC_FIXED_SCALE 71    // per-pixel tallies: value x this, rounded to a 64-bit integer
+#define P_MC_PIXELS_X 72       // camera pixels
+#define P_MC_PIXELS_Y 73
+
 // Gauss-Legendre rule of the panels on [-1, 1]: nodes then weights (NODES each, <= 32).
 #define P_PANEL_RULE 80
 // Cone rule over the visible cap: u in [0, 1] nodes then weights (CONE_N each, <= 64),

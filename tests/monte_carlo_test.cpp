@@ -10,6 +10,7 @@
 #include <numbers>
 
 #include "cpu_reference.h"
+#include "forward_model.h"
 #include "gauss_legendre.h"
 #include "monte_carlo.h"
 #include "test_support.h"
@@ -53,6 +54,147 @@ TEST(MonteCarlo, FirstOrderEqualsTheAnalyticSingleScattering) {
     EXPECT_LT(chi2 / set.bins, 2.5) << "g=" << g;
     EXPECT_GT(chi2 / set.bins, 0.2) << "g=" << g << ": errors far larger than the scatter (overstated)";
   }
+}
+
+// The oracle's radiance of a sphere scene averaged over an annulus (area weights, 8-node
+// Gauss-Legendre in rho, split at the bulb's rim where the profile has a kink).
+double sphere_annulus_mean(const Scene& s, double r0, double r1) {
+  const double r = s.source.radius_mm;
+  static const auto rule = gauss_legendre(8);
+  auto part = [&](double a, double b) {
+    double sum = 0;
+    for (size_t i = 0; i < rule.nodes.size(); ++i) {
+      const double rho = 0.5 * (a + b) + 0.5 * (b - a) * rule.nodes[i];
+      sum += 0.5 * (b - a) * rule.weights[i] * 2 * std::numbers::pi * rho * reference::scene_radiance(s, 0, rho, 0, 1e-6);
+    }
+    return sum;
+  };
+  const double sum = r0 < r && r < r1 ? part(r0, r) + part(r, r1) : part(r0, r1);
+  return sum / (std::numbers::pi * (r1 * r1 - r0 * r0));
+}
+
+struct ZScores {
+  double chi2 = 0, worst = 0;
+  int n = 0;
+  void add(double got, double want, double se) {
+    const double z = (got - want) / se;
+    chi2 += z * z, worst = std::max(worst, std::abs(z)), ++n;
+  }
+};
+
+TEST(MonteCarlo, SphereFirstOrderEqualsTheAnalyticSingleScattering) {
+  // A 5 mm bulb: the bins start in front of it (lines of sight that end on the bulb) and run
+  // past its rim; the Monte Carlo hides collisions behind the bulb from the camera.
+  for (double g : {0.0, 0.9, -0.5}) {
+    Scene s = testing::sphere_scene(0.01, 0.008, g, 5.0, {16, 16});
+    s.effects = {true, false};
+    MonteCarloSettings set;
+    set.photons = 1 << 21;
+    set.bins = 16;
+    set.batches = 64;
+    set.rho_min_mm = 1;
+    set.rho_max_mm = 140;
+    MonteCarloProfile mc = run_monte_carlo(context(), s, set);
+    ZScores z;
+    for (int b = 0; b < set.bins; ++b) {
+      const double want = sphere_annulus_mean(s, mc.rho_edges_mm[b], mc.rho_edges_mm[b + 1]);
+      z.add(mc.radiance[0][b], want, mc.std_error[0][b]);
+      EXPECT_LT(std::abs(mc.radiance[0][b] - want), 4.5 * mc.std_error[0][b])
+          << "g=" << g << " bin " << b << " rho " << mc.rho_edges_mm[b] << ": MC " << mc.radiance[0][b] << " +- "
+          << mc.std_error[0][b] << ", analytic " << want;
+      EXPECT_LT(mc.std_error[0][b], 0.2 * want) << "the test needs resolving power, bin " << b;
+    }
+    std::printf("sphere g=%g: first order vs analytic over %d bins: chi2/bins %.2f, worst |z| %.2f\n", g, z.n, z.chi2 / z.n,
+                z.worst);
+    EXPECT_LT(z.chi2 / z.n, 2.5) << "g=" << g;
+    EXPECT_GT(z.chi2 / z.n, 0.2) << "g=" << g;
+    // kappa > 0 here: emitted = escaped + absorbed (medium) + absorbed by the bulb.
+    EXPECT_GT(mc.bulb, 0.0);
+    EXPECT_NEAR(mc.escaped + mc.absorbed + mc.bulb + mc.capped, mc.emitted, 1e-5 * mc.emitted);
+  }
+}
+
+TEST(MonteCarlo, HardMediaFirstOrderEqualsTheAnalytic) {
+  // g -> +-1 (the HG sample and the camera's phase in versine form) and a large sigma (mean
+  // free path 4 mm: the camera sees collisions within a few mm of the front only).
+  struct Case {
+    double sigma, beta, g, rho_min, rho_max;
+  };
+  for (const Case& c : {Case{0.01, 0.009, 0.99, 2, 140}, Case{0.01, 0.009, -0.99, 2, 140}, Case{0.25, 0.2, 0.5, 1, 20}}) {
+    Scene s = centre_scene(c.sigma, c.beta, c.g);
+    s.source.position_mm[2] = c.sigma > 0.1 ? 10 : 125;  // a large sigma: a source near the front
+    MonteCarloSettings set;
+    set.photons = 1 << 22;
+    set.bins = 12;
+    set.batches = 64;
+    set.rho_min_mm = c.rho_min;
+    set.rho_max_mm = c.rho_max;
+    MonteCarloProfile mc = run_monte_carlo(context(), s, set);
+    ZScores z;
+    for (int b = 0; b < set.bins; ++b) {
+      const double want = annulus_mean(s, mc.rho_edges_mm[b], mc.rho_edges_mm[b + 1]);
+      z.add(mc.radiance[0][b], want, mc.std_error[0][b]);
+      EXPECT_LT(std::abs(mc.radiance[0][b] - want), 4.5 * mc.std_error[0][b])
+          << "sigma " << c.sigma << " g " << c.g << " bin " << b << ": MC " << mc.radiance[0][b] << " +- " << mc.std_error[0][b]
+          << ", analytic " << want;
+      EXPECT_LT(mc.std_error[0][b], 0.25 * want) << "resolving power, bin " << b;
+    }
+    std::printf("sigma %g g %g: chi2/bins %.2f, worst |z| %.2f\n", c.sigma, c.g, z.chi2 / z.n, z.worst);
+    EXPECT_LT(z.chi2 / z.n, 2.5);
+  }
+}
+
+TEST(MonteCarlo, PixelImageFirstOrderEqualsTheAnalyticImage) {
+  // Per-pixel tallies against the forward model's footprint-averaged image (float64), on a
+  // coarse camera over the whole face; a sphere with a tilted emission profile, so the image
+  // is not symmetric (the radial bins could not represent it).
+  Scene s = testing::sphere_scene(0.01, 0.008, 0.6, 5.0, {16, 16});
+  s.source.emission.axis = {1, 0, 0};
+  s.source.emission.coefficients = {0.6};
+  s.effects = {true, false};
+  s.camera.pixels = {20, 20};
+  s.camera.mm_per_pixel = 15;
+  s.camera.origin_mm = {0, 0};
+  MonteCarloSettings set;
+  set.photons = 1 << 22;
+  set.batches = 32;
+  MonteCarloImage mc = run_monte_carlo_image(context(), s, set, true);
+  ASSERT_EQ(mc.batches, 32);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage want = fm.render(EvalPath::Pixel);
+  ZScores z;
+  for (int i = 0; i < 400; ++i) {
+    const double w = want.channel[0][size_t(i)];
+    if (!(mc.std_error[0][i] < 0.2 * w)) continue;  // the corners: too few collisions to judge
+    z.add(mc.radiance[0][i], w, mc.std_error[0][i]);
+  }
+  std::printf("per-pixel first order vs analytic: %d pixels, chi2/pixels %.2f, worst |z| %.2f; multiple at centre %.3g\n", z.n,
+              z.chi2 / z.n, z.worst, mc.radiance[1][10 * 20 + 10]);
+  EXPECT_GT(z.n, 300);
+  EXPECT_LT(z.chi2 / z.n, 2.0);
+  EXPECT_GT(z.chi2 / z.n, 0.3);
+  EXPECT_LT(z.worst, 5.0);
+  // Brighter on the +x side (the emission's axis) than the -x side, as the model says.
+  EXPECT_GT(mc.radiance[0][10 * 20 + 13], 1.2 * mc.radiance[0][10 * 20 + 6]);
+}
+
+TEST(MonteCarlo, PixelImageIsBitForBitWhateverTheSplitAndOmitsTheFirstOrderWhenAsked) {
+  Scene s = testing::point_scene(0.02, 0.018, 0.8, {150, 150, 125});
+  s.camera.pixels = {64, 64};
+  s.camera.mm_per_pixel = 300.0 / 64;
+  s.camera.origin_mm = {0, 0};
+  MonteCarloSettings a;
+  a.photons = 100000;
+  MonteCarloSettings b = a;
+  b.photons_per_dispatch = 4096 + 16 * 5;
+  auto ra = run_monte_carlo_image(context(), s, a, true), rb = run_monte_carlo_image(context(), s, b, true);
+  EXPECT_EQ(ra.radiance[0], rb.radiance[0]);
+  EXPECT_EQ(ra.radiance[1], rb.radiance[1]);
+  EXPECT_EQ(ra.std_error[1], rb.std_error[1]);
+  auto rc = run_monte_carlo_image(context(), s, a, false);
+  EXPECT_TRUE(rc.radiance[0].empty());
+  EXPECT_EQ(ra.radiance[1], rc.radiance[1]);  // the same photons: the same multiple scattering
+  EXPECT_EQ(ra.escaped, rc.escaped);
 }
 
 TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
