@@ -50,6 +50,10 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
 
 int run_fit(const FitCommand& a) {
   Scene scene = load_scene(a.scene);
+  if (scene.effects.multiple || scene.effects.automatic)
+    std::fprintf(stderr, "dilute: note: %s: the fit's model is single scattering (and the bulb's direct light); "
+                         "the scene's \"multiple\"/\"auto\" effect is not fitted\n", a.scene.c_str());
+  scene.effects.multiple = scene.effects.automatic = false;
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   // Refuse what cannot work before any image is read or device started.
   if (!scene.symmetric())

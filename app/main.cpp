@@ -9,6 +9,7 @@
 #include "app_support.h"
 #include "atomic_file.h"
 #include "fit_command.h"
+#include "multiple_scattering.h"
 #include "simulate_command.h"
 #include "sweep_command.h"
 #include "errors.h"
@@ -65,7 +66,13 @@ int main(int argc, char** argv) {
   render->add_option("scene", render_scene, "Scene JSON")->required();
   render->add_option("-o,--output", render_out, "Output EXR (float32 R, G, B)")->required();
   render->add_option("--noise", noise_spec, "gaussian:STD or poisson:GAIN");
-  render->add_option("--seed", seed, "Noise seed");
+  render->add_option("--seed", seed, "Noise seed (and the Monte Carlo's)");
+  cmd::MultipleOptions multiple;
+  render->add_option("--photons", multiple.photons,
+                     "Photons per channel for the \"multiple\" effect (default 2^22); writes its standard error as se.R, se.G, se.B");
+  render->add_option("--multiple-tolerance", multiple.tolerance,
+                     "\"effects\": \"auto\": simulate multiple scattering where it is more than this share of the energy at "
+                     "rho >= 5 mm (default 0.05)");
 
   // Accuracy knobs (docs/PERFORMANCE.md); unset ones keep the precision's defaults.
   std::optional<int> q_nodes, q_bins;
@@ -165,12 +172,33 @@ int main(int argc, char** argv) {
       NoiseModel noise = parse_noise(noise_spec);
       check_not_input(render_out, {render_scene});
       vk::Context ctx(device.get());
-      Precision prec = chosen_precision(render);
-      ForwardModel fm(ctx, scene, prec, quadrature(prec));
-      for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
-      RgbImage img = fm.render(parse_path(path));
+      if (!(multiple.photons >= 1 && multiple.photons <= (uint64_t(1) << 40)))
+        throw Error(kExitUsage, "--photons must be 1..2^40");
+      if (!(multiple.tolerance > 0 && multiple.tolerance < 1)) throw Error(kExitUsage, "--multiple-tolerance must be in (0, 1)");
+      multiple.seed = uint32_t(seed);
+      std::string comments;
+      if (scene.effects.automatic) {
+        scene.require_medium();
+        const cmd::EffectsDecision d = cmd::decide_multiple(ctx, scene, multiple);
+        scene.effects.multiple = d.multiple;
+        comments = d.why;
+        std::fprintf(stderr, "dilute: %s\n", d.why.c_str());
+      }
+      RgbImage img;
+      if (scene.effects.single || scene.effects.direct) {  // the analytic parts
+        Precision prec = chosen_precision(render);
+        ForwardModel fm(ctx, scene, prec, quadrature(prec));
+        for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
+        img = fm.render(parse_path(path));
+      } else {
+        scene.require_medium();
+        img.width = scene.camera.pixels[0], img.height = scene.camera.pixels[1];
+        for (auto& ch : img.channel) ch.assign(size_t(img.width) * img.height, 0.0f);
+      }
+      std::optional<RgbImage> se;
+      if (scene.effects.multiple) se = cmd::add_multiple_scattering(ctx, scene, img, multiple);
       add_noise(img, noise, seed);
-      write_rgb_exr(render_out, img);
+      write_rgb_exr(render_out, img, se ? &*se : nullptr, comments);
       return kExitOk;
     }
     if (material->parsed()) {

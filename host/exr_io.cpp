@@ -5,6 +5,7 @@
 #include <ImfHeader.h>
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
+#include <ImfStringAttribute.h>
 #include <ImfTestFile.h>
 #include <ImathBox.h>
 
@@ -19,15 +20,22 @@ namespace {
 const char* kNames[3] = {"R", "G", "B"};
 }
 
-void write_rgb_exr(const std::string& path, const RgbImage& img) {
+void write_rgb_exr(const std::string& path, const RgbImage& img, const RgbImage* se, const std::string& comments) {
   write_atomically(path, [&](const std::string& temp) {
     Imf::Header header(img.width, img.height);
     for (const char* n : kNames) header.channels().insert(n, Imf::Channel(Imf::FLOAT));
+    if (se)
+      for (const char* n : kNames) header.channels().insert(std::string("se.") + n, Imf::Channel(Imf::FLOAT));
+    if (!comments.empty()) header.insert("comments", Imf::StringAttribute(comments));
     Imf::OutputFile file(temp.c_str(), header);
     Imf::FrameBuffer fb;
-    for (int c = 0; c < 3; ++c)
+    for (int c = 0; c < 3; ++c) {
       fb.insert(kNames[c], Imf::Slice(Imf::FLOAT, (char*)img.channel[c].data(), sizeof(float),
                                       sizeof(float) * size_t(img.width)));
+      if (se)
+        fb.insert(std::string("se.") + kNames[c], Imf::Slice(Imf::FLOAT, (char*)se->channel[c].data(), sizeof(float),
+                                                              sizeof(float) * size_t(img.width)));
+    }
     file.setFrameBuffer(fb);
     file.writePixels(img.height);
   });

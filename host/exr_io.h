@@ -6,7 +6,10 @@
 
 namespace dilute {
 
-void write_rgb_exr(const std::string& path, const RgbImage& image);
+// `std_error` (optional): the image's standard error, written as the channels se.R, se.G, se.B;
+// `comments`: a string attribute "comments" in the header (what was simulated and why).
+void write_rgb_exr(const std::string& path, const RgbImage& image, const RgbImage* std_error = nullptr,
+                   const std::string& comments = "");
 // Throws InputError naming the file (missing, not an EXR, no R/G/B channels...).
 RgbImage read_rgb_exr(const std::string& path);
 

@@ -282,16 +282,21 @@ Scene parse_scene(const json& j, const std::string& origin) {
   }
   if (top.has("effects")) {
     const json& e = top.get("effects");
-    if (!e.is_array() || e.empty()) top.fail("must be a non-empty array of effect names", "effects");
-    s.effects = {false, false};
-    for (auto& v : e) {
-      std::string name = v.is_string() ? v.get<std::string>() : "";
-      if (name == "single") s.effects.single = true;
-      else if (name == "direct") s.effects.direct = true;
-      else top.fail("unknown effect " + v.dump() + " (known: \"single\", \"direct\")", "effects");
+    if (e.is_string() && e.get<std::string>() == "auto") {
+      s.effects = {true, s.source.kind == Source::Kind::Sphere, false, true};
+    } else {
+      if (!e.is_array() || e.empty()) top.fail("must be \"auto\" or a non-empty array of effect names", "effects");
+      s.effects = {false, false, false, false};
+      for (auto& v : e) {
+        std::string name = v.is_string() ? v.get<std::string>() : "";
+        if (name == "single") s.effects.single = true;
+        else if (name == "direct") s.effects.direct = true;
+        else if (name == "multiple") s.effects.multiple = true;
+        else top.fail("unknown effect " + v.dump() + " (known: \"single\", \"direct\", \"multiple\"; or \"auto\" alone)", "effects");
+      }
+      if (s.effects.direct && s.source.kind == Source::Kind::Point)
+        top.fail("\"direct\" needs a \"sphere\" source (a point source shows no disk)", "effects");
     }
-    if (s.effects.direct && s.source.kind == Source::Kind::Point)
-      top.fail("\"direct\" needs a \"sphere\" source (a point source shows no disk)", "effects");
   }
   top.finish();
   return s;

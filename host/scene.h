@@ -54,6 +54,8 @@ struct Camera {
 struct Effects {
   bool single = true;
   bool direct = false;
+  bool multiple = false;   // all orders >= 2 (Monte Carlo): single + multiple = all orders
+  bool automatic = false;  // "auto": single (+ direct for a bulb) always, multiple where it matters
 };
 
 struct Scene {

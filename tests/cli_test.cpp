@@ -13,6 +13,7 @@
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
 #include <ImfOutputFile.h>
+#include <ImfInputFile.h>
 
 #include <cmath>
 
@@ -392,6 +393,71 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   }
   EXPECT_EQ(rows, 4);
   EXPECT_TRUE(fs::exists(path("acc.png")));
+}
+
+// The channels an EXR holds, and one of them.
+std::vector<std::string> exr_channels(const std::string& path) {
+  Imf::InputFile f(path.c_str());
+  std::vector<std::string> names;
+  for (auto it = f.header().channels().begin(); it != f.header().channels().end(); ++it) names.push_back(it.name());
+  return names;
+}
+std::vector<float> exr_channel(const std::string& path, const std::string& name) {
+  Imf::InputFile f(path.c_str());
+  const auto dw = f.header().dataWindow();
+  const int w = dw.max.x - dw.min.x + 1, h = dw.max.y - dw.min.y + 1;
+  std::vector<float> v(size_t(w) * h);
+  Imf::FrameBuffer fb;
+  fb.insert(name, Imf::Slice(Imf::FLOAT, (char*)v.data(), sizeof(float), sizeof(float) * w));
+  f.setFrameBuffer(fb);
+  f.readPixels(dw.min.y, dw.max.y);
+  return v;
+}
+
+TEST_F(Cli, RenderAddsMultipleScatteringWithItsStandardErrorAndAutoSaysWhatRan) {
+  const std::string base = R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}, )";
+  write("single.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.5}})");
+  write("all.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.5}, "effects": ["single", "multiple"]})");
+  write("multiple.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.5}, "effects": ["multiple"]})");
+  write("thin.json", base + R"("medium": {"extinction": 0.0002, "scattering": 0.00018, "g": 0.5}, "effects": "auto"})");
+  write("dense.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.5}, "effects": "auto"})");
+  for (const char* n : {"single", "all", "multiple", "thin", "dense"}) {
+    Result r = run(std::string("render ") + path(std::string(n) + ".json") + " -o " + path(std::string(n) + ".exr") +
+                   " --photons 262144 --precision fp64");
+    ASSERT_EQ(r.code, 0) << n << ": " << r.err;
+    if (std::string(n) == "thin") EXPECT_NE(r.err.find("ran single only (multiple skipped)"), std::string::npos) << r.err;
+    if (std::string(n) == "dense") EXPECT_NE(r.err.find("ran single + multiple"), std::string::npos) << r.err;
+  }
+  const std::vector<std::string> rgb = {"B", "G", "R"}, with_se = {"B", "G", "R", "se.B", "se.G", "se.R"};
+  EXPECT_EQ(exr_channels(path("single.exr")), rgb);
+  EXPECT_EQ(exr_channels(path("thin.exr")), rgb);
+  EXPECT_EQ(exr_channels(path("all.exr")), with_se);
+  EXPECT_EQ(exr_channels(path("dense.exr")), with_se);
+  // single + multiple = all orders, pixel by pixel (the same photons: the same seed).
+  const auto s = exr_channel(path("single.exr"), "G"), a = exr_channel(path("all.exr"), "G"),
+             m = exr_channel(path("multiple.exr"), "G"), se = exr_channel(path("all.exr"), "se.G");
+  int positive = 0;
+  for (size_t i = 0; i < s.size(); ++i) {
+    EXPECT_NEAR(a[i], s[i] + m[i], 1e-6f * (a[i] + 1e-30f)) << i;
+    EXPECT_GE(m[i], 0.0f);
+    EXPECT_GE(se[i], 0.0f);
+    if (m[i] > 3 * se[i]) ++positive;
+  }
+  EXPECT_GT(positive, 900) << "multiple scattering resolved over most of the image";
+  // Near the source (away from its own pixel) at sigma 0.02 multiple scattering is a large
+  // share of what the camera sees (docs/MONTE_CARLO.md).
+  const size_t px = 16 * 32 + 19;
+  EXPECT_GT(m[px], 0.3f * s[px]);
+  Result bad = run("render " + path("single.json") + " -o " + path("bad.exr") + " --photons 0");
+  EXPECT_EQ(bad.code, 2) << bad.err;
+  EXPECT_FALSE(fs::exists(path("bad.exr")));
+  write("badfx.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.5}, "effects": ["many"]})");
+  bad = run("render " + path("badfx.json") + " -o " + path("bad.exr"));
+  EXPECT_EQ(bad.code, 4) << bad.err;
+  EXPECT_NE(bad.err.find("unknown effect \"many\""), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(path("bad.exr")));
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
