@@ -3,7 +3,10 @@
 #include <CLI/CLI.hpp>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <fstream>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -26,6 +29,22 @@ namespace dilute::cmd {
 
 namespace {
 
+const std::string kValidityHeader = "extinction,absorption,g,energy_difference,std_error";
+const std::string kAccuracyHeader = "extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max";
+
+MapStyle accuracy_style(const std::vector<ValidityPoint>& map) {
+  MapStyle style;
+  style.y_label = "g";
+  double worst = 0;
+  for (const auto& p : map) worst = std::max(worst, p.energy_difference);
+  style.full_scale = std::max(worst, 1e-12);
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "colour: mean relative error of sigma (0 white .. %.2g dark red); black: 1 %% contour", worst);
+  style.legend = buf;
+  style.contour = 0.01;
+  style.paper_domain = false;
+  return style;
+}
 
 // "A:B:N" -> N values from A to B; "A" -> one value.
 std::vector<double> parse_range(const std::string& option, const std::string& text) {
@@ -64,6 +83,87 @@ std::vector<double> parse_list(const std::string& option, const std::string& tex
   return v;
 }
 
+struct Shard {
+  size_t index = 0, count = 1;  // 0-based part, parts
+  bool takes(size_t point) const { return point % count == index; }
+};
+
+Shard parse_shard(const std::string& text) {
+  if (text.empty()) return {};
+  unsigned i = 0, n = 0;
+  char tail;
+  if (std::sscanf(text.c_str(), "%u/%u%c", &i, &n, &tail) != 2 || n < 1 || n > 100000 || i < 1 || i > n)
+    throw Error(kExitUsage, "--shard " + text + ": expected I/N with 1 <= I <= N");
+  return {i - 1, n};
+}
+
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> v;
+  std::stringstream ss(line);
+  std::string f;
+  while (std::getline(ss, f, ',')) v.push_back(f);
+  return v;
+}
+
+// The shards' rows joined and put back in the whole run's order: sorted by the grid's loop
+// order (validity: g, extinction, absorption; accuracy: extinction, g). A point twice, or
+// shards of different sweeps, are refused.
+int run_merge(const SweepCommand& a) {
+  if (a.inputs.size() < 1) throw Error(kExitUsage, "sweep merge: no input CSV");
+  for (const auto& out : {a.output, a.plot})
+    if (!out.empty())
+      for (const auto& in : a.inputs) check_not_input(out, {in});
+  std::string header;
+  std::vector<std::pair<std::vector<double>, std::string>> rows;
+  for (const auto& path : a.inputs) {
+    std::ifstream in(path);
+    if (!in) throw InputError(path + ": cannot open");
+    std::string h, line;
+    if (!std::getline(in, h)) throw InputError(path + ": empty (no CSV header)");
+    if (header.empty()) header = h;
+    else if (h != header) throw InputError(path + ": header \"" + h + "\" differs from the first shard's");
+    if (header != kValidityHeader && header != kAccuracyHeader)
+      throw InputError(path + ": not a sweep CSV (header \"" + h + "\")");
+    int row = 1;
+    while (std::getline(in, line)) {
+      ++row;
+      if (line.empty()) continue;
+      auto f = split_csv(line);
+      std::vector<double> v;
+      try {
+        for (const auto& x : f) v.push_back(std::stod(x));
+      } catch (const std::exception&) {
+        throw InputError(path + ": row " + std::to_string(row) + ": not numbers");
+      }
+      if (v.size() != split_csv(header).size()) throw InputError(path + ": row " + std::to_string(row) + ": wrong number of fields");
+      const bool validity = header == kValidityHeader;
+      std::vector<double> key = validity ? std::vector<double>{v[2], v[0], v[1]} : std::vector<double>{v[0], v[1]};
+      rows.push_back({key, line});
+    }
+  }
+  std::stable_sort(rows.begin(), rows.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+  for (size_t i = 1; i < rows.size(); ++i)
+    if (rows[i].first == rows[i - 1].first)
+      throw InputError("sweep merge: the point " + rows[i].second.substr(0, rows[i].second.find(',', rows[i].second.find(',') + 1)) +
+                       " appears in two shards");
+  std::string csv = header + "\n";
+  std::vector<ValidityPoint> pts;
+  for (const auto& [key, line] : rows) {
+    csv += line + "\n";
+    auto f = split_csv(line);
+    if (header == kValidityHeader) pts.push_back({std::stod(f[0]), std::stod(f[1]), std::stod(f[2]), std::stod(f[3]), std::stod(f[4])});
+    else pts.push_back({std::stod(f[0]), std::stod(f[1]), 0.0, std::stod(f[3]), 0.0});
+  }
+  write_text_atomically(a.output, csv);
+  if (!a.plot.empty()) {
+    const std::string title = "merged from " + std::to_string(a.inputs.size()) + " shards";
+    if (header == kValidityHeader) write_validity_plot(a.plot, pts, "energy single scattering misses (" + title + ")");
+    else write_validity_plot(a.plot, pts, "fit error of sigma (" + title + ")", accuracy_style(pts));
+  }
+  std::fprintf(stderr, "dilute: %zu points from %zu shards written to %s\n", rows.size(), a.inputs.size(), a.output.c_str());
+  return kExitOk;
+}
+
 }  // namespace
 
 CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
@@ -80,6 +180,7 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   v->add_option("-o,--output", a.output, "CSV: extinction,absorption,g,energy_difference,std_error")->required();
   v->add_option("--plot", a.plot, "Map with the 5 % contour (PNG)");
   v->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  v->add_option("--shard", a.shard, "I/N: run every N-th point from the I-th (join the parts with `dilute sweep merge`)");
   v->callback([&a] { a.mode = "validity"; });
   auto* acc = sweep->add_subcommand("accuracy", "Fit error per (extinction, g) on noisy synthetic images: the paper's Fig. 8");
   acc->add_option("--scene", a.scene, "Scene JSON: tank, source, camera (its medium is replaced)")->required();
@@ -92,7 +193,13 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   acc->add_option("-o,--output", a.output, "CSV: extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max")->required();
   acc->add_option("--plot", a.plot, "Map of the sigma error (PNG)");
   acc->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
+  acc->add_option("--shard", a.shard, "I/N: run every N-th point from the I-th (join the parts with `dilute sweep merge`)");
   acc->callback([&a] { a.mode = "accuracy"; });
+  auto* merge = sweep->add_subcommand("merge", "Join the CSVs of a sweep's shards (--shard I/N) in the whole run's order");
+  merge->add_option("inputs", a.inputs, "The shards' CSVs")->required();
+  merge->add_option("-o,--output", a.output, "Merged CSV")->required();
+  merge->add_option("--plot", a.plot, "The map of the merged sweep (PNG)");
+  merge->callback([&a] { a.mode = "merge"; });
   return sweep;
 }
 
@@ -100,6 +207,8 @@ int run_accuracy_sweep(const SweepCommand& a);
 
 int run_sweep(const SweepCommand& a) {
   if (a.mode == "accuracy") return run_accuracy_sweep(a);
+  if (a.mode == "merge") return run_merge(a);
+  const Shard shard = parse_shard(a.shard);
   Scene scene = load_scene(a.scene);
   const auto sigmas = parse_range("--extinction", a.extinction), kappas = parse_range("--absorption", a.absorption);
   const auto gs = parse_list("--g", a.g);
@@ -123,24 +232,33 @@ int run_sweep(const SweepCommand& a) {
   InterruptScope interrupt;
   set.stop = &InterruptScope::flag();
   const bool tty = isatty(STDERR_FILENO);
+  // The grid in its loop order (g, extinction, absorption); this shard's points, all in one
+  // batched Monte Carlo (one dispatch runs every point).
   std::vector<ValidityPoint> pts;
-  size_t total = 0, done = 0;
-  for (double s : sigmas)
-    for (double k : kappas) total += k < s ? gs.size() : 0;
+  std::vector<SweepMedium> media;
+  size_t index = 0;
   for (double g : gs)
     for (double s : sigmas)
       for (double k : kappas) {
         if (k >= s) continue;  // beta = 0: nothing scatters, the measure is undefined
-        if (InterruptScope::interrupted()) break;
-        scene.medium = Medium{{s, s, s}, {s - k, s - k, s - k}, {g, g, g}};
-        MonteCarloProfile mc = run_monte_carlo(ctx, scene, set);
-        pts.push_back({s, k, g, mc.multiple_fraction, mc.multiple_fraction_se});
-        ++done;
-        if (tty) std::fprintf(stderr, "\rdilute: sweep validity: %zu / %zu points", done, total);
+        if (shard.takes(index++)) {
+          pts.push_back({s, k, g, 0, 0});
+          media.push_back({s, s - k, g});
+        }
       }
+  if (media.empty()) throw Error(kExitUsage, "sweep validity: no point in this grid (or shard) has absorption < extinction");
+  set.progress = [&](uint64_t done, uint64_t total) {
+    if (tty) std::fprintf(stderr, "\rdilute: sweep validity: %zu points: %5.1f %%", media.size(), 100.0 * double(done) / double(total));
+  };
+  const std::vector<MonteCarloProfile> mc = run_monte_carlo_sweep(ctx, scene, media, set);
+  for (size_t i = 0; i < pts.size(); ++i)
+    pts[i].energy_difference = mc[i].multiple_fraction, pts[i].std_error = mc[i].multiple_fraction_se;
   if (tty) std::fprintf(stderr, "\n");
+  if (!InterruptScope::interrupted())
+    std::fprintf(stderr, "dilute: sweep validity: %zu points x %llu photons in %.2f s (%.3g points/s)\n", pts.size(),
+                 (unsigned long long)a.photons, mc[0].seconds, double(pts.size()) / mc[0].seconds);
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
-  std::string csv = "extinction,absorption,g,energy_difference,std_error\n";
+  std::string csv = kValidityHeader + "\n";
   char buf[160];
   for (const auto& p : pts) {
     std::snprintf(buf, sizeof buf, "%.6g,%.6g,%.6g,%.6g,%.3g\n", p.extinction, p.absorption, p.g, p.energy_difference, p.std_error);
@@ -186,12 +304,17 @@ int run_accuracy_sweep(const SweepCommand& a) {
   InterruptScope interrupt;
   const bool tty = isatty(STDERR_FILENO);
   std::vector<ValidityPoint> map;  // (extinction, g) drawn as (x, y)
-  std::string csv = "extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max\n";
-  const size_t total = sigmas.size() * gs.size();
-  size_t done = 0;
+  std::string csv = kAccuracyHeader + "\n";
+  const Shard shard = parse_shard(a.shard);
+  size_t total = 0;
+  for (size_t i = 0; i < sigmas.size() * gs.size(); ++i) total += shard.takes(i);
+  size_t done = 0, index = 0;
   char buf[200];
+  const auto t0 = std::chrono::steady_clock::now();
   for (double s : sigmas)
     for (double g : gs) {
+      const size_t point = index++;  // seeds follow the point's place in the whole grid
+      if (!shard.takes(point)) continue;
       if (InterruptScope::interrupted()) break;
       const Medium truth{{s, s, s}, {a.albedo * s, a.albedo * s, a.albedo * s}, {g, g, g}};
       fm.set_medium(truth);
@@ -199,7 +322,7 @@ int run_accuracy_sweep(const SweepCommand& a) {
       double es = 0, eg = 0, es_max = 0, eg_max = 0;
       for (int k = 0; k < a.seeds && !InterruptScope::interrupted(); ++k) {
         RgbImage img = clean;
-        const uint32_t seed = a.seed * 1000003u + uint32_t(done * 1009 + k);
+        const uint32_t seed = a.seed * 1000003u + uint32_t(point * 1009 + k);
         add_noise(img, noise, seed);
         auto mask = fit::build_mask(scene, img, nullptr, excl);
         opt.start = random_start(seed);
@@ -215,17 +338,13 @@ int run_accuracy_sweep(const SweepCommand& a) {
     }
   if (tty) std::fprintf(stderr, "\n");
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
+  if (done == 0) throw Error(kExitUsage, "sweep accuracy: this shard has no point");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::fprintf(stderr, "dilute: sweep accuracy: %zu points x %d seeds in %.2f s (%.3g points/s)\n", done, a.seeds, seconds,
+               double(done) / seconds);
   write_text_atomically(a.output, csv);
   if (!a.plot.empty()) {
-    MapStyle style;
-    style.y_label = "g";
-    double worst = 0;
-    for (const auto& p : map) worst = std::max(worst, p.energy_difference);
-    style.full_scale = std::max(worst, 1e-12);
-    std::snprintf(buf, sizeof buf, "colour: mean relative error of sigma (0 white .. %.2g dark red); black: 1 %% contour", worst);
-    style.legend = buf;
-    style.contour = 0.01;
-    style.paper_domain = false;
+    const MapStyle style = accuracy_style(map);
     std::snprintf(buf, sizeof buf, "%s: fit error of sigma, %s, %d seeds, albedo %g (%s)", a.scene.c_str(), a.noise.c_str(), a.seeds,
                   a.albedo, a.method.c_str());
     write_validity_plot(a.plot, map, buf, style);

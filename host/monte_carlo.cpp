@@ -70,55 +70,79 @@ struct BatchSums {
   }
 };
 
-// Runs the shader over all photons, dispatch by dispatch; `extra` is bound at binding 2.
-BatchSums dispatch_all(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s, const std::vector<double>& P,
-                       int bins, bool image, bool single_too, int batches, vk::Buffer& extra, uint64_t& done) {
+// sigma, albedo, g, 1 - g, 1 + g per point, as the shader reads them.
+std::vector<float> point_values(const std::vector<SweepMedium>& media) {
+  std::vector<float> v;
+  for (const auto& m : media) {
+    const double albedo = m.sigma > 0 ? m.beta / m.sigma : 0.0;
+    for (double x : {m.sigma, albedo, m.g, 1 - m.g, 1 + m.g}) v.push_back(float(x));
+  }
+  return v;
+}
+
+// Runs the shader over all photons for every point (one workgroup row each), dispatch by
+// dispatch; `extra` is bound at binding 2 (the per-pixel tallies).
+std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s,
+                                    const std::vector<double>& P, const std::vector<SweepMedium>& media, int bins, bool image,
+                                    bool single_too, int batches, vk::Buffer& extra, uint64_t& done) {
   vk::Buffer params(ctx, (P.size() + 3) / 4 * 4 * sizeof(float));
   for (size_t i = 0; i < P.size(); ++i) params.as<float>()[i] = float(P[i]);
+  const std::vector<float> pv = point_values(media);
+  vk::Buffer points(ctx, pv.size() * sizeof(float));
+  points.write(std::span<const float>(pv));
+  const int npoints = int(media.size());
   const int stride = 2 * bins + kScalars;
-  // Dispatches are whole blocks of kPerInvocation photons (the last may be short), so a block
-  // - and the float sum in it - is the same however the work is split.
-  const uint64_t per_dispatch = std::max<uint64_t>(kPerInvocation, s.photons_per_dispatch / kPerInvocation * kPerInvocation);
+  // Photons per point and dispatch: whole blocks of kPerInvocation photons (the last may be
+  // short), so a block - and the float sum in it - is the same however the work is split;
+  // the tallies of all points together stay within 64 MiB.
+  const uint64_t budget_slots = (uint64_t(64) << 20) / (uint64_t(stride) * sizeof(float) * npoints);
+  const uint64_t asked = std::max<uint64_t>(kPerInvocation, s.photons_per_dispatch / kPerInvocation * kPerInvocation);
+  const uint64_t per_dispatch = std::max<uint64_t>(kPerInvocation, std::min(asked, budget_slots * kPerInvocation));
   const size_t slots = (per_dispatch + kPerInvocation - 1) / kPerInvocation;
-  vk::Buffer tally(ctx, slots * stride * sizeof(float));
+  vk::Buffer tally(ctx, slots * npoints * stride * sizeof(float));
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
-  vk::Pipeline pipe(ctx, shader_spirv(ShaderId::MonteCarlo, Precision::FP32), 3,
+  vk::Pipeline pipe(ctx, shader_spirv(ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {4, image}, {5, single_too},
                      {6, batches}, {20, kWorkgroup}},
                     sizeof(Push));
-  vk::Buffer* bufs[] = {&params, &tally, &extra};
+  vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);
-  BatchSums out{std::vector<std::vector<double>>(batches, std::vector<double>(stride, 0.0)), std::vector<double>(batches, 0.0)};
+  std::vector<BatchSums> out(npoints, BatchSums{std::vector<std::vector<double>>(batches, std::vector<double>(stride, 0.0)),
+                                                std::vector<double>(batches, 0.0)});
   done = 0;
   while (done < s.photons) {
     if (s.stop && s.stop->load()) break;
     const uint64_t lo = done & 0x7fffffffu, hi = done >> 31;
     const uint64_t n = std::min({per_dispatch, s.photons - done, (uint64_t(1) << 31) - lo});
     const uint64_t first_block = done / kPerInvocation;
-    Push push{int32_t(n), int32_t(first_block % uint64_t(batches)), int32_t(lo), bins, 0, 0, int32_t(s.seed), int32_t(hi)};
     const uint32_t invocations = uint32_t((n + kPerInvocation - 1) / kPerInvocation);
-    ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, 1); });
+    Push push{int32_t(n), int32_t(first_block % uint64_t(batches)), int32_t(lo), int32_t(invocations), 0, 0, int32_t(s.seed),
+              int32_t(hi)};
+    ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, uint32_t(npoints)); });
     auto t = tally.as<float>();
-    for (uint32_t v = 0; v < invocations; ++v) {
-      const int batch = int((first_block + v) % uint64_t(batches));
-      for (int k = image ? 2 * bins : 0; k < stride; ++k) out.sums[batch][k] += t[size_t(v) * stride + k];
-      out.photons[batch] += double(std::min<uint64_t>(kPerInvocation, n - uint64_t(v) * kPerInvocation));
-    }
+    for (int q = 0; q < npoints; ++q)
+      for (uint32_t v = 0; v < invocations; ++v) {
+        const int batch = int((first_block + v) % uint64_t(batches));
+        const size_t slot = size_t(q) * invocations + v;
+        for (int k = image ? 2 * bins : 0; k < stride; ++k) out[q].sums[batch][k] += t[slot * stride + k];
+        out[q].photons[batch] += double(std::min<uint64_t>(kPerInvocation, n - uint64_t(v) * kPerInvocation));
+      }
     done += n;
     if (s.progress) s.progress(done, s.photons);
   }
   return out;
 }
 
-// The simulated channel in channel 0 of the parameters.
-std::vector<double> channel_params(const Scene& scene, const MonteCarloSettings& s) {
-  const Medium& m0 = scene.require_medium();
-  Medium m;
-  for (int c = 0; c < 3; ++c)
-    m.extinction[c] = m0.extinction[s.channel], m.scattering[c] = m0.scattering[s.channel], m.g[c] = m0.g[s.channel];
-  std::vector<double> P = build_params(scene, m, default_quadrature(Precision::FP32));
+// The scene's parameters (geometry; the media travel in the Points buffer).
+std::vector<double> scene_params(const Scene& scene) {
+  std::vector<double> P = build_params(scene, Medium{}, default_quadrature(Precision::FP32));
   P[P_MC_EMISSION_MEAN] = emission_mean(scene.source.emission);
   return P;
+}
+
+SweepMedium channel_medium(const Scene& scene, int c) {
+  const Medium& m = scene.require_medium();
+  return {m.extinction[c], m.scattering[c], m.g[c]};
 }
 
 void fill_energy(MonteCarloEnergy& e, const Scene& scene, const MonteCarloSettings& s, const BatchSums& b, int offset,
@@ -140,20 +164,10 @@ double since(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s) {
-  const auto t0 = std::chrono::steady_clock::now();
-  check_settings(scene, s);
-  if (!scene.symmetric())
-    throw Error(kExitUsage, scene.origin + ": radial Monte Carlo bins need a scene symmetric about the source's z line");
-  if (s.bins < 1 || s.bins > 64 || !(s.rho_min_mm > 0) || !(s.rho_max_mm > s.rho_min_mm))
-    throw Error(kExitUsage, "Monte Carlo: bins 1..64, 0 < rho_min < rho_max");
-  std::vector<double> P = channel_params(scene, s);
-  const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
-  P[P_LOG_RHO0] = u0;
-  P[P_LOG_RHO_STEP] = du;
-  vk::Buffer unused(ctx, 16);
-  uint64_t done = 0;
-  BatchSums b = dispatch_all(ctx, scene, s, P, s.bins, false, true, s.batches, unused, done);
+namespace {
+
+MonteCarloProfile profile_from_sums(const Scene& scene, const MonteCarloSettings& s, const BatchSums& b, uint64_t done,
+                                    double u0, double du) {
   MonteCarloProfile out;
   out.photons = done;
   for (int k = 0; k <= s.bins; ++k) out.rho_edges_mm.push_back(std::exp(u0 + k * du));
@@ -170,30 +184,59 @@ MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const Mo
                 out.std_error[o][i]);
     }
   }
-  {
-    // Ratio of means over the batches, error by the delta method with the batch covariance.
-    const int used = b.used();
-    std::vector<double> M(s.batches, 0.0), T(s.batches, 0.0);
-    double Mbar = 0, Tbar = 0;
-    for (int k = 0; k < s.batches; ++k) {
-      if (b.photons[k] == 0) continue;
-      for (int i = 0; i < s.bins; ++i) {
-        M[k] += b.sums[k][s.bins + i] / b.photons[k];
-        T[k] += (b.sums[k][i] + b.sums[k][s.bins + i]) / b.photons[k];
-      }
-      Mbar += M[k] / used, Tbar += T[k] / used;
+  // Ratio of means over the batches, error by the delta method with the batch covariance.
+  const int used = b.used();
+  std::vector<double> M(s.batches, 0.0), T(s.batches, 0.0);
+  double Mbar = 0, Tbar = 0;
+  for (int k = 0; k < s.batches; ++k) {
+    if (b.photons[k] == 0) continue;
+    for (int i = 0; i < s.bins; ++i) {
+      M[k] += b.sums[k][s.bins + i] / b.photons[k];
+      T[k] += (b.sums[k][i] + b.sums[k][s.bins + i]) / b.photons[k];
     }
-    out.multiple_fraction = Tbar > 0 ? Mbar / Tbar : 0;
-    double v = 0;
-    for (int k = 0; k < s.batches; ++k)
-      if (b.photons[k] > 0) {
-        const double d = M[k] - out.multiple_fraction * T[k];
-        v += d * d / (used - 1);
-      }
-    out.multiple_fraction_se = Tbar > 0 && used > 1 ? std::sqrt(v / used) / Tbar : HUGE_VAL;
+    Mbar += M[k] / used, Tbar += T[k] / used;
   }
-  out.seconds = since(t0);
+  out.multiple_fraction = Tbar > 0 ? Mbar / Tbar : 0;
+  double v = 0;
+  for (int k = 0; k < s.batches; ++k)
+    if (b.photons[k] > 0) {
+      const double d = M[k] - out.multiple_fraction * T[k];
+      v += d * d / (used - 1);
+    }
+  out.multiple_fraction_se = Tbar > 0 && used > 1 ? std::sqrt(v / used) / Tbar : HUGE_VAL;
   return out;
+}
+
+}  // namespace
+
+std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Scene& scene, const std::vector<SweepMedium>& media,
+                                                     const MonteCarloSettings& s) {
+  const auto t0 = std::chrono::steady_clock::now();
+  check_settings(scene, s);
+  if (!scene.symmetric())
+    throw Error(kExitUsage, scene.origin + ": radial Monte Carlo bins need a scene symmetric about the source's z line");
+  if (s.bins < 1 || s.bins > 64 || !(s.rho_min_mm > 0) || !(s.rho_max_mm > s.rho_min_mm))
+    throw Error(kExitUsage, "Monte Carlo: bins 1..64, 0 < rho_min < rho_max");
+  if (media.empty() || media.size() > 65535) throw Error(kExitUsage, "Monte Carlo sweep: 1..65535 media per call");
+  for (const auto& m : media)
+    if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
+      throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 and |g| < 1");
+  std::vector<double> P = scene_params(scene);
+  const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
+  P[P_LOG_RHO0] = u0;
+  P[P_LOG_RHO_STEP] = du;
+  vk::Buffer unused(ctx, 16);
+  uint64_t done = 0;
+  std::vector<BatchSums> b = dispatch_all(ctx, scene, s, P, media, s.bins, false, true, s.batches, unused, done);
+  std::vector<MonteCarloProfile> out;
+  for (const auto& sums : b) out.push_back(profile_from_sums(scene, s, sums, done, u0, du));
+  const double seconds = since(t0);
+  for (auto& p : out) p.seconds = seconds;
+  return out;
+}
+
+MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s) {
+  return run_monte_carlo_sweep(ctx, scene, {channel_medium(scene, s.channel)}, s)[0];
 }
 
 MonteCarloImage run_monte_carlo_image(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& s, bool single_too) {
@@ -213,7 +256,7 @@ MonteCarloImage run_monte_carlo_image(vk::Context& ctx, const Scene& scene, cons
                                 " is too large for per-pixel Monte Carlo tallies (4 batches need " +
                                 std::to_string(4 * per_batch >> 20) + " MiB; the device's buffer limit is " +
                                 std::to_string(limit >> 20) + " MiB)");
-  std::vector<double> P = channel_params(scene, s);
+  std::vector<double> P = scene_params(scene);
   P[P_MC_ORIGIN_X] = scene.camera.origin_mm[0];
   P[P_MC_ORIGIN_Y] = scene.camera.origin_mm[1];
   P[P_MC_PIXELS_X] = w;
@@ -228,7 +271,7 @@ MonteCarloImage run_monte_carlo_image(vk::Context& ctx, const Scene& scene, cons
   vk::Buffer pixels(ctx, per_batch * batches);
   std::memset(pixels.data(), 0, pixels.size());
   uint64_t done = 0;
-  BatchSums b = dispatch_all(ctx, scene, s, P, 1, true, single_too, batches, pixels, done);
+  const BatchSums b = dispatch_all(ctx, scene, s, P, {channel_medium(scene, s.channel)}, 1, true, single_too, batches, pixels, done)[0];
   MonteCarloImage out;
   out.width = w, out.height = h, out.batches = batches, out.photons = done;
   if (done == 0) return out;

@@ -51,9 +51,19 @@ struct MonteCarloImage : MonteCarloEnergy {
   std::array<std::vector<double>, 2> std_error;
 };
 
+struct SweepMedium {
+  double sigma = 0, beta = 0, g = 0;  // mm^-1, mm^-1, HG
+};
+
 // Symmetric scene (point source, or a sphere whose emission is symmetric about z); the bins
 // must lie on the tank's face (annulus areas are exact).
 MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const MonteCarloSettings& settings);
+
+// Many media in one dispatch (a sweep's points; the scene's own medium and settings.channel
+// ignored, the source's intensity in settings.channel used): the same photon ids for each, so
+// each result is bit for bit that of run_monte_carlo for that medium.
+std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Scene& scene, const std::vector<SweepMedium>& media,
+                                                     const MonteCarloSettings& settings);
 
 // Any scene: the camera's pixels (footprint averages), multiple scattering and, with
 // `single_too`, the first order as well. Needs 64-bit integer atomics on the device; refuses

@@ -15,7 +15,9 @@
 // into its own slot (no atomics) and the host adds the slots in block order; pixels are
 // summed in 64-bit fixed point with integer atomics (integer addition is exact and
 // commutative). So the output depends on neither the dispatch size nor the scheduling.
-// Channel 0 of the parameters is the one simulated.
+// The media come from the Points buffer, one per row of workgroups: a sweep's points run in
+// one dispatch, all with the same photon ids (common random numbers: a point's result is bit
+// for bit that of its own run). Images take one point.
 layout(local_size_x_id = 20) in;
 #include "common.glsl"
 
@@ -31,6 +33,8 @@ layout(constant_id = 6) const int BATCHES = 16;         // IMAGE: batch-mean ima
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
 // IMAGE: [batch][order slot][pixel], fixed point.
 layout(std430, set = 0, binding = 2) buffer Pixels { int64_t pixels[]; };
+// Per point (workgroup row y): sigma, albedo, g, 1 - g, 1 + g (all from float64 on the host).
+layout(std430, set = 0, binding = 3) readonly buffer Points { float points[]; };
 
 uint pcg(uint v) {
   uint state = v * 747796405u + 2891336453u;
@@ -45,7 +49,12 @@ float uniform01() {  // (0, 1]
 }
 
 float par(int i) { return float(P(i)); }
-float ch(int field) { return float(P(P_CHANNEL + field)); }
+
+float sigma_ = 0.0, albedo_ = 0.0, g_ = 0.0, omg_ = 1.0, opg_ = 1.0;  // the medium simulated
+void load_medium() {
+  int k = 5 * int(gl_GlobalInvocationID.y);
+  sigma_ = points[k], albedo_ = points[k + 1], g_ = points[k + 2], omg_ = points[k + 3], opg_ = points[k + 4];
+}
 
 // Distance from x along unit d to the box [0,W] x [0,H] x [0,D].
 // (No loop: lavapipe's loop budget counts every iteration; see common.glsl.)
@@ -85,7 +94,7 @@ vec3 scatter(vec3 d, float g) {
   float u = uniform01(), v;
   if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
   else {
-    float omg = ch(PC_ONE_MINUS_G), opg = ch(PC_ONE_PLUS_G);
+    float omg = omg_, opg = opg_;
     float f = omg * opg / (omg + 2.0 * g * u);
     v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
   }
@@ -94,9 +103,8 @@ vec3 scatter(vec3 d, float g) {
 
 // HG per steradian towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
 float hg_to_camera(float g, vec3 d) {
-  float omg = ch(PC_ONE_MINUS_G);
-  float den = omg * omg + 2.0 * g * (1.0 + d.z);
-  return omg * ch(PC_ONE_PLUS_G) * 0.07957747154594767 / (den * sqrt(den));
+  float den = omg_ * omg_ + 2.0 * g * (1.0 + d.z);
+  return omg_ * opg_ * 0.07957747154594767 / (den * sqrt(den));
 }
 
 // 1 + sum e_k mu^k at the bulb's surface normal n (the photon's weight, with the mean).
@@ -128,7 +136,7 @@ void tally_pixel(vec3 x, int order, float value) {
 
 void trace_photon(uint id) {
   rng = pcg(id ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
-  const float sigma = ch(PC_SIGMA), albedo = sigma > 0.0 ? ch(PC_BETA) / sigma : 0.0, g = ch(PC_G);
+  const float sigma = sigma_, albedo = albedo_, g = g_;
   const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
   const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
   vec3 x = src, d = isotropic();
@@ -184,6 +192,7 @@ void main() {
   // word; pc.height: the batch of this dispatch's first block (IMAGE).
   if (int(gid) * PER_INVOCATION >= pc.width) return;
   batch = int((uint(pc.height) + gid) % uint(BATCHES));
+  load_medium();
   for (int k = 0; k < 2 * BINS; ++k) acc[k] = 0.0;
   for (int j = 0; j < PER_INVOCATION; ++j) {
     int local = int(gid) * PER_INVOCATION + j;
@@ -191,10 +200,12 @@ void main() {
     trace_photon(uint(pc.row0) + uint(local));
   }
   const int stride = 2 * BINS + 4;
+  // Point y's slots follow point y-1's (pc.nbins: invocations per point).
+  int slot = int(gl_GlobalInvocationID.y) * pc.nbins + int(gid);
   if (!IMAGE)
-    for (int k = 0; k < 2 * BINS; ++k) tally[int(gid) * stride + k] = acc[k];
-  tally[int(gid) * stride + 2 * BINS] = escaped;
-  tally[int(gid) * stride + 2 * BINS + 1] = absorbed;
-  tally[int(gid) * stride + 2 * BINS + 2] = capped;
-  tally[int(gid) * stride + 2 * BINS + 3] = bulb;
+    for (int k = 0; k < 2 * BINS; ++k) tally[slot * stride + k] = acc[k];
+  tally[slot * stride + 2 * BINS] = escaped;
+  tally[slot * stride + 2 * BINS + 1] = absorbed;
+  tally[slot * stride + 2 * BINS + 2] = capped;
+  tally[slot * stride + 2 * BINS + 3] = bulb;
 }

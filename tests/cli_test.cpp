@@ -393,6 +393,46 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   }
   EXPECT_EQ(rows, 4);
   EXPECT_TRUE(fs::exists(path("acc.png")));
+  // Shards: the parts merged are the whole run, byte for byte (validity and accuracy).
+  const std::string grid = " --extinction 0.01:0.03:3 --absorption 0:0.004:2 --g 0.5,0.9 --photons 16384 ";
+  r = run("sweep validity --scene " + path("centre.json") + grid + "-o " + path("whole.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (int i = 1; i <= 3; ++i) {
+    r = run("sweep validity --scene " + path("centre.json") + grid + "--shard " + std::to_string(i) + "/3 -o " +
+            path("part" + std::to_string(i) + ".csv"));
+    ASSERT_EQ(r.code, 0) << r.err;
+  }
+  r = run("sweep merge " + path("part3.csv") + " " + path("part1.csv") + " " + path("part2.csv") + " -o " + path("merged.csv") +
+          " --plot " + path("merged.png"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto slurp = [&](const std::string& n) {
+    std::ifstream f(path(n));
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+  };
+  EXPECT_EQ(slurp("merged.csv"), slurp("whole.csv"));
+  EXPECT_TRUE(fs::exists(path("merged.png")));
+  const std::string agrid = " --extinction 0.01:0.03:2 --g 0.2:0.8:2 --seeds 1 ";
+  r = run("sweep accuracy --scene " + path("centre.json") + agrid + "-o " + path("awhole.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (int i = 1; i <= 2; ++i)
+    ASSERT_EQ(run("sweep accuracy --scene " + path("centre.json") + agrid + "--shard " + std::to_string(i) + "/2 -o " +
+                  path("apart" + std::to_string(i) + ".csv")).code, 0);
+  r = run("sweep merge " + path("apart2.csv") + " " + path("apart1.csv") + " -o " + path("amerged.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(slurp("amerged.csv"), slurp("awhole.csv"));
+  // A point in two shards, shards of different sweeps, a bad shard spec: refused, nothing written.
+  for (const std::string& args : {path("part1.csv") + " " + path("part1.csv"), path("part1.csv") + " " + path("apart1.csv")}) {
+    Result b = run("sweep merge " + args + " -o " + path("bad.csv"));
+    EXPECT_EQ(b.code, 4) << b.err;
+    EXPECT_EQ(std::count(b.err.begin(), b.err.end(), '\n'), 1) << b.err;
+    EXPECT_FALSE(fs::exists(path("bad.csv")));
+  }
+  Result b = run("sweep validity --scene " + path("centre.json") + grid + "--shard 4/3 -o " + path("bad.csv"));
+  EXPECT_EQ(b.code, 2) << b.err;
+  EXPECT_NE(b.err.find("--shard 4/3: expected I/N"), std::string::npos) << b.err;
+  EXPECT_FALSE(fs::exists(path("bad.csv")));
 }
 
 // The channels an EXR holds, and one of them.

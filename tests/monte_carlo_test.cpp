@@ -197,6 +197,26 @@ TEST(MonteCarlo, PixelImageIsBitForBitWhateverTheSplitAndOmitsTheFirstOrderWhenA
   EXPECT_EQ(ra.escaped, rc.escaped);
 }
 
+TEST(MonteCarlo, ASweepsPointsInOneDispatchAreBitForBitTheirOwnRuns) {
+  Scene s = centre_scene(0.02, 0.018, 0.8);
+  MonteCarloSettings set;
+  set.photons = 50000;
+  set.bins = 8;
+  const std::vector<SweepMedium> media = {{0.02, 0.018, 0.8}, {0.005, 0.004, -0.3}, {0.04, 0.04, 0.95}};
+  const auto batched = run_monte_carlo_sweep(context(), s, media, set);
+  ASSERT_EQ(batched.size(), media.size());
+  for (size_t i = 0; i < media.size(); ++i) {
+    s.medium = Medium{{media[i].sigma, media[i].sigma, media[i].sigma}, {media[i].beta, media[i].beta, media[i].beta},
+                      {media[i].g, media[i].g, media[i].g}};
+    const MonteCarloProfile own = run_monte_carlo(context(), s, set);
+    EXPECT_EQ(batched[i].radiance[0], own.radiance[0]) << i;
+    EXPECT_EQ(batched[i].radiance[1], own.radiance[1]) << i;
+    EXPECT_EQ(batched[i].multiple_fraction, own.multiple_fraction) << i;
+    EXPECT_EQ(batched[i].escaped, own.escaped) << i;
+  }
+  EXPECT_NE(batched[0].multiple_fraction, batched[1].multiple_fraction);
+}
+
 TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
   // kappa = 0: everything emitted leaves through the walls.
   {
