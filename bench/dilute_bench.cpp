@@ -22,6 +22,7 @@
 #include "native_kernel.h"
 #include "pareto_plot.h"
 #include "peer_fits.h"
+#include "track_length_mc.h"
 #include "quadrature_settings.h"
 #include "vulkan_context.h"
 
@@ -472,6 +473,47 @@ int run_accuracy(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
+// The validity map checked by a second renderer (peers/track_length_mc): the share single
+// scattering misses at rho >= 5 mm in the paper's tank, GPU collision estimator against the
+// CPU float64 track-length estimator, at points across the map (and near its 5 % contour).
+int run_crosscheck(bool quick, const std::string& out_dir) {
+  vk::Context ctx;
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  struct Point {
+    double sigma, kappa, g;
+  };
+  std::vector<Point> pts = {{0.0003, 0, 0},     {0.0005, 0, 0.9},   {0.001, 0, 0.5},  {0.005, 0, 0},    {0.005, 0, 0.9},
+                            {0.005, 0.004, 0.5}, {0.01, 0.002, 0.9}, {0.02, 0, 0.5},  {0.04, 0, 0.9},   {0.04, 0.004, 0.9},
+                            {0.06, 0.01, 0},    {0.03, 0.029, 0.5}};
+  if (quick) pts = {{0.001, 0, 0.5}, {0.02, 0.004, 0.9}};
+  const uint64_t photons = quick ? (1u << 18) : (1u << 22);
+  MonteCarloSettings set;
+  set.photons = photons;
+  set.bins = 16;
+  set.rho_min_mm = 5;
+  set.rho_max_mm = 150;
+  std::string csv = "extinction,absorption,g,gpu_energy_difference,gpu_std_error,cpu_energy_difference,cpu_std_error,z,gpu_seconds,cpu_seconds\n";
+  std::printf("%-9s %-9s %-5s %-22s %-22s %7s\n", "sigma", "kappa", "g", "GPU collision (f32)", "CPU track-length (f64)", "z");
+  double worst = 0, chi2 = 0;
+  for (const auto& p : pts) {
+    scene.medium = Medium{{p.sigma, p.sigma, p.sigma}, {p.sigma - p.kappa, p.sigma - p.kappa, p.sigma - p.kappa}, {p.g, p.g, p.g}};
+    const MonteCarloProfile gpu = run_monte_carlo(ctx, scene, set);
+    const peers::TrackLengthResult cpu = peers::track_length_mc(scene, p.sigma, p.sigma - p.kappa, p.g, 5, 150, photons, 7);
+    const double z = (gpu.multiple_fraction - cpu.fraction) / std::hypot(gpu.multiple_fraction_se, cpu.fraction_se);
+    worst = std::max(worst, std::abs(z)), chi2 += z * z;
+    char buf[300];
+    std::snprintf(buf, sizeof buf, "%g,%g,%g,%.6g,%.3g,%.6g,%.3g,%.3f,%.3f,%.3f\n", p.sigma, p.kappa, p.g, gpu.multiple_fraction,
+                  gpu.multiple_fraction_se, cpu.fraction, cpu.fraction_se, z, gpu.seconds, cpu.seconds);
+    csv += buf;
+    std::printf("%-9g %-9g %-5g %9.5f +- %-9.2g %9.5f +- %-9.2g %7.2f\n", p.sigma, p.kappa, p.g, gpu.multiple_fraction,
+                gpu.multiple_fraction_se, cpu.fraction, cpu.fraction_se, z);
+  }
+  write_text_atomically(out_dir + "/crosscheck.csv", csv);
+  std::printf("%zu points, %llu photons each: worst |z| %.2f, chi2/points %.2f; wrote %s/crosscheck.csv\n", pts.size(),
+              (unsigned long long)photons, worst, chi2 / pts.size(), out_dir.c_str());
+  return kExitOk;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -482,6 +524,9 @@ int main(int argc, char** argv) {
   auto* acc = app.add_subcommand("accuracy", "Sweep every accuracy knob; CSV, table and accuracy-vs-time plot");
   acc->add_flag("--quick", quick, "A seconds-long version (small images, fewer settings)");
   acc->add_option("--out", out, "Output directory (must exist)")->required();
+  auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
+  cross->add_flag("--quick", quick, "Two points, 2^18 photons");
+  cross->add_option("--out", out, "Output directory (must exist)")->required();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -490,6 +535,7 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   try {
+    if (cross->parsed()) return run_crosscheck(quick, out);
     return run_accuracy(quick, out);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute-bench: %s\n", e.what());
