@@ -8,6 +8,7 @@
 
 #include "app_support.h"
 #include "atomic_file.h"
+#include "choose_command.h"
 #include "fit_command.h"
 #include "multiple_scattering.h"
 #include "simulate_command.h"
@@ -83,6 +84,8 @@ int main(int argc, char** argv) {
   auto* simcmd = cmd::add_simulate_command(app, sim_args);
   cmd::SweepCommand sweep_args;
   auto* sweepcmd = cmd::add_sweep_command(app, sweep_args);
+  cmd::ChooseCommand choose_args;
+  auto* choosecmd = cmd::add_choose_command(app, choose_args);
 
   // dilute material list|show|mix|save
   auto* material = app.add_subcommand("material", "The paper's 40 measured media (Table 1) and your own");
@@ -258,6 +261,7 @@ int main(int argc, char** argv) {
     if (fitcmd->parsed()) return cmd::run_fit(fit_args);
     if (simcmd->parsed()) return cmd::run_simulate(sim_args);
     if (sweepcmd->parsed()) return cmd::run_sweep(sweep_args);
+    if (choosecmd->parsed()) return cmd::run_choose(choose_args);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute: %s\n", e.what());
     return e.code;

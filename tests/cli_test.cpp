@@ -500,6 +500,49 @@ TEST_F(Cli, RenderAddsMultipleScatteringWithItsStandardErrorAndAutoSaysWhatRan) 
   EXPECT_FALSE(fs::exists(path("bad.exr")));
 }
 
+// dilute choose on rendered photographs of one medium at five volumes (all orders: direct,
+// single and multiple scattering): sigma-hat is linear at first and bends where multiple
+// scattering lights the bulb's line of sight; the recommendation is the last volume on the line.
+TEST_F(Cli, ChooseFindsWhereSigmaHatStopsBeingLinear) {
+  const std::string base = R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "sphere", "position_mm": [150, 150, 125], "radius_mm": 5, "intensity": 1, "samples": [10, 10]},
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 1.0, "origin_mm": [134, 134]})";
+  write("scene.json", base + "}");
+  write("water.json", base + R"(, "medium": {"extinction": 0, "scattering": 0, "g": 0}, "effects": ["direct"]})");
+  ASSERT_EQ(run("render " + path("water.json") + " -o " + path("water.exr")).code, 0);
+  std::string args;
+  for (int v : {1, 4, 16, 32, 128}) {
+    const double s = 0.001 * v;
+    write("v.json", base + R"(, "effects": ["direct", "single", "multiple"], "medium": {"extinction": )" + std::to_string(s) +
+                        R"(, "scattering": )" + std::to_string(0.95 * s) + R"(, "g": 0.8}})");
+    const std::string img = path("v" + std::to_string(v) + ".exr");
+    Result r = run("render " + path("v.json") + " -o " + img + " --photons 262144");
+    ASSERT_EQ(r.code, 0) << r.err;
+    args += " " + std::to_string(v) + "=" + img;
+  }
+  Result r = run("choose --scene " + path("scene.json") + " --water " + path("water.exr") + args + " -o " + path("choice.json") +
+                 " --plot " + path("choice.png"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream f(path("choice.json"));
+  const nlohmann::json j = nlohmann::json::parse(f);
+  EXPECT_EQ(j["recommended"]["volume_ml"].get<double>(), 32.0) << r.out;
+  EXPECT_FALSE(j["volumes"][4]["linear"].get<bool>());
+  EXPECT_LT(j["volumes"][4]["departure_from_line"][1].get<double>(), -0.2) << "sigma-hat saturates at 128 ml";
+  // Eq. 3 ignores light scattered into the bulb's line of sight: sigma-hat below sigma even at 1 ml.
+  const double s1 = j["volumes"][0]["sigma_hat_mm-1"][1].get<double>();
+  EXPECT_GT(s1, 0.0007);
+  EXPECT_LT(s1, 0.00095);
+  EXPECT_GT(j["multiple_share_at_recommended"]["g_0"].get<double>(), 0.5);
+  EXPECT_TRUE(fs::exists(path("choice.png")));
+  for (const std::string& bad : {std::string(" 1=") + path("v1.exr") + " 4=" + path("v4.exr"), " x=" + path("v1.exr") + args,
+                                 " 1=" + path("missing.exr") + args}) {
+    Result b = run("choose --scene " + path("scene.json") + " --water " + path("water.exr") + bad + " -o " + path("bad.json"));
+    EXPECT_NE(b.code, 0) << bad;
+    EXPECT_EQ(std::count(b.err.begin(), b.err.end(), '\n'), 1) << b.err;
+    EXPECT_FALSE(fs::exists(path("bad.json")));
+  }
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;
