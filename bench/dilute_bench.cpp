@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <thread>
 
 #include "atomic_file.h"
@@ -21,7 +22,10 @@
 #include "monte_carlo.h"
 #include "native_kernel.h"
 #include "pareto_plot.h"
+#include "material_catalogue.h"
+#include "noise.h"
 #include "peer_fits.h"
+#include "profile_plot.h"
 #include "track_length_mc.h"
 #include "quadrature_settings.h"
 #include "vulkan_context.h"
@@ -473,6 +477,57 @@ int run_accuracy(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
+// What the validity map means for Table 1: the share single scattering misses (rho >= 5 mm,
+// the map's measure) for every medium at its listed dilution in the paper's tank, per channel,
+// all media of a channel in one batched Monte Carlo.
+int run_table1(bool quick, const std::string& out_dir) {
+  vk::Context ctx;
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  const auto& media = table1();
+  MonteCarloSettings set;
+  set.photons = quick ? (1u << 16) : (1u << 20);
+  set.bins = 16;
+  set.rho_min_mm = 5;
+  set.rho_max_mm = 150;
+  std::array<std::vector<MonteCarloProfile>, 3> mc;
+  double seconds = 0;
+  for (int c = 0; c < 3; ++c) {
+    std::vector<SweepMedium> pts;
+    for (const auto& m : media) {
+      const Medium d = at_fraction(m, measured_fraction(m)).medium();
+      pts.push_back({d.extinction[c], d.scattering[c], d.g[c]});
+    }
+    set.channel = c;
+    mc[c] = run_monte_carlo_sweep(ctx, scene, pts, set);
+    seconds += mc[c][0].seconds;
+  }
+  std::string csv = "medium,channel,extinction,absorption,g,energy_difference,std_error\n";
+  std::printf("%-40s %-24s %-22s %s\n", "medium (its Table 1 dilution)", "sigma R,G,B (mm^-1)", "kappa/sigma R,G,B",
+              "single scattering misses R, G, B");
+  char buf[300];
+  int within = 0;
+  for (size_t i = 0; i < media.size(); ++i) {
+    const Medium d = at_fraction(media[i], measured_fraction(media[i])).medium();
+    bool ok = true;
+    for (int c = 0; c < 3; ++c) {
+      std::snprintf(buf, sizeof buf, "\"%s\",%c,%.6g,%.6g,%.4g,%.5g,%.2g\n", media[i].name.c_str(), "RGB"[c], d.extinction[c],
+                    d.extinction[c] - d.scattering[c], d.g[c], mc[c][i].multiple_fraction, mc[c][i].multiple_fraction_se);
+      csv += buf;
+      ok = ok && mc[c][i].multiple_fraction < 0.05;
+    }
+    within += ok;
+    std::printf("%-40s %.4f %.4f %.4f  %.2f %.2f %.2f        %5.1f %5.1f %5.1f %%\n", media[i].name.c_str(), d.extinction[0],
+                d.extinction[1], d.extinction[2], 1 - d.scattering[0] / d.extinction[0], 1 - d.scattering[1] / d.extinction[1],
+                1 - d.scattering[2] / d.extinction[2], 100 * mc[0][i].multiple_fraction, 100 * mc[1][i].multiple_fraction,
+                100 * mc[2][i].multiple_fraction);
+  }
+  std::printf("%d of %zu media within 5 %% in all channels; %llu photons per point, %.1f s (%.1f points/s)\n", within, media.size(),
+              (unsigned long long)set.photons, seconds, 3.0 * double(media.size()) / seconds);
+  write_text_atomically(out_dir + "/table1_multiple.csv", csv);
+  std::printf("wrote %s/table1_multiple.csv\n", out_dir.c_str());
+  return kExitOk;
+}
+
 // The validity map checked by a second renderer (peers/track_length_mc): the share single
 // scattering misses at rho >= 5 mm in the paper's tank, GPU collision estimator against the
 // CPU float64 track-length estimator, at points across the map (and near its 5 % contour).
@@ -514,6 +569,157 @@ int run_crosscheck(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
+// All orders per pixel: the analytic single scattering (float64) plus the Monte Carlo's
+// multiple scattering from its radial profile (64 log bins, interpolated log-log at the pixel
+// centres). Per-pixel tallies would be firefly-dominated at these photon counts (a collision
+// next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the radial
+// profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
+// (where the walls break the symmetry) are NaN: the fit's mask leaves them out.
+RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
+  scene.medium = m;
+  scene.effects = {true, scene.source.kind == Source::Kind::Sphere, false, false};
+  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  RgbImage img = fm.render(EvalPath::Auto);
+  const auto& sp = scene.source.position_mm;
+  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  MonteCarloSettings set;
+  set.photons = photons;
+  set.seed = seed;
+  set.bins = 64;
+  set.rho_min_mm = 0.5;
+  set.rho_max_mm = room;
+  const auto& cam = scene.camera;
+  for (int c = 0; c < 3; ++c) {
+    set.channel = c;
+    const MonteCarloProfile mc = run_monte_carlo(ctx, scene, set);
+    std::vector<double> lr, lv;
+    for (int b = 0; b < set.bins; ++b) {
+      lr.push_back(0.5 * (std::log(mc.rho_edges_mm[b]) + std::log(mc.rho_edges_mm[b + 1])));
+      lv.push_back(std::log(std::max(mc.radiance[1][b], 1e-300)));
+    }
+    for (int j = 0; j < cam.pixels[1]; ++j)
+      for (int i = 0; i < cam.pixels[0]; ++i) {
+        const double rho = std::hypot(cam.origin_mm[0] + (i + 0.5) * cam.mm_per_pixel - sp[0],
+                                      cam.origin_mm[1] + (j + 0.5) * cam.mm_per_pixel - sp[1]);
+        float& px = img.channel[c][size_t(j) * cam.pixels[0] + i];
+        if (rho > room) {
+          px = std::numeric_limits<float>::quiet_NaN();
+          continue;
+        }
+        const double u = std::clamp(std::log(std::max(rho, 1e-9)), lr.front(), lr.back());
+        const size_t k = std::min<size_t>(size_t(std::upper_bound(lr.begin(), lr.end(), u) - lr.begin()), lr.size() - 1);
+        const size_t k0 = k == 0 ? 0 : k - 1;
+        const double t = k == k0 ? 0 : (u - lr[k0]) / (lr[k] - lr[k0]);
+        px += float(std::exp(lv[k0] + t * (lv[k] - lv[k0])));
+      }
+  }
+  return img;
+}
+
+// Paper Fig. 11: fit a dilute image (all orders, noisy) with the single-scattering model,
+// scale sigma and beta by c2/c1 (Eq. 8), and compare the all-orders prediction at c2 with the
+// Monte Carlo of the true medium there; also the single-scattering-only prediction.
+int run_extrapolate(bool quick, const std::string& out_dir) {
+  vk::Context ctx;
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  const Material& milk = find_material(table1(), "Milk (lowfat)");
+  const double c2 = measured_fraction(milk), c1 = c2 / 8;  // fit at 2 ml, predict the table's 16 ml
+  const Medium truth1 = at_fraction(milk, c1).medium(), truth2 = at_fraction(milk, c2).medium();
+  const uint64_t photons = quick ? (1u << 18) : (1u << 22);
+  RgbImage img = all_orders_image(ctx, scene, truth1, photons, 11);
+  add_noise(img, parse_noise("poisson:1e9"), 5);
+  scene.medium = truth1;
+  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  const auto mask = fit::build_mask(scene, img, nullptr, 3 * scene.camera.mm_per_pixel);
+  // Two fits: the product's (global start), and one started at the truth without the global
+  // search - whether a bias is the model's or the start's.
+  fit::FitOptions opt;
+  const fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+  fit::FitOptions from_truth = opt;
+  from_truth.start = truth1;
+  from_truth.global_start = false;
+  const fit::FitResult rt = fit::fit_image(fm, img, mask.mask, from_truth);
+  for (int c = 0; c < 3; ++c)
+    std::printf("fit at %.3g ml, channel %c: truth sigma %.6f beta %.6f g %.3f | global start: %.6f %.6f %.3f (rms %.1f %%) | "
+                "from the truth: %.6f %.6f %.3f (rms %.1f %%)\n",
+                c1 * 23000, "RGB"[c], truth1.extinction[c], truth1.scattering[c], truth1.g[c], r.channels[c].extinction,
+                r.channels[c].scattering, r.channels[c].g, r.channels[c].rms_error_percent, rt.channels[c].extinction,
+                rt.channels[c].scattering, rt.channels[c].g, rt.channels[c].rms_error_percent);
+  // Eq. 8: sigma and beta scale with the concentration, g does not. beta > sigma (unphysical)
+  // is clamped to sigma for the Monte Carlo, and said.
+  const fit::FitResult* fits[2] = {&r, &rt};
+  const char* fit_names[2] = {"global start", "from the truth"};
+  Medium predicted[2];
+  std::string clamped;
+  for (int f = 0; f < 2; ++f)
+    for (int c = 0; c < 3; ++c) {
+      predicted[f].extinction[c] = fits[f]->channels[c].extinction * c2 / c1;
+      predicted[f].scattering[c] = fits[f]->channels[c].scattering * c2 / c1;
+      predicted[f].g[c] = fits[f]->channels[c].g;
+      if (predicted[f].scattering[c] > predicted[f].extinction[c]) {
+        clamped += std::string(clamped.empty() ? "" : ", ") + fit_names[f] + " " + "RGB"[c];
+        predicted[f].scattering[c] = predicted[f].extinction[c];
+      }
+    }
+  for (const auto& w : r.warnings) std::printf("fit warning (global start): %s\n", w.c_str());
+  MonteCarloSettings set;
+  set.photons = photons * 4;
+  set.bins = 24;
+  set.rho_min_mm = 3;
+  set.rho_max_mm = 150;
+  std::string csv = "channel,rho_min_mm,rho_max_mm,truth_all_orders,truth_se,global_fit_all_orders,global_fit_single_only,"
+                    "truth_start_fit_all_orders,truth_start_fit_single_only\n";
+  fit::RadialProfile truth_p, pred_p;
+  char buf[400];
+  std::array<std::array<double, 3>, 2> worst_all{}, energy_all{}, energy_single{};
+  for (int c = 0; c < 3; ++c) {
+    set.channel = c;
+    std::vector<SweepMedium> media = {{truth2.extinction[c], truth2.scattering[c], truth2.g[c]}};
+    for (const auto& m : predicted) media.push_back({m.extinction[c], m.scattering[c], m.g[c]});
+    const auto mc = run_monte_carlo_sweep(ctx, scene, media, set);
+    double et = 0;
+    std::array<double, 2> ea{}, es{};
+    for (int b = 0; b < set.bins; ++b) {
+      const double area = M_PI * (std::pow(mc[0].rho_edges_mm[b + 1], 2) - std::pow(mc[0].rho_edges_mm[b], 2));
+      const double t = mc[0].radiance[0][b] + mc[0].radiance[1][b];
+      const double ts = std::hypot(mc[0].std_error[0][b], mc[0].std_error[1][b]);
+      std::snprintf(buf, sizeof buf, "%c,%.6g,%.6g,%.6g,%.3g", "RGB"[c], mc[0].rho_edges_mm[b], mc[0].rho_edges_mm[b + 1], t, ts);
+      csv += buf;
+      et += t * area;
+      for (int f = 0; f < 2; ++f) {
+        const double p = mc[1 + f].radiance[0][b] + mc[1 + f].radiance[1][b], ps = mc[1 + f].radiance[0][b];
+        std::snprintf(buf, sizeof buf, ",%.6g,%.6g", p, ps);
+        csv += buf;
+        worst_all[f][c] = std::max(worst_all[f][c], std::abs(p / t - 1));
+        ea[f] += p * area, es[f] += ps * area;
+      }
+      csv += "\n";
+      if (c == 0) {
+        const double rho = std::sqrt(mc[0].rho_edges_mm[b] * mc[0].rho_edges_mm[b + 1]);
+        truth_p.rho_mm.push_back(rho), pred_p.rho_mm.push_back(rho);
+        truth_p.value.push_back({}), pred_p.value.push_back({});
+        truth_p.pixels.push_back(1), pred_p.pixels.push_back(1);
+      }
+      truth_p.value[size_t(b)][c] = t;
+      pred_p.value[size_t(b)][c] = mc[2].radiance[0][b] + mc[2].radiance[1][b];
+    }
+    for (int f = 0; f < 2; ++f) energy_all[f][c] = ea[f] / et - 1, energy_single[f][c] = es[f] / et - 1;
+  }
+  if (!clamped.empty()) std::printf("beta > sigma (unphysical) in %s: clamped to beta = sigma for the prediction\n", clamped.c_str());
+  std::printf("at %.3g ml, against the Monte Carlo of the true medium (rho 3-150 mm):\n", c2 * 23000);
+  for (int f = 0; f < 2; ++f)
+    for (int c = 0; c < 3; ++c)
+      std::printf("  fit %-15s %c: sigma %.5f (true %.5f), g %.3f (true %.3f); all orders: energy %+.1f %%, worst bin %.0f %%; "
+                  "single only: energy %+.1f %%\n",
+                  fit_names[f], "RGB"[c], predicted[f].extinction[c], truth2.extinction[c], predicted[f].g[c], truth2.g[c],
+                  100 * energy_all[f][c], 100 * worst_all[f][c], 100 * energy_single[f][c]);
+  write_text_atomically(out_dir + "/extrapolation.csv", csv);
+  fit::write_profile_plot(out_dir + "/extrapolation.png", truth_p, pred_p,
+                          "Lowfat milk, 16 ml: Monte Carlo of the true medium (dots) vs all orders from the 2 ml fit x 8, truth start (lines)");
+  std::printf("wrote %s/extrapolation.csv and %s/extrapolation.png\n", out_dir.c_str(), out_dir.c_str());
+  return kExitOk;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -524,6 +730,12 @@ int main(int argc, char** argv) {
   auto* acc = app.add_subcommand("accuracy", "Sweep every accuracy knob; CSV, table and accuracy-vs-time plot");
   acc->add_flag("--quick", quick, "A seconds-long version (small images, fewer settings)");
   acc->add_option("--out", out, "Output directory (must exist)")->required();
+  auto* extra = app.add_subcommand("extrapolate", "Paper Fig. 11: fit a dilute all-orders image, scale by Eq. 8, compare with the Monte Carlo");
+  extra->add_flag("--quick", quick, "Fewer photons");
+  extra->add_option("--out", out, "Output directory (must exist)")->required();
+  auto* tab = app.add_subcommand("table1", "The share single scattering misses for every Table 1 medium at its dilution");
+  tab->add_flag("--quick", quick, "Fewer photons");
+  tab->add_option("--out", out, "Output directory (must exist)")->required();
   auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
   cross->add_flag("--quick", quick, "Two points, 2^18 photons");
   cross->add_option("--out", out, "Output directory (must exist)")->required();
@@ -536,6 +748,8 @@ int main(int argc, char** argv) {
   }
   try {
     if (cross->parsed()) return run_crosscheck(quick, out);
+    if (extra->parsed()) return run_extrapolate(quick, out);
+    if (tab->parsed()) return run_table1(quick, out);
     return run_accuracy(quick, out);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute-bench: %s\n", e.what());
