@@ -3,6 +3,7 @@
 // setting's error (against the float64 adaptive oracle, host/cpu_reference) and time are
 // measured in one run, tabulated, written to DIR/accuracy.csv and drawn (DIR/accuracy.png).
 #include <CLI/CLI.hpp>
+#include <cairo.h>
 
 #include <algorithm>
 #include <chrono>
@@ -25,6 +26,7 @@
 #include "material_catalogue.h"
 #include "noise.h"
 #include "peer_fits.h"
+#include "png_canvas.h"
 #include "profile_plot.h"
 #include "track_length_mc.h"
 #include "quadrature_settings.h"
@@ -477,6 +479,169 @@ int run_accuracy(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
+RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed);
+
+// Issue 8, part 1: how biased is a single-scattering fit of an all-orders photograph? Table 1
+// media at their listed dilutions (and four outside the table) in the paper's tank, all orders
+// (analytic single + the Monte Carlo's multiple from its radial profile), Poisson noise, fitted
+// as `dilute fit` does with each weighting; the errors of sigma, beta, g per channel.
+void write_bias_plot(const std::string& path, const std::vector<std::array<double, 3>>& pts, const std::string& title) {
+  // pts: (multiple share, |sigma error|, weighting index)
+  const int W = 900, H = 600, left = 90, right = 30, top = 50, bottom = 70;
+  PngCanvas canvas(W, H, title);
+  cairo_t* cr = canvas.cr();
+  const double ly0 = -4, ly1 = 1;  // log10 |relative error|
+  auto X = [&](double x) { return left + (W - left - right) * x; };
+  auto Y = [&](double e) { return top + (H - top - bottom) * (ly1 - std::clamp(std::log10(std::max(e, 1e-4)), ly0, ly1)) / (ly1 - ly0); };
+  cairo_set_source_rgb(cr, 0, 0, 0);
+  cairo_set_line_width(cr, 1);
+  cairo_rectangle(cr, left, top, W - left - right, H - top - bottom);
+  cairo_stroke(cr);
+  cairo_set_font_size(cr, 12);
+  char buf[64];
+  for (int t = 0; t <= 10; t += 2) {
+    std::snprintf(buf, sizeof buf, "%d %%", t * 10);
+    cairo_move_to(cr, X(t / 10.0) - 12, H - bottom + 18);
+    cairo_show_text(cr, buf);
+  }
+  for (int e = int(ly0); e <= int(ly1); ++e) {
+    std::snprintf(buf, sizeof buf, "1e%d", e);
+    cairo_move_to(cr, 40, Y(std::pow(10.0, e)) + 4);
+    cairo_show_text(cr, buf);
+    cairo_set_source_rgba(cr, 0, 0, 0, 0.15);
+    cairo_move_to(cr, left, Y(std::pow(10.0, e)));
+    cairo_line_to(cr, W - right, Y(std::pow(10.0, e)));
+    cairo_stroke(cr);
+    cairo_set_source_rgb(cr, 0, 0, 0);
+  }
+  cairo_move_to(cr, W / 2 - 190, H - 25);
+  cairo_show_text(cr, "share of the energy at rho >= 5 mm that single scattering misses (Monte Carlo)");
+  cairo_move_to(cr, 10, top - 10);
+  cairo_show_text(cr, "|sigma error| (relative) of the single-scattering fit");
+  const double colour[3][3] = {{0.1, 0.2, 0.85}, {0.85, 0.1, 0.1}, {0.1, 0.6, 0.1}};
+  const char* names[3] = {"poisson", "uniform", "relative"};
+  for (const auto& p : pts) {
+    const int w = int(p[2]);
+    cairo_set_source_rgb(cr, colour[w][0], colour[w][1], colour[w][2]);
+    cairo_arc(cr, X(p[0]), Y(p[1]), 4, 0, 2 * M_PI);
+    cairo_fill(cr);
+  }
+  for (int w = 0; w < 3; ++w) {
+    cairo_set_source_rgb(cr, colour[w][0], colour[w][1], colour[w][2]);
+    cairo_move_to(cr, left + 12, top + 18 + 16 * w);
+    cairo_show_text(cr, (std::string("weighting ") + names[w]).c_str());
+  }
+  canvas.save(path);
+}
+
+int run_bias(bool quick, const std::string& out_dir) {
+  vk::Context ctx;
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  scene.camera.pixels = quick ? std::array<int, 2>{64, 64} : std::array<int, 2>{128, 128};
+  scene.camera.mm_per_pixel = 300.0 / scene.camera.pixels[0];
+  struct Case {
+    std::string name;
+    Medium medium;
+  };
+  std::vector<Case> cases;
+  const std::vector<std::string> names =
+      quick ? std::vector<std::string>{"Soy Milk (lowfat)", "Wine (chardonnay)"}
+            : std::vector<std::string>{"Milk (lowfat)", "Milk (regular)", "Coffee (espresso)", "Soy Milk (lowfat)", "Wine (chardonnay)",
+                                       "Wine (merlot)", "Apple Juice", "White Grapefruit Juice", "Shampoo (balancing)",
+                                       "Head & Shoulders", "Mission Bay Surface Water (1-2 hours)"};
+  for (const auto& n : names) {
+    const Material& m = find_material(table1(), n);
+    cases.push_back({n + " (Table 1 dilution)", at_fraction(m, measured_fraction(m)).medium()});
+  }
+  if (!quick) {
+    auto uniform = [](double s, double k, double g) { return Medium{{s, s, s}, {s - k, s - k, s - k}, {g, g, g}}; };
+    cases.push_back({"outside: sigma 0.0005, g 0.95", uniform(0.0005, 0, 0.95)});
+    cases.push_back({"outside: sigma 0.002, g -0.3", uniform(0.002, 0, -0.3)});
+    cases.push_back({"outside: sigma 0.01, kappa 0.005, g 0.5", uniform(0.01, 0.005, 0.5)});
+    cases.push_back({"outside: sigma 0.05, kappa 0.045, g 0.8", uniform(0.05, 0.045, 0.8)});
+  }
+  const uint64_t photons = quick ? (1u << 18) : (1u << 22);
+  const Weighting weightings[3] = {Weighting::Poisson, Weighting::Uniform, Weighting::Relative};
+  const char* wnames[3] = {"poisson", "uniform", "relative"};
+  std::string csv = "medium,image,weighting,channel,multiple_share,sigma_true,sigma_fit,sigma_rel_error,beta_true,beta_fit,beta_rel_error,"
+                    "g_true,g_fit,g_error,rms_percent,seconds\n";
+  std::vector<std::array<double, 3>> plot_pts;
+  std::printf("%-46s %-7s %-9s %-28s %-28s %-24s %s\n", "medium", "image", "weighting", "sigma error R,G,B", "beta error R,G,B", "g error R,G,B",
+              "misses (G)");
+  char buf[500];
+  MonteCarloSettings share_set;
+  share_set.photons = 1 << 20;
+  share_set.bins = 16;
+  share_set.rho_min_mm = 5;
+  share_set.rho_max_mm = 150;
+  // Exposure: the median pixel of G collects 1e4 photo-electrons (1 % noise), as a well-exposed
+  // HDR photograph; the same gain for the control (the single-scattering-only image).
+  auto expose = [](RgbImage& img, uint64_t seed) {
+    std::vector<float> v;
+    for (float x : img.channel[1])
+      if (std::isfinite(x) && x > 0) v.push_back(x);
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    const double gain = 1e4 / double(v[v.size() / 2]);
+    add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, gain}, seed);
+    return gain;
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const Medium& truth = cases[i].medium;
+    std::array<double, 3> share{};
+    for (int c = 0; c < 3; ++c) {
+      Scene sc = scene;
+      sc.medium = truth;
+      share_set.channel = c;
+      share[c] = truth.scattering[c] > 0 ? run_monte_carlo(ctx, sc, share_set).multiple_fraction : 0.0;
+    }
+    scene.medium = truth;
+    ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+    for (int kind = 0; kind < 2; ++kind) {  // 0: control (single scattering only), 1: all orders
+      RgbImage img = kind == 1 ? all_orders_image(ctx, scene, truth, photons, 100 + uint32_t(i)) : fm.render(EvalPath::Auto);
+      if (kind == 0) {  // the same pixels as the all-orders image (NaN beyond the disc on the face)
+        const auto& sp = scene.source.position_mm;
+        const auto& cam = scene.camera;
+        for (int j = 0; j < cam.pixels[1]; ++j)
+          for (int q = 0; q < cam.pixels[0]; ++q)
+            if (std::hypot(cam.origin_mm[0] + (q + 0.5) * cam.mm_per_pixel - sp[0], cam.origin_mm[1] + (j + 0.5) * cam.mm_per_pixel - sp[1]) >
+                150)
+              for (auto& ch : img.channel) ch[size_t(j) * cam.pixels[0] + q] = std::numeric_limits<float>::quiet_NaN();
+      }
+      expose(img, 7 + i);
+      const auto mask = fit::build_mask(scene, img, nullptr, 3 * scene.camera.mm_per_pixel);
+      for (int w = 0; w < 3; ++w) {
+        fit::FitOptions opt;
+        opt.weighting = weightings[w];
+        const auto t0 = std::chrono::steady_clock::now();
+        const fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+        const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        std::array<double, 3> es{}, eb{}, eg{};
+        for (int c = 0; c < 3; ++c) {
+          const auto& ch = r.channels[c];
+          es[c] = ch.extinction / truth.extinction[c] - 1;
+          eb[c] = truth.scattering[c] > 0 ? ch.scattering / truth.scattering[c] - 1 : 0;
+          eg[c] = ch.g - truth.g[c];
+          std::snprintf(buf, sizeof buf, "\"%s\",%s,%s,%c,%.4g,%.6g,%.6g,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.3g,%.2f\n",
+                        cases[i].name.c_str(), kind ? "all_orders" : "single_only", wnames[w], "RGB"[c], share[c],
+                        truth.extinction[c], ch.extinction, es[c], truth.scattering[c], ch.scattering, eb[c], truth.g[c], ch.g, eg[c],
+                        ch.rms_error_percent, secs);
+          csv += buf;
+          if (kind == 1) plot_pts.push_back({share[c], std::abs(es[c]), double(w)});
+        }
+        std::printf("%-46s %-7s %-9s %+8.1f %+8.1f %+8.1f %% %+8.1f %+8.1f %+8.1f %% %+7.3f %+7.3f %+7.3f %5.1f %% (%.1f s)\n",
+                    cases[i].name.c_str(), kind ? "all" : "single", wnames[w], 100 * es[0], 100 * es[1], 100 * es[2], 100 * eb[0],
+                    100 * eb[1], 100 * eb[2], eg[0], eg[1], eg[2], 100 * share[1], secs);
+        std::fflush(stdout);
+      }
+    }
+  }
+  write_text_atomically(out_dir + "/bias.csv", csv);
+  write_bias_plot(out_dir + "/bias.png", plot_pts,
+                  "Single-scattering fits of all-orders images: sigma error against the share of higher orders");
+  std::printf("wrote %s/bias.csv and %s/bias.png\n", out_dir.c_str(), out_dir.c_str());
+  return kExitOk;
+}
+
 // What the validity map means for Table 1: the share single scattering misses (rho >= 5 mm,
 // the map's measure) for every medium at its listed dilution in the paper's tank, per channel,
 // all media of a channel in one batched Monte Carlo.
@@ -736,6 +901,9 @@ int main(int argc, char** argv) {
   auto* tab = app.add_subcommand("table1", "The share single scattering misses for every Table 1 medium at its dilution");
   tab->add_flag("--quick", quick, "Fewer photons");
   tab->add_option("--out", out, "Output directory (must exist)")->required();
+  auto* bias = app.add_subcommand("bias", "Issue 8: the bias of single-scattering fits of all-orders images (Table 1 media)");
+  bias->add_flag("--quick", quick, "Two media, 64^2, fewer photons");
+  bias->add_option("--out", out, "Output directory (must exist)")->required();
   auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
   cross->add_flag("--quick", quick, "Two points, 2^18 photons");
   cross->add_option("--out", out, "Output directory (must exist)")->required();
@@ -750,6 +918,7 @@ int main(int argc, char** argv) {
     if (cross->parsed()) return run_crosscheck(quick, out);
     if (extra->parsed()) return run_extrapolate(quick, out);
     if (tab->parsed()) return run_table1(quick, out);
+    if (bias->parsed()) return run_bias(quick, out);
     return run_accuracy(quick, out);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute-bench: %s\n", e.what());

@@ -35,6 +35,7 @@ void add_noise(RgbImage& img, const NoiseModel& noise, uint64_t seed) {
       std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + uint64_t(c) * 1000003ull + uint64_t(j));
       float* row = img.channel[c].data() + size_t(j) * img.width;
       for (int i = 0; i < img.width; ++i) {
+        if (!std::isfinite(row[i])) continue;  // a missing pixel stays missing (the fit's mask drops it)
         if (noise.kind == NoiseModel::Kind::Gaussian) {
           std::normal_distribution<double> n(0.0, noise.parameter);
           row[i] = float(row[i] + n(rng));
