@@ -574,12 +574,14 @@ int run_bias(bool quick, const std::string& out_dir) {
   share_set.bins = 16;
   share_set.rho_min_mm = 5;
   share_set.rho_max_mm = 150;
-  // Exposure: the median pixel of G collects 1e4 photo-electrons (1 % noise), as a well-exposed
-  // HDR photograph; the same gain for the control (the single-scattering-only image).
+  // Exposure: the median lit pixel (all channels) collects 1e4 photo-electrons (1 % noise), as a
+  // well-exposed HDR photograph (a channel where nothing scatters stays dark).
   auto expose = [](RgbImage& img, uint64_t seed) {
     std::vector<float> v;
-    for (float x : img.channel[1])
-      if (std::isfinite(x) && x > 0) v.push_back(x);
+    for (const auto& ch : img.channel)
+      for (float x : ch)
+        if (std::isfinite(x) && x > 0) v.push_back(x);
+    if (v.empty()) return 0.0;
     std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
     const double gain = 1e4 / double(v[v.size() / 2]);
     add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, gain}, seed);
@@ -740,11 +742,8 @@ int run_crosscheck(bool quick, const std::string& out_dir) {
 // next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the radial
 // profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
 // (where the walls break the symmetry) are NaN: the fit's mask leaves them out.
-RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
+RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
   scene.medium = m;
-  scene.effects = {true, scene.source.kind == Source::Kind::Sphere, false, false};
-  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
-  RgbImage img = fm.render(EvalPath::Auto);
   const auto& sp = scene.source.position_mm;
   const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
   MonteCarloSettings set;
@@ -754,8 +753,12 @@ RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64
   set.rho_min_mm = 0.5;
   set.rho_max_mm = room;
   const auto& cam = scene.camera;
+  RgbImage img;
+  img.width = cam.pixels[0], img.height = cam.pixels[1];
   for (int c = 0; c < 3; ++c) {
+    img.channel[c].assign(size_t(img.width) * img.height, 0.0f);
     set.channel = c;
+    if (!(m.scattering[c] > 0)) continue;
     const MonteCarloProfile mc = run_monte_carlo(ctx, scene, set);
     std::vector<double> lr, lv;
     for (int b = 0; b < set.bins; ++b) {
@@ -775,10 +778,87 @@ RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64
         const size_t k = std::min<size_t>(size_t(std::upper_bound(lr.begin(), lr.end(), u) - lr.begin()), lr.size() - 1);
         const size_t k0 = k == 0 ? 0 : k - 1;
         const double t = k == k0 ? 0 : (u - lr[k0]) / (lr[k] - lr[k0]);
-        px += float(std::exp(lv[k0] + t * (lv[k] - lv[k0])));
+        px = float(std::exp(lv[k0] + t * (lv[k] - lv[k0])));
       }
   }
   return img;
+}
+
+RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
+  scene.medium = m;
+  scene.effects = {true, scene.source.kind == Source::Kind::Sphere, false, false};
+  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  RgbImage img = fm.render(EvalPath::Auto);
+  const RgbImage multiple = multiple_only_image(ctx, scene, m, photons, seed);
+  for (int c = 0; c < 3; ++c)
+    for (size_t i = 0; i < img.channel[c].size(); ++i) img.channel[c][i] += multiple.channel[c][i];
+  return img;
+}
+
+// Issue 8, evidence for a method: "fit single -> simulate the higher orders at the estimate
+// (common random numbers: one seed for every iterate) -> subtract -> refit", from the product's
+// single-scattering fit, on all-orders images of two Table 1 media; the iterates' errors.
+int run_subtract(bool quick, const std::string& out_dir) {
+  vk::Context ctx;
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  scene.camera.pixels = quick ? std::array<int, 2>{64, 64} : std::array<int, 2>{128, 128};
+  scene.camera.mm_per_pixel = 300.0 / scene.camera.pixels[0];
+  const std::vector<std::string> names = quick ? std::vector<std::string>{"Soy Milk (lowfat)"}
+                                               : std::vector<std::string>{"Soy Milk (lowfat)", "Coffee (espresso)", "Milk (lowfat)"};
+  const uint64_t photons = quick ? (1u << 18) : (1u << 22);
+  std::string csv = "medium,iteration,channel,sigma_rel_error,beta_rel_error,g_error,rms_percent\n";
+  char buf[300];
+  for (const auto& n : names) {
+    const Material& mat = find_material(table1(), n);
+    const Medium truth = at_fraction(mat, measured_fraction(mat)).medium();
+    RgbImage img = all_orders_image(ctx, scene, truth, photons, 41);
+    std::vector<float> v;
+    for (const auto& ch : img.channel)
+      for (float x : ch)
+        if (std::isfinite(x) && x > 0) v.push_back(x);
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e4 / double(v[v.size() / 2])}, 9);
+    scene.medium = truth;
+    ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+    const auto mask = fit::build_mask(scene, img, nullptr, 3 * scene.camera.mm_per_pixel);
+    // Started in the forward-scattering basin (the product's global search can land on a
+    // wrong-sign g for these images: docs/BIAS.md): sigma 0.005, albedo 0.9, g 0.5.
+    fit::FitOptions opt;
+    opt.start = Medium{{0.005, 0.005, 0.005}, {0.0045, 0.0045, 0.0045}, {0.5, 0.5, 0.5}};
+    opt.global_start = false;
+    fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+    for (int it = 0; it <= (quick ? 3 : 8); ++it) {
+      Medium est;
+      for (int c = 0; c < 3; ++c) {
+        est.extinction[c] = std::max(r.channels[c].extinction, 1e-7);
+        est.scattering[c] = std::clamp(r.channels[c].scattering, 0.0, est.extinction[c]);
+        est.g[c] = std::clamp(r.channels[c].g, -0.999, 0.999);
+      }
+      std::printf("%-20s iteration %d:", n.c_str(), it);
+      for (int c = 0; c < 3; ++c) {
+        const double es = r.channels[c].extinction / truth.extinction[c] - 1, eb = r.channels[c].scattering / truth.scattering[c] - 1,
+                     eg = r.channels[c].g - truth.g[c];
+        std::printf("  %c sigma %+7.1f %% beta %+7.1f %% g %+6.3f (rms %.1f %%)", "RGB"[c], 100 * es, 100 * eb, eg,
+                    r.channels[c].rms_error_percent);
+        std::snprintf(buf, sizeof buf, "\"%s\",%d,%c,%.4g,%.4g,%.4g,%.3g\n", n.c_str(), it, "RGB"[c], es, eb, eg,
+                      r.channels[c].rms_error_percent);
+        csv += buf;
+      }
+      std::printf("\n");
+      std::fflush(stdout);
+      const RgbImage m = multiple_only_image(ctx, scene, est, photons, 77);  // the same seed every iterate
+      RgbImage sub = img;
+      for (int c = 0; c < 3; ++c)
+        for (size_t i = 0; i < sub.channel[c].size(); ++i) sub.channel[c][i] -= m.channel[c][i];
+      fit::FitOptions next = opt;
+      next.start = est;
+      next.global_start = false;
+      r = fit::fit_image(fm, sub, mask.mask, next);
+    }
+  }
+  write_text_atomically(out_dir + "/subtract.csv", csv);
+  std::printf("wrote %s/subtract.csv\n", out_dir.c_str());
+  return kExitOk;
 }
 
 // Paper Fig. 11: fit a dilute image (all orders, noisy) with the single-scattering model,
@@ -904,6 +984,9 @@ int main(int argc, char** argv) {
   auto* bias = app.add_subcommand("bias", "Issue 8: the bias of single-scattering fits of all-orders images (Table 1 media)");
   bias->add_flag("--quick", quick, "Two media, 64^2, fewer photons");
   bias->add_option("--out", out, "Output directory (must exist)")->required();
+  auto* sub = app.add_subcommand("subtract", "Issue 8 evidence: iterate fit single / simulate higher orders / subtract / refit");
+  sub->add_flag("--quick", quick, "One medium, 64^2");
+  sub->add_option("--out", out, "Output directory (must exist)")->required();
   auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
   cross->add_flag("--quick", quick, "Two points, 2^18 photons");
   cross->add_option("--out", out, "Output directory (must exist)")->required();
@@ -919,6 +1002,7 @@ int main(int argc, char** argv) {
     if (extra->parsed()) return run_extrapolate(quick, out);
     if (tab->parsed()) return run_table1(quick, out);
     if (bias->parsed()) return run_bias(quick, out);
+    if (sub->parsed()) return run_subtract(quick, out);
     return run_accuracy(quick, out);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute-bench: %s\n", e.what());
