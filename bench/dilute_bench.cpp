@@ -547,7 +547,7 @@ int run_bias(bool quick, const std::string& out_dir) {
   const std::vector<std::string> names =
       quick ? std::vector<std::string>{"Soy Milk (lowfat)", "Wine (chardonnay)"}
             : std::vector<std::string>{"Milk (lowfat)", "Milk (regular)", "Coffee (espresso)", "Soy Milk (lowfat)", "Wine (chardonnay)",
-                                       "Wine (merlot)", "Apple Juice", "White Grapefruit Juice", "Shampoo (balancing)",
+                                       "Beer (yuengling)", "Apple Juice", "White Grapefruit Juice", "Shampoo (balancing)",
                                        "Head & Shoulders", "Mission Bay Surface Water (1-2 hours)"};
   for (const auto& n : names) {
     const Material& m = find_material(table1(), n);
@@ -615,7 +615,13 @@ int run_bias(bool quick, const std::string& out_dir) {
         fit::FitOptions opt;
         opt.weighting = weightings[w];
         const auto t0 = std::chrono::steady_clock::now();
-        const fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+        fit::FitResult r;
+        try {
+          r = fit::fit_image(fm, img, mask.mask, opt);
+        } catch (const Error& e) {  // e.g. a channel where nothing scatters: said, and the report goes on
+          std::printf("%-46s %-7s %-9s refused: %s\n", cases[i].name.c_str(), kind ? "all" : "single", wnames[w], e.what());
+          continue;
+        }
         const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         std::array<double, 3> es{}, eb{}, eg{};
         for (int c = 0; c < 3; ++c) {
