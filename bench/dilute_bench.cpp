@@ -804,7 +804,7 @@ RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64
 // Issue 8, evidence for a method: "fit single -> simulate the higher orders at the estimate
 // (common random numbers: one seed for every iterate) -> subtract -> refit", from the product's
 // single-scattering fit, on all-orders images of two Table 1 media; the iterates' errors.
-int run_subtract(bool quick, const std::string& out_dir) {
+int run_subtract(bool quick, bool from_truth, const std::string& out_dir) {
   vk::Context ctx;
   Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
   scene.camera.pixels = quick ? std::array<int, 2>{64, 64} : std::array<int, 2>{128, 128};
@@ -830,13 +830,20 @@ int run_subtract(bool quick, const std::string& out_dir) {
     // Started in the forward-scattering basin (the product's global search can land on a
     // wrong-sign g for these images: docs/BIAS.md): sigma 0.005, albedo 0.9, g 0.5.
     fit::FitOptions opt;
-    opt.start = Medium{{0.005, 0.005, 0.005}, {0.0045, 0.0045, 0.0045}, {0.5, 0.5, 0.5}};
+    opt.start = from_truth ? truth : Medium{{0.005, 0.005, 0.005}, {0.0045, 0.0045, 0.0045}, {0.5, 0.5, 0.5}};
     opt.global_start = false;
-    fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
-    for (int it = 0; it <= (quick ? 3 : 8); ++it) {
+    // Iterate 0 subtracts the higher orders at the start itself (not at a single-scattering fit
+    // of the all-orders image, whose sigma runs to 0 and leaves nothing to subtract).
+    fit::FitResult r;
+    for (int c = 0; c < 3; ++c) {
+      r.channels[c].extinction = opt.start->extinction[c];
+      r.channels[c].scattering = opt.start->scattering[c];
+      r.channels[c].g = opt.start->g[c];
+    }
+    for (int it = 0; it <= (quick ? 4 : 8); ++it) {
       Medium est;
       for (int c = 0; c < 3; ++c) {
-        est.extinction[c] = std::max(r.channels[c].extinction, 1e-7);
+        est.extinction[c] = std::clamp(r.channels[c].extinction, 1e-7, 1.0);  // the model's and the MC's range
         est.scattering[c] = std::clamp(r.channels[c].scattering, 0.0, est.extinction[c]);
         est.g[c] = std::clamp(r.channels[c].g, -0.999, 0.999);
       }
@@ -859,7 +866,12 @@ int run_subtract(bool quick, const std::string& out_dir) {
       fit::FitOptions next = opt;
       next.start = est;
       next.global_start = false;
-      r = fit::fit_image(fm, sub, mask.mask, next);
+      try {
+        r = fit::fit_image(fm, sub, mask.mask, next);
+      } catch (const Error& e) {  // said, and the next medium
+        std::printf("%-20s iteration %d: the fit failed: %s\n", n.c_str(), it + 1, e.what());
+        break;
+      }
     }
   }
   write_text_atomically(out_dir + "/subtract.csv", csv);
@@ -976,7 +988,7 @@ int run_extrapolate(bool quick, const std::string& out_dir) {
 int main(int argc, char** argv) {
   CLI::App app{"dilute-bench: what accuracy costs in time"};
   app.require_subcommand(1);
-  bool quick = false;
+  bool quick = false, from_truth = false;
   std::string out;
   auto* acc = app.add_subcommand("accuracy", "Sweep every accuracy knob; CSV, table and accuracy-vs-time plot");
   acc->add_flag("--quick", quick, "A seconds-long version (small images, fewer settings)");
@@ -992,6 +1004,7 @@ int main(int argc, char** argv) {
   bias->add_option("--out", out, "Output directory (must exist)")->required();
   auto* sub = app.add_subcommand("subtract", "Issue 8 evidence: iterate fit single / simulate higher orders / subtract / refit");
   sub->add_flag("--quick", quick, "One medium, 64^2");
+  sub->add_flag("--from-truth", from_truth, "Start the first fit at the true medium (is the fixed point attractive?)");
   sub->add_option("--out", out, "Output directory (must exist)")->required();
   auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
   cross->add_flag("--quick", quick, "Two points, 2^18 photons");
@@ -1008,7 +1021,7 @@ int main(int argc, char** argv) {
     if (extra->parsed()) return run_extrapolate(quick, out);
     if (tab->parsed()) return run_table1(quick, out);
     if (bias->parsed()) return run_bias(quick, out);
-    if (sub->parsed()) return run_subtract(quick, out);
+    if (sub->parsed()) return run_subtract(quick, from_truth, out);
     return run_accuracy(quick, out);
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute-bench: %s\n", e.what());
