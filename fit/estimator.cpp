@@ -39,7 +39,8 @@ constexpr double kSigmaMin = 1e-7, kSigmaMax = 10, kAtanhMax = 5;  // |g| <= 0.9
 // Optimiser coordinates: s = log sigma, t = atanh g (constraints hold by construction).
 struct Shape {
   double s, t;
-  double sigma() const { return std::exp(s); }
+  // exp(log(10)) can round above 10, which the medium's validation refuses: clamp once more.
+  double sigma() const { return std::min(std::exp(s), kSigmaMax); }
   double g() const { return std::tanh(t); }
 };
 

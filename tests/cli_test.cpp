@@ -543,6 +543,20 @@ TEST_F(Cli, ChooseFindsWhereSigmaHatStopsBeingLinear) {
   }
 }
 
+// A start at the extinction cap (10 mm^-1): exp(log 10) rounds above 10, and the fit once
+// refused its own clamped iterate as "beyond any dilution", blaming the scene.
+TEST_F(Cli, FitStartedAtTheExtinctionCapRunsInsteadOfRefusingItsOwnIterate) {
+  write("cap_start.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "medium": {"extinction": 10, "scattering": 9, "g": 0.5},
+      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  ASSERT_EQ(run("render " + path("scene.json") + " -o " + path("img.exr")).code, 0);
+  Result r = run("fit " + path("img.exr") + " --scene " + path("cap_start.json") + " --start scene -o " + path("r.json"));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.err.find("beyond any dilution"), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::exists(path("r.json")));
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;
