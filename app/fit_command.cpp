@@ -2,6 +2,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -16,9 +17,47 @@
 #include "result_json.h"
 #include "scene.h"
 #include "vulkan_context.h"
+#include "monte_carlo.h"
 #include "water_calibration.h"
 
 namespace dilute::cmd {
+
+namespace {
+
+// Whether single scattering holds at the estimate, in this scene: the Monte Carlo's share of
+// the camera's energy at rho >= 5 mm carried by higher orders (the validity map's measure,
+// docs/MONTE_CARLO.md); above 5 % the single-scattering fit is biased (docs/BIAS.md).
+void check_higher_orders(vk::Context& ctx, const Scene& scene, fit::FitResult& result) {
+  if (!scene.symmetric()) return;
+  const auto& sp = scene.source.position_mm;
+  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double inner = std::max(5.0, scene.source.kind == Source::Kind::Sphere ? 1.2 * scene.source.radius_mm : 0.0);
+  if (!(room > 1.5 * inner)) return;  // the source too close to a side for the measure
+  MonteCarloSettings set;
+  set.photons = 1 << 18;
+  set.bins = 16;
+  set.rho_min_mm = inner;
+  set.rho_max_mm = room;
+  for (int c = 0; c < 3; ++c) {
+    auto& ch = result.channels[c];
+    if (!(ch.scattering > 0)) continue;
+    const double sigma = std::clamp(ch.extinction, 1e-7, 10.0);
+    set.channel = c;
+    const MonteCarloProfile mc = run_monte_carlo_sweep(ctx, scene, {{sigma, std::min(ch.scattering, sigma), std::clamp(ch.g, -0.999, 0.999)}}, set)[0];
+    ch.higher_order_share = mc.multiple_fraction, ch.higher_order_share_se = mc.multiple_fraction_se;
+    if (mc.multiple_fraction > 0.05) {
+      char buf[300];
+      std::snprintf(buf, sizeof buf,
+                    "channel %c: at this estimate the Monte Carlo puts %.0f %% of the camera's energy at rho >= %g mm in "
+                    "higher orders, which the single-scattering model lacks: fitted to a photograph (all orders), the estimate "
+                    "is biased (docs/BIAS.md)",
+                    "RGB"[c], 100 * mc.multiple_fraction, inner);
+      result.warnings.push_back(buf);
+    }
+  }
+}
+
+}  // namespace
 
 CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
   auto* f = app.add_subcommand("fit", "Recover extinction, scattering and g per channel from an image");
@@ -116,6 +155,7 @@ int run_fit(const FitCommand& a) {
   } catch (const InputError& e) {
     throw InputError(a.image + ": " + e.what());
   }
+  check_higher_orders(ctx, scene, result);
   if (cal) {
     Medium fitted = *scene.medium;
     for (int c = 0; c < 3; ++c) {

@@ -467,9 +467,6 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
                     r.scattering - r.extinction, (r.scattering - r.extinction) / std::max(r.sd_scattering, 1e-300));
       result.warnings.push_back(buf);
     }
-    if (r.extinction > 0.04 || r.extinction - r.scattering > 0.004)
-      result.warnings.push_back("channel " + ch + ": the estimate lies outside the paper's claimed single-scattering domain "
-                                "(sigma < 0.04, kappa < 0.004 mm^-1); multiple scattering may bias it");
     if (r.stopped == "iteration limit" || r.stopped == "evaluation limit")
       result.warnings.push_back("channel " + ch + ": the optimiser stopped at its " + r.stopped + " without converging");
   }

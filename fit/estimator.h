@@ -30,6 +30,8 @@ struct ChannelResult {
   int iterations = 0;
   double sd_extinction = 0, sd_scattering = 0, sd_g = 0;  // from (J^T W J)^-1 chi^2/(n - 3)
   std::string stopped;                                    // why the optimiser stopped
+  // The Monte Carlo's share of higher orders at the estimate (rho >= 5 mm), when computed.
+  std::optional<double> higher_order_share, higher_order_share_se;
 };
 
 struct FitResult {

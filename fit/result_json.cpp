@@ -23,7 +23,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
                         {"rms_error_percent", ch.rms_error_percent},
                         {"iterations", ch.iterations},
                         {"stopped", ch.stopped},
-                        {"uncertainty", u}});
+                        {"uncertainty", u},
+                        {"higher_order_share", ch.higher_order_share ? json(*ch.higher_order_share) : json(nullptr)}});
   }
   json j = {{"channels", channels},
             {"units", "mm^-1 (extinction, scattering, absorption); g dimensionless"},

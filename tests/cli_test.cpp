@@ -557,6 +557,34 @@ TEST_F(Cli, FitStartedAtTheExtinctionCapRunsInsteadOfRefusingItsOwnIterate) {
   EXPECT_TRUE(fs::exists(path("r.json")));
 }
 
+// The fit says what single scattering misses at its estimate in this scene (the Monte Carlo's
+// share of higher orders), in its warnings and its JSON; a point source on the tank's side
+// (no disc of rho >= 5 mm on the face around it) gets no such figure.
+TEST_F(Cli, FitReportsTheShareOfHigherOrdersAtItsEstimate) {
+  write("dense.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6},
+      "camera": {"pixels": [48, 48], "mm_per_pixel": 6.25}})");
+  ASSERT_EQ(run("render " + path("dense.json") + " -o " + path("dense.exr") + " --precision fp64").code, 0);
+  Result r = run("fit " + path("dense.exr") + " --scene " + path("dense.json") + " -o " + path("dense_r.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream f(path("dense_r.json"));
+  const nlohmann::json j = nlohmann::json::parse(f);
+  for (const auto& ch : j["channels"]) {
+    ASSERT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
+    EXPECT_GT(ch["higher_order_share"].get<double>(), 0.6);  // sigma 0.02 in the paper's tank: ~85 %
+    EXPECT_LT(ch["higher_order_share"].get<double>(), 0.95);
+  }
+  int said = 0;
+  for (const auto& w : j["warnings"]) said += w.get<std::string>().find("in higher orders") != std::string::npos;
+  EXPECT_EQ(said, 3);
+  ASSERT_EQ(run("render " + path("scene.json") + " -o " + path("img.exr")).code, 0);
+  r = run("fit " + path("img.exr") + " --scene " + path("scene.json") + " -o " + path("side_r.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream g(path("side_r.json"));
+  for (const auto& ch : nlohmann::json::parse(g)["channels"]) EXPECT_TRUE(ch["higher_order_share"].is_null());
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;
