@@ -158,6 +158,9 @@ int main(int argc, char** argv) {
     if (devices->parsed()) return cmd_devices();
     if (model->parsed()) {
       Scene scene = load_scene(scene_path);
+      if (scene.effects.multiple || scene.effects.automatic)
+        std::fprintf(stderr, "dilute: note: model evaluates the analytic effects (single, direct) at points; the scene's "
+                             "\"multiple\"/\"auto\" is rendered by `dilute render` (Monte Carlo) only\n");
       auto points = read_points_csv(points_path);
       if (!out_path.empty()) check_not_input(out_path, {scene_path, points_path});
       vk::Context ctx(device.get());
