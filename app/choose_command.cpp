@@ -183,6 +183,7 @@ int run_choose(const ChooseCommand& a) {
   const double inner = std::max(5.0, 1.2 * scene.source.radius_mm);
   double sigma_max = 0;
   for (int c = 0; c < 3; ++c) sigma_max = std::max(sigma_max, vs[chosen].sigma_hat[c]);
+  sigma_max = std::min(sigma_max, 10.0);  // the Monte Carlo's range (a sigma-hat that large is no dilution anyway)
   nlohmann::json share = nlohmann::json::object();
   if (room > 1.5 * inner && sigma_max > 0) {
     Scene probe = scene;
@@ -212,14 +213,19 @@ int run_choose(const ChooseCommand& a) {
   out["recommended"] = {{"volume_ml", vs[chosen].ml}, {"image", vs[chosen].path}};
   out["multiple_share_at_recommended"] = share;
   char bend[160] = " (every image: none shows the bend; more volumes would find it)";
-  if (linear < vs.size())
-    std::snprintf(bend, sizeof bend, ", and falls %.0f %% off it (G) at %g ml", -100 * vs[linear].departure[1], vs[linear].ml);
+  if (linear < vs.size()) {
+    int c = 0;  // the channel that left the line furthest
+    for (int k = 1; k < 3; ++k)
+      if (std::abs(vs[linear].departure[k]) > std::abs(vs[linear].departure[c])) c = k;
+    std::snprintf(bend, sizeof bend, ", and lies %.0f %% %s it (%c) at %g ml", 100 * std::abs(vs[linear].departure[c]),
+                  vs[linear].departure[c] < 0 ? "below" : "above", "RGB"[c], vs[linear].ml);
+  }
   char why[700];
   std::snprintf(why, sizeof why, "sigma-hat is linear in volume (within %g %%) up to %g ml%s; recommended: %g ml (%s), the largest volume on the line",
                 100 * a.tolerance, vs[chosen].ml, bend, vs[chosen].ml, vs[chosen].path.c_str());
   std::string text = why;
   if (!first_two_agree) text += "; warning: the two smallest volumes already disagree with one line through the origin";
-  if (share.contains("g_0")) {
+  if (share.contains("g_0") && std::max(share["g_0"].get<double>(), share["g_0.9"].get<double>()) > 0.05) {
     char buf[300];
     std::snprintf(buf, sizeof buf,
                   "; at its sigma-hat %.3g mm^-1 the Monte Carlo puts multiple scattering at %.0f-%.0f %% of the energy at "

@@ -41,9 +41,16 @@ void check_higher_orders(vk::Context& ctx, const Scene& scene, fit::FitResult& r
   for (int c = 0; c < 3; ++c) {
     auto& ch = result.channels[c];
     if (!(ch.scattering > 0)) continue;
+    if (!std::isfinite(ch.extinction) || !std::isfinite(ch.scattering) || !std::isfinite(ch.g)) continue;
     const double sigma = std::clamp(ch.extinction, 1e-7, 10.0);
     set.channel = c;
-    const MonteCarloProfile mc = run_monte_carlo_sweep(ctx, scene, {{sigma, std::min(ch.scattering, sigma), std::clamp(ch.g, -0.999, 0.999)}}, set)[0];
+    MonteCarloProfile mc;
+    try {  // a check, not the result: its failure must not lose the fit
+      mc = run_monte_carlo_sweep(ctx, scene, {{sigma, std::min(ch.scattering, sigma), std::clamp(ch.g, -0.999, 0.999)}}, set)[0];
+    } catch (const Error& e) {
+      result.warnings.push_back(std::string("channel ") + "RGB"[c] + ": the higher-order check did not run (" + e.what() + ")");
+      continue;
+    }
     ch.higher_order_share = mc.multiple_fraction, ch.higher_order_share_se = mc.multiple_fraction_se;
     if (mc.multiple_fraction > 0.05) {
       char buf[300];

@@ -178,8 +178,8 @@ int main(int argc, char** argv) {
       NoiseModel noise = parse_noise(noise_spec);
       check_not_input(render_out, {render_scene});
       vk::Context ctx(device.get());
-      if (!(multiple.photons >= 1 && multiple.photons <= (uint64_t(1) << 40)))
-        throw Error(kExitUsage, "--photons must be 1..2^40");
+      if (!(multiple.photons >= 1 && multiple.photons <= (uint64_t(1) << 31)))
+        throw Error(kExitUsage, "--photons must be 1..2^31");
       if (!(multiple.tolerance > 0 && multiple.tolerance < 1)) throw Error(kExitUsage, "--multiple-tolerance must be in (0, 1)");
       multiple.seed = uint32_t(seed);
       std::string comments;

@@ -20,8 +20,17 @@ bool same_channel(const Scene& s, int a, int b) {
 }
 }  // namespace
 
+namespace {
+void require_hg(const Scene& scene) {
+  if (scene.phase.model != Phase::Model::HG)
+    throw Error(kExitUsage, scene.origin + ": the Monte Carlo samples Henyey-Greenstein only; \"multiple\"/\"auto\" with "
+                                           "\"hg-legendre\" would mix two phase functions");
+}
+}  // namespace
+
 EffectsDecision decide_multiple(vk::Context& ctx, const Scene& scene, const MultipleOptions& o) {
   scene.require_medium();
+  require_hg(scene);
   Scene probe = scene;
   std::string note;
   if (!probe.symmetric()) {  // the share is estimated for the same bulb emitting uniformly
@@ -30,7 +39,8 @@ EffectsDecision decide_multiple(vk::Context& ctx, const Scene& scene, const Mult
   }
   const auto& sp = scene.source.position_mm;
   const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
-  const double inner = std::max(o.exclude_mm, scene.source.kind == Source::Kind::Sphere ? scene.source.radius_mm : 0.0);
+  // The same inner radius as the fit's and choose's checks: the map's 5 mm, or clear of a bulb.
+  const double inner = std::max(o.exclude_mm, scene.source.kind == Source::Kind::Sphere ? 1.2 * scene.source.radius_mm : 0.0);
   if (!(room > 1.5 * inner))
     throw Error(kExitUsage, scene.origin + ": \"effects\": \"auto\" needs the source at least " + std::to_string(1.5 * inner) +
                                 " mm from the tank's sides (its estimate counts rho >= " + std::to_string(inner) + " mm)");
@@ -67,6 +77,7 @@ EffectsDecision decide_multiple(vk::Context& ctx, const Scene& scene, const Mult
 }
 
 RgbImage add_multiple_scattering(vk::Context& ctx, const Scene& scene, RgbImage& image, const MultipleOptions& o) {
+  require_hg(scene);
   const size_t n = size_t(image.width) * size_t(image.height);
   RgbImage se;
   se.width = image.width, se.height = image.height;

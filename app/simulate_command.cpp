@@ -20,7 +20,7 @@ CLI::App* add_simulate_command(CLI::App& app, SimulateCommand& a) {
   auto* s = app.add_subcommand("simulate", "Monte Carlo of all scattering orders: radial profile of single and multiple scattering (CSV)");
   s->add_option("scene", a.scene, "Scene JSON (point source)")->required();
   s->add_option("-o,--output", a.output, "Output CSV (stdout without)");
-  s->add_option("--photons", a.photons, "Photons per channel (default 2^22; at most 2^40)");
+  s->add_option("--photons", a.photons, "Photons per channel (default 2^22; at most 2^31)");
   s->add_option("--seed", a.seed, "Seed: same seed, same output, bit for bit");
   s->add_option("--bins", a.bins, "Log-spaced radial bins (1..64)");
   s->add_option("--rho-min-mm", a.rho_min_mm, "Inner edge of the first bin, mm");

@@ -80,6 +80,9 @@ std::vector<double> parse_list(const std::string& option, const std::string& tex
   for (double g : v)
     if (!(std::abs(g) < 1)) throw Error(kExitUsage, option + " " + text + ": |g| must be below 1");
   if (v.empty()) throw Error(kExitUsage, option + ": no value");
+  // Ascending and distinct: the grid's order is then the one `sweep merge` restores.
+  std::sort(v.begin(), v.end());
+  if (std::adjacent_find(v.begin(), v.end()) != v.end()) throw Error(kExitUsage, option + " " + text + ": a value is given twice");
   return v;
 }
 

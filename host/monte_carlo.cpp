@@ -39,8 +39,10 @@ double emission_max_weight(const Emission& e) {
 }
 
 void check_settings(const Scene& scene, const MonteCarloSettings& s) {
-  if (s.photons == 0 || s.photons > (uint64_t(1) << 40))
-    throw Error(kExitUsage, "photons must be 1..2^40 (asked " + std::to_string(s.photons) + ")");
+  // The photon's seed hashes a 31-bit id with the dispatch's high word by xor: past 2^31 photons
+  // two ranges could start from the same states (repeated photons), so they are refused.
+  if (s.photons == 0 || s.photons > (uint64_t(1) << 31))
+    throw Error(kExitUsage, "photons must be 1..2^31 (asked " + std::to_string(s.photons) + ")");
   if (s.batches < 2 || s.batches > 256) throw Error(kExitUsage, "Monte Carlo: batches must be 2..256");
   if (s.channel < 0 || s.channel > 2) throw Error(kExitInternal, "Monte Carlo: channel must be 0..2");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
@@ -101,9 +103,9 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const size_t slots = (per_dispatch + kPerInvocation - 1) / kPerInvocation;
   vk::Buffer tally(ctx, slots * npoints * stride * sizeof(float));
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
-  vk::Pipeline pipe(ctx, shader_spirv(ShaderId::MonteCarlo, Precision::FP32), 4,
-                    {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {4, image}, {5, single_too},
-                     {6, batches}, {20, kWorkgroup}},
+  vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
+                    {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
+                     {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);

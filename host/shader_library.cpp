@@ -10,7 +10,7 @@
 #include "fit_reduce_fp64.h"
 #include "image_fp32.h"
 #include "monte_carlo_fp32.h"
-#include "monte_carlo_fp64.h"
+#include "monte_carlo_image_fp32.h"
 #include "image_fp64.h"
 #include "points_fp32.h"
 #include "points_fp64.h"
@@ -27,6 +27,8 @@ std::span<const uint32_t> shader_spirv(ShaderId id, Precision p) {
       return d ? std::span<const uint32_t>(fit_reduce_fp64_spirv) : std::span<const uint32_t>(fit_reduce_fp32_spirv);
     case ShaderId::MonteCarlo:  // float32 only: a statistical estimate
       return std::span<const uint32_t>(monte_carlo_fp32_spirv);
+    case ShaderId::MonteCarloImage:
+      return std::span<const uint32_t>(monte_carlo_image_fp32_spirv);
     case ShaderId::FitProject:
       return d ? std::span<const uint32_t>(fit_project_fp64_spirv) : std::span<const uint32_t>(fit_project_fp32_spirv);
   }

@@ -6,7 +6,7 @@
 namespace dilute {
 
 enum class Precision { FP32, FP64 };
-enum class ShaderId { Points, Image, Fill, FitReduce, FitProject, MonteCarlo };
+enum class ShaderId { Points, Image, Fill, FitReduce, FitProject, MonteCarlo, MonteCarloImage };
 
 std::span<const uint32_t> shader_spirv(ShaderId id, Precision p);
 const char* precision_name(Precision p);

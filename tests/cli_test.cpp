@@ -394,7 +394,8 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   EXPECT_EQ(rows, 4);
   EXPECT_TRUE(fs::exists(path("acc.png")));
   // Shards: the parts merged are the whole run, byte for byte (validity and accuracy).
-  const std::string grid = " --extinction 0.01:0.03:3 --absorption 0:0.004:2 --g 0.5,0.9 --photons 16384 ";
+  // (g given in descending order: the grid runs ascending, the order merge restores)
+  const std::string grid = " --extinction 0.01:0.03:3 --absorption 0:0.004:2 --g 0.9,0.5 --photons 16384 ";
   r = run("sweep validity --scene " + path("centre.json") + grid + "-o " + path("whole.csv"));
   ASSERT_EQ(r.code, 0) << r.err;
   for (int i = 1; i <= 3; ++i) {
@@ -497,6 +498,13 @@ TEST_F(Cli, RenderAddsMultipleScatteringWithItsStandardErrorAndAutoSaysWhatRan) 
   bad = run("render " + path("badfx.json") + " -o " + path("bad.exr"));
   EXPECT_EQ(bad.code, 4) << bad.err;
   EXPECT_NE(bad.err.find("unknown effect \"many\""), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(path("bad.exr")));
+  // The Monte Carlo samples HG: multiple scattering with a truncated Legendre phase is refused.
+  write("legendre.json", base + R"("medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.9},
+      "phase": {"model": "hg-legendre", "terms": 20}, "effects": ["single", "multiple"]})");
+  bad = run("render " + path("legendre.json") + " -o " + path("bad.exr"));
+  EXPECT_EQ(bad.code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("Henyey-Greenstein only"), std::string::npos) << bad.err;
   EXPECT_FALSE(fs::exists(path("bad.exr")));
 }
 

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
@@ -135,6 +136,8 @@ TrackLengthResult track_length_mc(const Scene& scene, double sigma, double beta,
                                   uint64_t seed, int threads) {
   const auto t0 = std::chrono::steady_clock::now();
   constexpr int kBatches = 16;
+  if (scene.source.kind != Source::Kind::Point || photons < kBatches || !(r1 > r0 && r0 >= 0))
+    throw std::invalid_argument("track_length_mc: a point source, at least 16 photons, 0 <= rho0 < rho1");
   std::vector<Batch> batches(kBatches);
   const uint64_t per = photons / kBatches;
   std::vector<std::thread> pool;

@@ -1,0 +1,225 @@
+// The Monte Carlo's body, shared by monte_carlo.comp (radial bins) and monte_carlo_image.comp
+// (per-pixel tallies).
+// Volumetric Monte Carlo in the tank (DESIGN.md §5), float32: photons from a point source or
+// a Lambertian sphere's surface, free flights ~ sigma e^{-sigma t}, Henyey-Greenstein
+// scattering, absorbing walls and bulb, weights multiplied by the albedo at each collision
+// (absorption tallied), Russian roulette below 1e-3, a bounce cap. Next-event estimation to
+// the orthographic camera: a collision at U with direction w and weight W adds
+// W * albedo * P(g, angle(w, -z)) * e^{-sigma z_U} (zero where the bulb hides U) to the
+// radial bin - or, with IMAGE, the pixel - of U (the host divides by the area and the photon
+// count), per order (1: single, >= 2: multiple).
+// Bit-for-bit reproducible: random numbers are a counter-based hash of (seed, photon id,
+// draw); radial bins are summed per invocation over a fixed block of PER_INVOCATION photons
+// into its own slot (no atomics) and the host adds the slots in block order; pixels are
+// summed in 64-bit fixed point with integer atomics (integer addition is exact and
+// commutative). So the output depends on neither the dispatch size nor the scheduling.
+// The media come from the Points buffer, one per row of workgroups: a sweep's points run in
+// one dispatch, all with the same photon ids (common random numbers: a point's result is bit
+// for bit that of its own run). Images take one point.
+layout(local_size_x_id = 20) in;
+#include "common.glsl"
+
+layout(constant_id = 0) const int BINS = 48;  // <= 64 (1 with IMAGE: unused)
+layout(constant_id = 1) const int MAX_BOUNCES = 3000;  // x PER_INVOCATION within lavapipe's loop budget
+layout(constant_id = 2) const int PER_INVOCATION = 16;
+layout(constant_id = 3) const bool SPHERE = false;      // photons leave a sphere's surface
+#ifdef PIXEL_TALLIES  // monte_carlo_image.comp: tally per pixel instead of per radial bin
+const bool IMAGE = true;
+#else
+const bool IMAGE = false;
+#endif
+layout(constant_id = 5) const bool TALLY_SINGLE = true; // IMAGE: also the first order (else multiple only)
+layout(constant_id = 6) const int BATCHES = 16;         // IMAGE: batch-mean images
+
+// Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
+layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
+#ifdef PIXEL_TALLIES
+// [batch][order slot][pixel], fixed point (64-bit integers only in this variant: a device
+// without 64-bit atomics still runs the radial one).
+layout(std430, set = 0, binding = 2) buffer Pixels { int64_t pixels[]; };
+#endif
+// Per point (workgroup row y): sigma, albedo, g, 1 - g, 1 + g (all from float64 on the host).
+layout(std430, set = 0, binding = 3) readonly buffer Points { float points[]; };
+
+uint pcg(uint v) {
+  uint state = v * 747796405u + 2891336453u;
+  uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+
+uint rng;
+float uniform01() {  // (0, 1]
+  rng = pcg(rng);
+  return (float(rng >> 8) + 1.0) * (1.0 / 16777216.0);
+}
+
+float par(int i) { return float(P(i)); }
+
+float sigma_ = 0.0, albedo_ = 0.0, g_ = 0.0, omg_ = 1.0, opg_ = 1.0;  // the medium simulated
+void load_medium() {
+  int k = 5 * int(gl_GlobalInvocationID.y);
+  sigma_ = points[k], albedo_ = points[k + 1], g_ = points[k + 2], omg_ = points[k + 3], opg_ = points[k + 4];
+}
+
+// Distance from x along unit d to the box [0,W] x [0,H] x [0,D].
+// (No loop: lavapipe's loop budget counts every iteration; see common.glsl.)
+float axis_exit(float x, float d, float hi) { return d > 0.0 ? (hi - x) / d : d < 0.0 ? -x / d : 1e30; }
+float exit_distance(vec3 x, vec3 d) {
+  float t = min(axis_exit(x.x, d.x, par(P_TANK_W)), min(axis_exit(x.y, d.y, par(P_TANK_H)), axis_exit(x.z, d.z, par(P_DEPTH))));
+  return max(t, 0.0);
+}
+
+// Distance from x (outside) along unit d to the bulb, 1e30 if the ray misses it.
+float bulb_distance(vec3 x, vec3 d, vec3 centre, float r) {
+  vec3 m = x - centre;
+  float b = dot(m, d), c = dot(m, m) - r * r;
+  if (b >= 0.0) return 1e30;  // moving away
+  float disc = b * b - c;
+  if (disc <= 0.0) return 1e30;
+  return max(c / (-b + sqrt(disc)), 0.0);  // the near root, without cancellation
+}
+
+vec3 isotropic() {
+  float z = 2.0 * uniform01() - 1.0, phi = 6.283185307179586 * uniform01();
+  float s = sqrt(max(0.0, 1.0 - z * z));
+  return vec3(s * cos(phi), s * sin(phi), z);
+}
+
+// The direction at versine v = 1 - cos theta from d, azimuth uniform.
+vec3 turn(vec3 d, float v) {
+  float ct = 1.0 - v, st = sqrt(max(0.0, v * (2.0 - v))), phi = 6.283185307179586 * uniform01();
+  vec3 a = abs(d.z) < 0.9 ? vec3(0, 0, 1) : vec3(1, 0, 0);
+  vec3 e1 = normalize(cross(a, d)), e2 = cross(d, e1);
+  return normalize(ct * d + st * (cos(phi) * e1 + sin(phi) * e2));
+}
+
+// HG sampling in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g with f = (1-g^2) / (1-g+2gu),
+// no cancellation as g -> 1 (the forward peak's angles stay resolved).
+vec3 scatter(vec3 d, float g) {
+  float u = uniform01(), v;
+  if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
+  else {
+    float omg = omg_, opg = opg_;
+    float f = omg * opg / (omg + 2.0 * g * u);
+    v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
+  }
+  return turn(d, v);
+}
+
+// HG per steradian towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
+float hg_to_camera(float g, vec3 d) {
+  float den = omg_ * omg_ + 2.0 * g * (1.0 + d.z);
+  return omg_ * opg_ * 0.07957747154594767 / (den * sqrt(den));
+}
+
+// 1 + sum e_k mu^k at the bulb's surface normal n (the photon's weight, with the mean).
+float emission_weight(vec3 n) {
+  float mu = dot(n, vec3(par(P_EMISSION_AXIS), par(P_EMISSION_AXIS + 1), par(P_EMISSION_AXIS + 2)));
+  float sum = 1.0, mk = 1.0;
+  for (int k = 0; k < P_EMISSION_TERMS; ++k) {
+    mk *= mu;
+    sum += par(P_EMISSION_COEF + k) * mk;
+  }
+  return sum / par(P_MC_EMISSION_MEAN);
+}
+
+float acc[2 * BINS];
+float escaped = 0.0, absorbed = 0.0, capped = 0.0, bulb = 0.0;
+int batch = 0;
+
+#ifdef PIXEL_TALLIES
+void tally_pixel(vec3 x, int order, float value) {
+  if (!TALLY_SINGLE && order == 1) return;
+  float p = par(P_MM_PER_PIXEL);
+  float fi = floor((x.x - par(P_MC_ORIGIN_X)) / p), fj = floor((x.y - par(P_MC_ORIGIN_Y)) / p);
+  int w = int(par(P_MC_PIXELS_X)), h = int(par(P_MC_PIXELS_Y));
+  if (fi < 0.0 || fj < 0.0 || fi >= float(w) || fj >= float(h)) return;
+  const int slots = TALLY_SINGLE ? 2 : 1;
+  int slot = TALLY_SINGLE ? min(order, 2) - 1 : 0;
+  int index = ((batch * slots + slot) * h + int(fj)) * w + int(fi);
+  // Dithered rounding (a hash of the photon's state, not a draw from it): unbiased however
+  // small a contribution is against the fixed point's unit.
+  float dither = float(pcg(rng ^ 0x68E31DA4u) >> 8) * (1.0 / 16777216.0);
+  atomicAdd(pixels[index], int64_t(value * par(P_MC_FIXED_SCALE) + dither));
+}
+
+#endif
+
+void trace_photon(uint id) {
+  rng = pcg(id ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
+  const float sigma = sigma_, albedo = albedo_, g = g_;
+  const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
+  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
+  vec3 x = src, d = isotropic();
+  float w = 1.0;
+  if (SPHERE) {  // a point of the surface, uniform; its Lambertian (cosine) direction
+    vec3 n = d;
+    x = src + r * n;
+    w = emission_weight(n);
+    d = turn(n, 1.0 - sqrt(uniform01()));
+  }
+  int order = 0;
+  for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
+    ++loop_count;
+    float t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
+    float wall = exit_distance(x, d);
+    if (SPHERE) {
+      float tb = bulb_distance(x, d, src, r);
+      if (tb < wall && t >= tb) {
+        bulb += w;
+        return;
+      }
+    }
+    if (t >= wall) {
+      escaped += w;
+      return;
+    }
+    x += t * d;
+    ++order;
+    float rho = length(x.xy - src.xy);
+    bool hidden = SPHERE && rho < r && x.z > src.z;  // the bulb stands between U and the camera
+    if (!hidden) {
+      float value = w * albedo * hg_to_camera(g, d) * exp(-sigma * x.z);
+#ifdef PIXEL_TALLIES
+      tally_pixel(x, order, value);
+#else
+      {
+        float b = (log(max(rho, 1e-30)) - u0) / du;
+        if (b >= 0.0 && b < float(BINS)) acc[(min(order, 2) - 1) * BINS + int(b)] += value;
+      }
+#endif
+    }
+    absorbed += w * (1.0 - albedo);
+    w *= albedo;
+    if (w < 1e-3) {  // Russian roulette: survive with 1/10 at weight x 10 (unbiased)
+      if (uniform01() > 0.1) return;
+      w *= 10.0;
+    }
+    d = scatter(d, g);
+  }
+  capped += w;  // still alive at the bounce cap
+}
+
+void main() {
+  uint gid = gl_GlobalInvocationID.x;
+  // pc.width: photons in this dispatch; pc.row0: id of its first (low word), pc.pad1: high
+  // word; pc.height: the batch of this dispatch's first block (IMAGE).
+  if (int(gid) * PER_INVOCATION >= pc.width) return;
+  batch = int((uint(pc.height) + gid) % uint(BATCHES));
+  load_medium();
+  for (int k = 0; k < 2 * BINS; ++k) acc[k] = 0.0;
+  for (int j = 0; j < PER_INVOCATION; ++j) {
+    int local = int(gid) * PER_INVOCATION + j;
+    if (local >= pc.width) break;
+    trace_photon(uint(pc.row0) + uint(local));
+  }
+  const int stride = 2 * BINS + 4;
+  // Point y's slots follow point y-1's (pc.nbins: invocations per point).
+  int slot = int(gl_GlobalInvocationID.y) * pc.nbins + int(gid);
+  if (!IMAGE)
+    for (int k = 0; k < 2 * BINS; ++k) tally[slot * stride + k] = acc[k];
+  tally[slot * stride + 2 * BINS] = escaped;
+  tally[slot * stride + 2 * BINS + 1] = absorbed;
+  tally[slot * stride + 2 * BINS + 2] = capped;
+  tally[slot * stride + 2 * BINS + 3] = bulb;
+}
