@@ -219,7 +219,9 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     throw Error(kExitUsage, scene.origin + ": radial Monte Carlo bins need a scene symmetric about the source's z line");
   if (s.bins < 1 || s.bins > 64 || !(s.rho_min_mm > 0) || !(s.rho_max_mm > s.rho_min_mm))
     throw Error(kExitUsage, "Monte Carlo: bins 1..64, 0 < rho_min < rho_max");
-  if (media.empty() || media.size() > 65535) throw Error(kExitUsage, "Monte Carlo sweep: 1..65535 media per call");
+  if (media.empty()) throw Error(kExitUsage, "Monte Carlo sweep: no medium");
+  if (s.points_per_dispatch < 1 || s.points_per_dispatch > 65535)
+    throw Error(kExitInternal, "Monte Carlo sweep: points_per_dispatch must be 1..65535");
   for (const auto& m : media)
     if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
       throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 and |g| < 1");
@@ -228,10 +230,18 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
   P[P_LOG_RHO0] = u0;
   P[P_LOG_RHO_STEP] = du;
   vk::Buffer unused(ctx, 16);
-  uint64_t done = 0;
-  std::vector<BatchSums> b = dispatch_all(ctx, scene, s, P, media, s.bins, false, true, s.batches, unused, done);
+  // Chunks of points (a workgroup row each; the tally budget is shared by a dispatch's points).
+  // Every point sees the same photon ids whatever its chunk, so the results do not depend on it.
   std::vector<MonteCarloProfile> out;
-  for (const auto& sums : b) out.push_back(profile_from_sums(scene, s, sums, done, u0, du));
+  for (size_t first = 0; first < media.size(); first += size_t(s.points_per_dispatch)) {
+    const std::vector<SweepMedium> chunk(media.begin() + first,
+                                         media.begin() + std::min(media.size(), first + size_t(s.points_per_dispatch)));
+    uint64_t done = 0;
+    const std::vector<BatchSums> b = dispatch_all(ctx, scene, s, P, chunk, s.bins, false, true, s.batches, unused, done);
+    for (const auto& sums : b) out.push_back(profile_from_sums(scene, s, sums, done, u0, du));
+    if (s.stop && s.stop->load()) break;
+  }
+  out.resize(media.size());  // stopped: the points not reached are empty (photons 0)
   const double seconds = since(t0);
   for (auto& p : out) p.seconds = seconds;
   return out;

@@ -24,6 +24,7 @@ struct MonteCarloSettings {
   int bins = 48;              // radial: log-spaced bins over [rho_min, rho_max], <= 64
   double rho_min_mm = 1, rho_max_mm = 140;
   uint64_t photons_per_dispatch = 1 << 18;
+  int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch
   std::function<void(uint64_t done, uint64_t total)> progress;  // after each dispatch
 };

@@ -215,6 +215,15 @@ TEST(MonteCarlo, ASweepsPointsInOneDispatchAreBitForBitTheirOwnRuns) {
     EXPECT_EQ(batched[i].escaped, own.escaped) << i;
   }
   EXPECT_NE(batched[0].multiple_fraction, batched[1].multiple_fraction);
+  // In chunks of two points per dispatch (as grids larger than one dispatch run): the same bits.
+  MonteCarloSettings chunked = set;
+  chunked.points_per_dispatch = 2;
+  const auto parts = run_monte_carlo_sweep(context(), s, media, chunked);
+  ASSERT_EQ(parts.size(), media.size());
+  for (size_t i = 0; i < media.size(); ++i) {
+    EXPECT_EQ(parts[i].radiance[1], batched[i].radiance[1]) << i;
+    EXPECT_EQ(parts[i].multiple_fraction, batched[i].multiple_fraction) << i;
+  }
 }
 
 TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
