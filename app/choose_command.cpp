@@ -178,8 +178,7 @@ int run_choose(const ChooseCommand& a) {
   // What the Monte Carlo says of multiple scattering away from the bulb at the chosen sigma-hat
   // (kappa = 0, the worst case; g unknown before the fit: 0 and 0.9).
   vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
-  const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   const double inner = std::max(5.0, 1.2 * scene.source.radius_mm);
   double sigma_max = 0;
   for (int c = 0; c < 3; ++c) sigma_max = std::max(sigma_max, vs[chosen].sigma_hat[c]);

@@ -29,8 +29,7 @@ namespace {
 // docs/MONTE_CARLO.md); above 5 % the single-scattering fit is biased (docs/BIAS.md).
 void check_higher_orders(vk::Context& ctx, const Scene& scene, fit::FitResult& result) {
   if (!scene.symmetric()) return;
-  const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   const double inner = std::max(5.0, scene.source.kind == Source::Kind::Sphere ? 1.2 * scene.source.radius_mm : 0.0);
   if (!(room > 1.5 * inner)) return;  // the source too close to a side for the measure
   MonteCarloSettings set;

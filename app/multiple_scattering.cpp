@@ -37,8 +37,7 @@ EffectsDecision decide_multiple(vk::Context& ctx, const Scene& scene, const Mult
     probe.source.emission.coefficients.clear();
     note = " (estimated with the bulb's emission made uniform)";
   }
-  const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   // The same inner radius as the fit's and choose's checks: the map's 5 mm, or clear of a bulb.
   const double inner = std::max(o.exclude_mm, scene.source.kind == Source::Kind::Sphere ? 1.2 * scene.source.radius_mm : 0.0);
   if (!(room > 1.5 * inner))

@@ -34,8 +34,7 @@ int run_simulate(const SimulateCommand& a) {
   const Medium& m = scene.require_medium();
   if (!a.output.empty()) check_not_input(a.output, {a.scene});
   // The annuli's areas are exact only where they lie on the tank's face.
-  const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   if (a.rho_max_mm > room)
     throw Error(kExitUsage, "--rho-max-mm " + std::to_string(a.rho_max_mm) + " reaches past the tank's face (the source is " +
                                 std::to_string(room) + " mm from its nearest side)");

@@ -221,8 +221,7 @@ int run_sweep(const SweepCommand& a) {
     if (!(k >= 0)) throw Error(kExitUsage, "--absorption " + a.absorption + ": values must be >= 0");
   for (const auto& out : {a.output, a.plot})
     if (!out.empty()) check_not_input(out, {a.scene});
-  const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   if (!(a.exclude_mm > 0 && a.exclude_mm < 0.5 * room))
     throw Error(kExitUsage, "--exclude-mm must be in (0, " + std::to_string(0.5 * room) + ") for this source position");
   vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));

@@ -481,6 +481,19 @@ int run_accuracy(bool quick, const std::string& out_dir) {
 
 RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed);
 
+// Poisson noise at an exposure where the median lit pixel (all channels) collects 1e4
+// photo-electrons (1 %), as a well-exposed HDR photograph (a channel where nothing scatters
+// stays dark).
+void expose(RgbImage& img, uint64_t seed) {
+  std::vector<float> v;
+  for (const auto& ch : img.channel)
+    for (float x : ch)
+      if (std::isfinite(x) && x > 0) v.push_back(x);
+  if (v.empty()) return;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e4 / double(v[v.size() / 2])}, seed);
+}
+
 // Issue 8, part 1: how biased is a single-scattering fit of an all-orders photograph? Table 1
 // media at their listed dilutions (and four outside the table) in the paper's tank, all orders
 // (analytic single + the Monte Carlo's multiple from its radial profile), Poisson noise, fitted
@@ -574,19 +587,6 @@ int run_bias(bool quick, const std::string& out_dir) {
   share_set.bins = 16;
   share_set.rho_min_mm = 5;
   share_set.rho_max_mm = 150;
-  // Exposure: the median lit pixel (all channels) collects 1e4 photo-electrons (1 % noise), as a
-  // well-exposed HDR photograph (a channel where nothing scatters stays dark).
-  auto expose = [](RgbImage& img, uint64_t seed) {
-    std::vector<float> v;
-    for (const auto& ch : img.channel)
-      for (float x : ch)
-        if (std::isfinite(x) && x > 0) v.push_back(x);
-    if (v.empty()) return 0.0;
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    const double gain = 1e4 / double(v[v.size() / 2]);
-    add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, gain}, seed);
-    return gain;
-  };
   for (size_t i = 0; i < cases.size(); ++i) {
     const Medium& truth = cases[i].medium;
     std::array<double, 3> share{};
@@ -751,7 +751,7 @@ int run_crosscheck(bool quick, const std::string& out_dir) {
 RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
   scene.medium = m;
   const auto& sp = scene.source.position_mm;
-  const double room = std::min({sp[0], sp[1], scene.tank.size_mm[0] - sp[0], scene.tank.size_mm[1] - sp[1]});
+  const double room = scene.face_disc_radius_mm();
   MonteCarloSettings set;
   set.photons = photons;
   set.seed = seed;
@@ -818,12 +818,7 @@ int run_subtract(bool quick, bool from_truth, const std::string& out_dir) {
     const Material& mat = find_material(table1(), n);
     const Medium truth = at_fraction(mat, measured_fraction(mat)).medium();
     RgbImage img = all_orders_image(ctx, scene, truth, photons, 41);
-    std::vector<float> v;
-    for (const auto& ch : img.channel)
-      for (float x : ch)
-        if (std::isfinite(x) && x > 0) v.push_back(x);
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e4 / double(v[v.size() / 2])}, 9);
+    expose(img, 9);
     scene.medium = truth;
     ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
     const auto mask = fit::build_mask(scene, img, nullptr, 3 * scene.camera.mm_per_pixel);

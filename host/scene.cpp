@@ -1,5 +1,7 @@
 #include "scene.h"
 
+#include <algorithm>
+
 #include <cmath>
 #include <fstream>
 #include <set>
@@ -155,6 +157,11 @@ bool Emission::symmetric_about_z() const {
 
 bool Scene::symmetric() const {
   return source.kind == Source::Kind::Point || source.emission.symmetric_about_z();
+}
+
+double Scene::face_disc_radius_mm() const {
+  const auto& sp = source.position_mm;
+  return std::min({sp[0], sp[1], tank.size_mm[0] - sp[0], tank.size_mm[1] - sp[1]});
 }
 
 const Medium& Scene::require_medium() const {

@@ -69,6 +69,9 @@ struct Scene {
 
   // Radially symmetric about the source's z line, so one profile E(rho) describes the image.
   bool symmetric() const;
+  // The largest disc about the source's axis that lies on the tank's x-y face, mm (radial
+  // Monte Carlo bins beyond it would not be whole annuli).
+  double face_disc_radius_mm() const;
   const Medium& require_medium() const;  // InputError when the scene has none
 };
 
