@@ -114,13 +114,14 @@ int run_fit(const FitCommand& a) {
   for (const auto& out : {a.output, a.residuals, a.plot})
     if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
 
-  RgbImage image = read_rgb_exr(a.image);
+  std::vector<std::string> load_warnings;
+  RgbImage image = read_rgb_exr(a.image, &load_warnings);
   check_camera_size(a.image, image, scene);
   std::vector<uint8_t> user;
   if (!a.mask.empty()) user = fit::read_mask(a.mask, scene);
   std::optional<fit::BulbCalibration> cal;
   if (!a.water.empty()) {
-    RgbImage water = read_rgb_exr(a.water);
+    RgbImage water = read_rgb_exr(a.water, &load_warnings);
     check_camera_size(a.water, water, scene);
     cal = fit::calibrate_bulb(scene, water, a.water, image, a.image);
     scene.source.intensity = cal->intensity;  // absolute beta from here on
@@ -161,6 +162,7 @@ int run_fit(const FitCommand& a) {
   } catch (const InputError& e) {
     throw InputError(a.image + ": " + e.what());
   }
+  result.warnings.insert(result.warnings.begin(), load_warnings.begin(), load_warnings.end());
   check_higher_orders(ctx, scene, result);
   if (cal) {
     Medium fitted = *scene.medium;

@@ -1,6 +1,7 @@
 // The `dilute` command line: parses arguments, calls host/ and fit/, maps errors to exit codes.
 #include <CLI/CLI.hpp>
 
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -10,6 +11,7 @@
 #include "atomic_file.h"
 #include "choose_command.h"
 #include "fit_command.h"
+#include "interrupt.h"
 #include "multiple_scattering.h"
 #include "simulate_command.h"
 #include "sweep_command.h"
@@ -48,6 +50,10 @@ int cmd_devices() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // A file-size limit (ulimit -f) then fails the write with EFBIG, reported like a full disk,
+  // instead of killing the process mid-file.
+  std::signal(SIGXFSZ, SIG_IGN);
+  cmd::install_interrupt_handlers();
   CLI::App app{"dilute: scattering properties of liquids from one HDR photograph of a diluted sample"};
   app.require_subcommand(1);
   DeviceOption device;
@@ -167,7 +173,12 @@ int main(int argc, char** argv) {
       Precision prec = chosen_precision(model);
       ForwardModel fm(ctx, scene, prec, quadrature(prec));
       for (const auto& note : fm.notes()) std::fprintf(stderr, "dilute: note: %s\n", note.c_str());
-      auto values = fm.radiance_at(points, parse_path(path));
+      std::vector<Rgb> values;
+      try {
+        values = fm.radiance_at(points, parse_path(path));
+      } catch (const InputError& e) {
+        throw InputError(points_path + ": " + e.what());  // which file holds the bad point
+      }
       std::string csv = format_radiance_csv(points, values);
       if (out_path.empty()) std::fwrite(csv.data(), 1, csv.size(), stdout);
       else write_text_atomically(out_path, csv);
@@ -268,6 +279,9 @@ int main(int argc, char** argv) {
   } catch (const Error& e) {
     std::fprintf(stderr, "dilute: %s\n", e.what());
     return e.code;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "dilute: out of host memory (a smaller image, grid or photon count needs less); nothing written\n");
+    return kExitInternal;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "dilute: internal error: %s\n", e.what());
     return kExitInternal;

@@ -102,7 +102,7 @@ RgbImage add_multiple_scattering(vk::Context& ctx, const Scene& scene, RgbImage&
     };
     runs[c] = run_monte_carlo_image(ctx, scene, set, false);
     if (tty) std::fprintf(stderr, "\n");
-    if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted (SIGINT): nothing written");
+    if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
     for (size_t i = 0; i < n; ++i) {
       image.channel[c][i] += float(runs[c].radiance[1][i]);
       se.channel[c][i] = float(runs[c].std_error[1][i]);

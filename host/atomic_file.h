@@ -9,6 +9,9 @@ namespace dilute {
 // Calls write(temp_path), then renames temp_path to path. Throws OutputError naming path
 // (missing directory, not writable, disk full...) and removes the temporary on failure.
 void write_atomically(const std::string& path, const std::function<void(const std::string& temp_path)>& write);
+// Async-signal-safe: removes the temporary file being written, if any (a signal handler's
+// last act before it exits, so an interrupted run leaves nothing behind).
+void remove_partial_output() noexcept;
 // Convenience for text outputs.
 void write_text_atomically(const std::string& path, const std::string& text);
 

@@ -7,9 +7,19 @@
 #include <ImfOutputFile.h>
 #include <ImfStringAttribute.h>
 #include <ImfTestFile.h>
+#include <ImfInputPart.h>
+#include <ImfMultiPartInputFile.h>
+#include <ImfPartType.h>
+#include <ImfStdIO.h>
+#include <ImfThreading.h>
 #include <ImathBox.h>
 
+#include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <span>
+#include <stdexcept>
 
 #include "atomic_file.h"
 #include "errors.h"
@@ -41,36 +51,148 @@ void write_rgb_exr(const std::string& path, const RgbImage& img, const RgbImage*
   });
 }
 
-RgbImage read_rgb_exr(const std::string& path) {
+namespace {
+
+// An in-memory OpenEXR stream (the fuzzer's input, or bytes already read); reads past the end throw.
+class MemoryStream : public Imf::IStream {
+ public:
+  MemoryStream(std::span<const uint8_t> bytes, const std::string& name) : Imf::IStream(name.c_str()), bytes_(bytes) {}
+  bool read(char c[], int n) override {
+    if (n < 0 || pos_ > bytes_.size() || uint64_t(n) > bytes_.size() - pos_)
+      throw std::runtime_error("the file ends early (truncated?)");
+    std::memcpy(c, bytes_.data() + pos_, size_t(n));
+    pos_ += uint64_t(n);
+    return pos_ < bytes_.size();
+  }
+  uint64_t tellg() override { return pos_; }
+  void seekg(uint64_t pos) override { pos_ = pos; }
+  void clear() override {}
+
+ private:
+  std::span<const uint8_t> bytes_;
+  uint64_t pos_ = 0;
+};
+
+// Library messages can span lines; the command line prints one.
+std::string one_line(std::string s) {
+  for (char& ch : s)
+    if (ch == '\n' || ch == '\r') ch = ' ';
+  if (s.size() > 300) s = s.substr(0, 300) + "...";
+  return s;
+}
+
+std::string channel_names(const Imf::ChannelList& list) {
+  std::string names;
+  for (auto it = list.begin(); it != list.end(); ++it) names += (names.empty() ? "" : ", ") + std::string(it.name());
+  return names.empty() ? "none" : names;
+}
+
+bool has_rgb(const Imf::Header& h) {
+  for (const char* n : kNames)
+    if (!h.channels().findChannel(n)) return false;
+  return true;
+}
+
+// Every layout OpenEXR reads (scan lines or tiles, one part or several); the part with R, G
+// and B is the image. Checked before any pixel memory is allocated.
+RgbImage read_rgb(Imf::IStream& stream, const std::string& origin, std::vector<std::string>* warnings) {
+  bool tiled = false, deep = false, multipart = false;
+  if (!Imf::isOpenExrFile(stream, tiled, deep, multipart)) throw InputError(origin + ": not an OpenEXR file");
+  stream.seekg(0);
+  Imf::MultiPartInputFile file(stream, Imf::globalThreadCount(), /*reconstructChunkOffsetTable=*/false);
+  std::vector<int> rgb_parts;
+  int deep_rgb = 0;
+  for (int p = 0; p < file.parts(); ++p) {
+    const Imf::Header& h = file.header(p);
+    if (!has_rgb(h)) continue;
+    if (h.hasType() && Imf::isDeepData(h.type())) ++deep_rgb;
+    else rgb_parts.push_back(p);
+  }
+  if (rgb_parts.empty()) {
+    if (deep_rgb) throw InputError(origin + ": holds deep data (samples per pixel), not a flat image");
+    const Imf::ChannelList& ch = file.header(0).channels();
+    const bool luminance = ch.findChannel("Y") != nullptr;
+    throw InputError(origin + ": has no R, G and B channels (it has " + channel_names(ch) +
+                     (luminance ? "; a luminance image: the fit needs colour channels R, G and B" : "") + ")");
+  }
+  if (rgb_parts.size() > 1)
+    throw InputError(origin + ": " + std::to_string(rgb_parts.size()) +
+                     " of its parts have R, G and B channels; save the image to fit as a file of its own");
+  const int part = rgb_parts[0];
+  const Imf::Header& h = file.header(part);
+  const Imath::Box2i dw = h.dataWindow(), disp = h.displayWindow();
+  const int64_t w = int64_t(dw.max.x) - dw.min.x + 1, ht = int64_t(dw.max.y) - dw.min.y + 1;
+  if (w <= 0 || ht <= 0 || double(w) * double(ht) > 1e8)
+    throw InputError(origin + ": unsupported image size " + std::to_string(w) + " x " + std::to_string(ht) +
+                     " (at most 1e8 pixels)");
+  if (dw != disp)
+    throw InputError(origin + ": its data window (" + std::to_string(w) + " x " + std::to_string(ht) +
+                     " pixels) is not its display window: a crop, not the camera's whole frame");
+  for (const char* n : kNames) {
+    const Imf::Channel* c = h.channels().findChannel(n);
+    if (c->type == Imf::UINT)
+      throw InputError(origin + ": channel " + n + " holds unsigned integers (ids, not radiance); needs half or float");
+    if (c->xSampling != 1 || c->ySampling != 1)
+      throw InputError(origin + ": channel " + n + " is subsampled; needs one sample per pixel");
+  }
+  Imf::InputPart in(file, part);
+  RgbImage img;
+  img.width = int(w);
+  img.height = int(ht);
+  Imf::FrameBuffer fb;
+  const size_t n = size_t(w) * size_t(ht);
+  for (int c = 0; c < 3; ++c) {
+    img.channel[c].assign(n, 0.0f);
+    fb.insert(kNames[c], Imf::Slice::Make(Imf::FLOAT, img.channel[c].data(), dw, sizeof(float), sizeof(float) * size_t(w)));
+  }
+  in.setFrameBuffer(fb);
+  in.readPixels(dw.min.y, dw.max.y);
+  // Half floats keep 11 bits only down to 6.1e-5; below they lose precision fast (a fit of
+  // physical radiances stored so moved sigma by 4 % in the robustness test).
+  for (int c = 0; c < 3 && warnings; ++c) {
+    if (h.channels().findChannel(kNames[c])->type != Imf::HALF) continue;
+    size_t positive = 0, subnormal = 0;
+    for (float v : img.channel[c])
+      if (v > 0 && std::isfinite(v)) ++positive, subnormal += v < 6.103515625e-05f;
+    if (subnormal > positive / 100)
+      warnings->push_back(origin + ": channel " + kNames[c] + " is half float and " +
+                          std::to_string(int(std::round(100.0 * double(subnormal) / double(positive)))) +
+                          " % of its positive pixels lie below half's normal range (6.1e-5), with fewer than 11 bits: "
+                          "scale the image before saving it as half, or save float");
+  }
+  return img;
+}
+
+}  // namespace
+
+RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warnings) {
   std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) throw InputError(path + ": no such file");
-  bool tiled = false;
-  if (!Imf::isOpenExrFile(path.c_str(), tiled)) throw InputError(path + ": not an OpenEXR file");
+  if (!std::filesystem::exists(path, ec)) throw InputError(path + ": no such file");
+  if (!std::filesystem::is_regular_file(path, ec)) throw InputError(path + ": is not a file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path + ": cannot open the file");
   try {
-    Imf::InputFile file(path.c_str());
-    const Imath::Box2i dw = file.header().dataWindow();
-    RgbImage img;
-    img.width = dw.max.x - dw.min.x + 1;
-    img.height = dw.max.y - dw.min.y + 1;
-    if (img.width <= 0 || img.height <= 0 || double(img.width) * img.height > 1e8)
-      throw InputError(path + ": unsupported image size");
-    for (const char* n : kNames)
-      if (!file.header().channels().findChannel(n))
-        throw InputError(path + ": has no " + std::string(n) + " channel (needs R, G and B)");
-    Imf::FrameBuffer fb;
-    const size_t n = size_t(img.width) * img.height;
-    for (int c = 0; c < 3; ++c) {
-      img.channel[c].assign(n, 0.0f);
-      char* base = (char*)(img.channel[c].data() - dw.min.x - size_t(dw.min.y) * img.width);
-      fb.insert(kNames[c], Imf::Slice(Imf::FLOAT, base, sizeof(float), sizeof(float) * size_t(img.width)));
-    }
-    file.setFrameBuffer(fb);
-    file.readPixels(dw.min.y, dw.max.y);
-    return img;
+    Imf::StdIFStream stream(in, path.c_str());
+    return read_rgb(stream, path, warnings);
   } catch (const Error&) {
     throw;
+  } catch (const std::bad_alloc&) {
+    throw;
   } catch (const std::exception& e) {
-    throw InputError(path + ": cannot read the OpenEXR file (" + std::string(e.what()) + ")");
+    throw InputError(path + ": cannot read the OpenEXR file (" + one_line(e.what()) + ")");
+  }
+}
+
+RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin) {
+  try {
+    MemoryStream stream(bytes, origin);
+    return read_rgb(stream, origin, nullptr);
+  } catch (const Error&) {
+    throw;
+  } catch (const std::bad_alloc&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw InputError(origin + ": cannot read the OpenEXR file (" + one_line(e.what()) + ")");
   }
 }
 

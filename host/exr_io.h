@@ -1,6 +1,9 @@
 // OpenEXR images: float32 RGB out (atomically); RGB in, half or float.
 #pragma once
+#include <cstdint>
+#include <span>
 #include <string>
+#include <vector>
 
 #include "forward_model.h"
 
@@ -11,6 +14,9 @@ namespace dilute {
 void write_rgb_exr(const std::string& path, const RgbImage& image, const RgbImage* std_error = nullptr,
                    const std::string& comments = "");
 // Throws InputError naming the file (missing, not an EXR, no R/G/B channels...).
-RgbImage read_rgb_exr(const std::string& path);
+// `warnings` (optional) receives what loads but may mislead (half floats below their normal range).
+RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warnings = nullptr);
+// The same from bytes in memory; `origin` names them in errors (the fuzzer's entry point).
+RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin);
 
 }  // namespace dilute

@@ -296,37 +296,45 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
   const size_t n = offsets.size();
   const bool d = precision_ == Precision::FP64;
   const size_t elem = d ? 8 : 4;
-  vk::Buffer in(ctx_, n * 2 * elem), out(ctx_, n * kLineStride * elem);
-  for (size_t i = 0; i < n; ++i)
-    for (int k = 0; k < 2; ++k) {
-      if (d) in.as<double>()[2 * i + k] = offsets[i][k];
-      else in.as<float>()[2 * i + k] = float(offsets[i][k]);
-    }
+  // Lines go in chunks whose buffers fit one storage-buffer binding (a full-resolution
+  // per-pixel pass is GBs of line values) and keep the staging memory bounded.
+  const size_t limit = std::min<uint64_t>(ctx_.info().max_storage_buffer_range, uint64_t(64) << 20);
+  const size_t chunk = std::max<size_t>(1, std::min(n, limit / (kLineStride * elem)));
+  vk::Buffer in(ctx_, chunk * 2 * elem), out(ctx_, chunk * kLineStride * elem);
   vk::Pipeline& pipe = pipeline(ShaderId::Points, derivatives);
   vk::Buffer* bufs[] = {param_buffer_.get(), &in, &out};
   pipe.bind(bufs);
   const size_t per_dispatch = size_t(kWorkgroup) * std::min<uint32_t>(ctx_.info().max_workgroup_count_x, 65535);
-  ctx_.run([&](VkCommandBuffer cb) {
-    for (size_t first = 0; first < n; first += per_dispatch) {
-      Push push{int32_t(n), 1, int32_t(first), 0, 0, 0, 0, 0};
-      size_t count = std::min(per_dispatch, n - first);
-      pipe.record(cb, &push, uint32_t((count + kWorkgroup - 1) / kWorkgroup), 1);
-    }
-  });
   std::vector<LineValues> lines(n);
-  for (size_t i = 0; i < n; ++i) {
-    auto get = [&](int k) { return d ? out.as<double>()[kLineStride * i + k] : double(out.as<float>()[kLineStride * i + k]); };
-    for (int c = 0; c < 3; ++c) {
-      lines[i].q[c] = get(c);
-      lines[i].lq[c] = get(3 + c);
+  for (size_t base = 0; base < n; base += chunk) {
+    const size_t m = std::min(chunk, n - base);
+    for (size_t i = 0; i < m; ++i)
+      for (int k = 0; k < 2; ++k) {
+        if (d) in.as<double>()[2 * i + k] = offsets[base + i][k];
+        else in.as<float>()[2 * i + k] = float(offsets[base + i][k]);
+      }
+    ctx_.run([&](VkCommandBuffer cb) {
+      for (size_t first = 0; first < m; first += per_dispatch) {
+        Push push{int32_t(m), 1, int32_t(first), 0, 0, 0, 0, 0};
+        size_t count = std::min(per_dispatch, m - first);
+        pipe.record(cb, &push, uint32_t((count + kWorkgroup - 1) / kWorkgroup), 1);
+      }
+    });
+    for (size_t i = 0; i < m; ++i) {
+      auto get = [&](int k) { return d ? out.as<double>()[kLineStride * i + k] : double(out.as<float>()[kLineStride * i + k]); };
+      LineValues& v = lines[base + i];
+      for (int c = 0; c < 3; ++c) {
+        v.q[c] = get(c);
+        v.lq[c] = get(3 + c);
+      }
+      v.z_front = get(6);
+      v.loops = get(7);
+      for (int c = 0; c < 3; ++c) {
+        v.dq_dsigma[c] = get(8 + c);
+        v.dq_dg[c] = get(11 + c);
+      }
+      check_loop_budget(v.loops);
     }
-    lines[i].z_front = get(6);
-    lines[i].loops = get(7);
-    for (int c = 0; c < 3; ++c) {
-      lines[i].dq_dsigma[c] = get(8 + c);
-      lines[i].dq_dg[c] = get(11 + c);
-    }
-    check_loop_budget(lines[i].loops);
   }
   return lines;
 }
@@ -435,7 +443,13 @@ void ForwardModel::fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbIma
 }
 
 void ForwardModel::supersample_listed_pixels(std::span<const uint32_t> list, RgbImage& img) {
-  if (list.empty()) return;
+  // In batches: the list can be every pixel of a full-resolution image, s x s samples each.
+  constexpr size_t kBatch = size_t(1) << 14;  // up to 1M samples at 8 x 8
+  for (size_t first = 0; first < list.size(); first += kBatch)
+    supersample_batch(list.subspan(first, std::min(kBatch, list.size() - first)), img);
+}
+
+void ForwardModel::supersample_batch(std::span<const uint32_t> list, RgbImage& img) {
   const auto& cam = scene_.camera;
   const auto& sp = scene_.source.position_mm;
   const double p = cam.mm_per_pixel;

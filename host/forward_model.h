@@ -87,6 +87,7 @@ class ForwardModel {
   Rgb finish(double rho, const LineValues& v) const;
   void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage* out);  // null: keep on device
   void supersample_listed_pixels(std::span<const uint32_t> list, RgbImage& img);
+  void supersample_batch(std::span<const uint32_t> list, RgbImage& img);
   void check_loop_budget(double loops) const;
 
   vk::Context& ctx_;

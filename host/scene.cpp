@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -309,16 +310,24 @@ Scene parse_scene(const json& j, const std::string& origin) {
   return s;
 }
 
-Scene load_scene(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path + ": cannot open the scene file");
+Scene parse_scene_text(std::string_view text, const std::string& origin) {
   json j;
   try {
-    j = json::parse(in);
-  } catch (const json::parse_error& e) {
-    throw InputError(path + ": not valid JSON (" + std::string(e.what()) + ")");
+    j = json::parse(text);
+  } catch (const json::exception& e) {  // syntax, and numbers beyond double (out_of_range)
+    throw InputError(origin + ": not valid JSON (" + std::string(e.what()) + ")");
   }
-  return parse_scene(j, path);
+  return parse_scene(j, origin);
+}
+
+Scene load_scene(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw InputError(path + ": is a directory, not a scene file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path + ": cannot open the scene file");
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw InputError(path + ": cannot read the scene file");
+  return parse_scene_text(text, path);
 }
 
 }  // namespace dilute

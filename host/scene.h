@@ -4,6 +4,7 @@
 #include <array>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <nlohmann/json_fwd.hpp>
@@ -77,6 +78,8 @@ struct Scene {
 
 // Parses and validates; throws InputError("ORIGIN: key: problem").
 Scene parse_scene(const nlohmann::json& j, const std::string& origin);
+// The same from JSON text; `origin` names it in errors (the fuzzer's entry point).
+Scene parse_scene_text(std::string_view text, const std::string& origin);
 Scene load_scene(const std::string& path);
 // Validates a medium against the scene's rules (used for fitted or material media too).
 void validate_medium(const Medium& m, const std::string& where);

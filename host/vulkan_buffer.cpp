@@ -6,10 +6,18 @@
 
 namespace dilute::vk {
 
+namespace {
+std::string size_text(uint64_t bytes) {
+  return bytes >= (uint64_t(1) << 20) ? std::to_string(bytes >> 20) + " MiB" : std::to_string(bytes) + " bytes";
+}
+}  // namespace
+
 Buffer::Buffer(Context& ctx, size_t bytes) : ctx_(&ctx), bytes_(bytes == 0 ? 16 : bytes) {
+  // Callers split their work to fit; a request that still does not is one this device cannot run.
   if (bytes_ > ctx.info().max_storage_buffer_range)
-    throw Error(kExitInternal, "buffer of " + std::to_string(bytes_) + " bytes exceeds the device's " +
-                                   std::to_string(ctx.info().max_storage_buffer_range) + "-byte storage buffer limit");
+    throw Error(kExitUsage, "the request needs a device buffer of " + size_text(bytes_) +
+                                "; this device's limit (maxStorageBufferRange) is " +
+                                size_text(ctx.info().max_storage_buffer_range));
   VkBufferCreateInfo bci{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
   bci.size = bytes_;
   bci.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT;
@@ -21,7 +29,8 @@ Buffer::Buffer(Context& ctx, size_t bytes) : ctx_(&ctx), bytes_(bytes == 0 ? 16 
   mai.allocationSize = req.size;
   const VkMemoryPropertyFlags host = VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT;
   mai.memoryTypeIndex = ctx.memory_type(req.memoryTypeBits, host | VK_MEMORY_PROPERTY_DEVICE_LOCAL_BIT, host);
-  VkResult r = vkAllocateMemory(ctx.device(), &mai, nullptr, &memory_);
+  VkResult r = injected_fault() == Fault::DeviceOutOfMemory ? VK_ERROR_OUT_OF_DEVICE_MEMORY
+                                                             : vkAllocateMemory(ctx.device(), &mai, nullptr, &memory_);
   if (r != VK_SUCCESS) {
     vkDestroyBuffer(ctx.device(), buffer_, nullptr);
     check(r, "vkAllocateMemory");

@@ -1,6 +1,8 @@
 #include "vulkan_context.h"
 
 #include <algorithm>
+#include <cstdlib>
+#include <new>
 #include <string>
 
 #include "errors.h"
@@ -11,9 +13,23 @@ void check(VkResult r, const char* what) {
   if (r == VK_SUCCESS) return;
   if (r == VK_ERROR_OUT_OF_DEVICE_MEMORY || r == VK_ERROR_OUT_OF_HOST_MEMORY)
     throw Error(kExitInternal, std::string(what) + ": out of " +
-                                   (r == VK_ERROR_OUT_OF_DEVICE_MEMORY ? "device" : "host") + " memory");
-  if (r == VK_ERROR_DEVICE_LOST) throw Error(kExitInternal, std::string(what) + ": Vulkan device lost");
+                                   (r == VK_ERROR_OUT_OF_DEVICE_MEMORY ? "device" : "host") +
+                                   " memory (a smaller image or fewer photons per run needs less)");
+  if (r == VK_ERROR_DEVICE_LOST)
+    throw Error(kExitInternal, std::string(what) + ": the Vulkan device was lost (driver reset or GPU fault)");
   throw Error(kExitInternal, std::string(what) + " failed (VkResult " + std::to_string(r) + ")");
+}
+
+Fault injected_fault() {
+  // Read once: the tests' way to make the driver fail where a real one can (docs/ROBUSTNESS.md).
+  static const Fault fault = [] {
+    const char* f = std::getenv("DILUTE_FAULT");
+    if (!f) return Fault::None;
+    const std::string v = f;
+    return v == "device-lost" ? Fault::DeviceLost : v == "device-oom" ? Fault::DeviceOutOfMemory
+                                                   : v == "host-oom" ? Fault::HostOutOfMemory : Fault::None;
+  }();
+  return fault;
 }
 
 namespace {
@@ -91,6 +107,9 @@ DeviceInfo describe(VkPhysicalDevice pd, uint32_t index) {
   info.float64 = features.shaderFloat64 == VK_TRUE;
   info.int64_atomics = has_atomics && features.shaderInt64 == VK_TRUE && atomics.shaderBufferInt64Atomics == VK_TRUE;
   info.max_storage_buffer_range = props.properties.limits.maxStorageBufferRange;
+  // DILUTE_MAX_BUFFER_BYTES: act as a device with a smaller binding limit (tests of the tiling).
+  if (const char* cap = std::getenv("DILUTE_MAX_BUFFER_BYTES"); cap && std::strtoull(cap, nullptr, 10) > 0)
+    info.max_storage_buffer_range = std::min<uint64_t>(info.max_storage_buffer_range, std::strtoull(cap, nullptr, 10));
   info.subgroup_size = sub.subgroupSize;
   info.max_workgroup_count_x = props.properties.limits.maxComputeWorkGroupCount[0];
   info.max_workgroup_count_y = props.properties.limits.maxComputeWorkGroupCount[1];
@@ -224,6 +243,12 @@ void Context::run(const std::function<void(VkCommandBuffer)>& record) {
   si.pCommandBuffers = &cb;
   VkResult r = vkQueueSubmit(queue_, 1, &si, fence_);
   if (r == VK_SUCCESS) r = vkWaitForFences(device_, 1, &fence_, VK_TRUE, UINT64_MAX);
+  if (r == VK_SUCCESS && injected_fault() == Fault::DeviceLost) r = VK_ERROR_DEVICE_LOST;
+  if (injected_fault() == Fault::HostOutOfMemory) {
+    vkResetFences(device_, 1, &fence_);
+    vkFreeCommandBuffers(device_, pool_, 1, &cb);
+    throw std::bad_alloc();
+  }
   vkResetFences(device_, 1, &fence_);
   vkFreeCommandBuffers(device_, pool_, 1, &cb);
   check(r, "vkQueueSubmit");

@@ -59,4 +59,10 @@ class Context {
 // Throws dilute::Error with the call that failed when r is not VK_SUCCESS.
 void check(VkResult r, const char* what);
 
+// DILUTE_FAULT=device-lost|device-oom|host-oom: a fault injected at the driver boundary (every
+// submit reports a lost device; buffer allocations report no device memory; a submit fails
+// to allocate host memory), so tests can show what a user sees when the real one happens.
+enum class Fault { None, DeviceLost, DeviceOutOfMemory, HostOutOfMemory };
+Fault injected_fault();
+
 }  // namespace dilute::vk

@@ -244,7 +244,7 @@ TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {
   } cases[] = {
       {"missing.exr", "", "missing.exr: no such file"},
       {"notexr.exr", "", "notexr.exr: not an OpenEXR file"},
-      {"lum.exr", "", "lum.exr: has no R channel"},
+      {"lum.exr", "", "lum.exr: has no R, G and B channels"},
       {"small.exr", "", "small.exr: is 32 x 48 pixels, the scene's camera 64 x 48"},
       {"zero.exr", "", "zero.exr: channel R has no positive pixel"},
       {"nan.exr", "", "nan.exr: no usable pixel"},
