@@ -14,7 +14,9 @@
 #include <ImfThreading.h>
 #include <ImathBox.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -81,6 +83,12 @@ std::string one_line(std::string s) {
   return s;
 }
 
+std::string fmt_pixels(double n) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", n);
+  return buf;
+}
+
 std::string channel_names(const Imf::ChannelList& list) {
   std::string names;
   for (auto it = list.begin(); it != list.end(); ++it) names += (names.empty() ? "" : ", ") + std::string(it.name());
@@ -93,11 +101,66 @@ bool has_rgb(const Imf::Header& h) {
   return true;
 }
 
+// Walks the headers' attribute list (name, type, int32 size, value) and refuses any value
+// that claims more bytes than the file holds: OpenEXR allocates an attribute's claimed size
+// before reading it (a 300-byte file asked for 1.7 GB in the fuzzer).
+void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::string& origin) {
+  auto fail = [&](const std::string& what) { throw InputError(origin + ": damaged header (" + what + ")"); };
+  auto read = [&](char* out, int n) {
+    if (stream.tellg() + uint64_t(n) > total) fail("it ends inside the header");
+    stream.read(out, n);
+  };
+  auto read_name = [&](std::string& name) {
+    name.clear();
+    for (char c;;) {
+      read(&c, 1);
+      if (c == 0) return;
+      if (name.size() >= 255) fail("an attribute name longer than 255 bytes");
+      name += c;
+    }
+  };
+  char magic_version[8];
+  read(magic_version, 8);
+  const uint32_t flags = uint8_t(magic_version[5]) | uint32_t(uint8_t(magic_version[6])) << 8 |
+                         uint32_t(uint8_t(magic_version[7])) << 16;
+  const bool multipart = flags & 0x1000;  // headers follow each other; an empty one ends the list
+  for (int part = 0;; ++part) {
+    std::string name, type;
+    read_name(name);
+    if (name.empty()) {
+      if (!multipart || part > 0) return;  // single part: its header ended; multipart: the list ended
+      fail("an empty header");
+    }
+    for (;;) {
+      read_name(type);
+      char size_bytes[4];
+      read(size_bytes, 4);
+      const int32_t size = int32_t(uint32_t(uint8_t(size_bytes[0])) | uint32_t(uint8_t(size_bytes[1])) << 8 |
+                                   uint32_t(uint8_t(size_bytes[2])) << 16 | uint32_t(uint8_t(size_bytes[3])) << 24);
+      if (size < 0 || stream.tellg() + uint64_t(size) > total)
+        fail("attribute \"" + name + "\" claims " + std::to_string(size) + " bytes, more than the file holds");
+      stream.seekg(stream.tellg() + uint64_t(size));
+      read_name(name);
+      if (name.empty()) break;  // this header's end
+    }
+    if (!multipart) return;
+  }
+}
+
 // Every layout OpenEXR reads (scan lines or tiles, one part or several); the part with R, G
 // and B is the image. Checked before any pixel memory is allocated.
-RgbImage read_rgb(Imf::IStream& stream, const std::string& origin, std::vector<std::string>* warnings) {
+RgbImage read_rgb(Imf::IStream& stream, uint64_t total_bytes, const std::string& origin, std::vector<std::string>* warnings,
+                  double max_pixels) {
+  // OpenEXR sizes its offset tables and tile buffers from the header before we see it: its
+  // own sanity check bounds them (a damaged header must not allocate gigabytes).
+  const int side = int(std::min(1e5, max_pixels)), tile = int(std::min(4096.0, std::sqrt(max_pixels)));
+  Imf::Header::setMaxImageSize(side, side);
+  Imf::Header::setMaxTileSize(tile, tile);
   bool tiled = false, deep = false, multipart = false;
-  if (!Imf::isOpenExrFile(stream, tiled, deep, multipart)) throw InputError(origin + ": not an OpenEXR file");
+  if (total_bytes < 8 || !Imf::isOpenExrFile(stream, tiled, deep, multipart))
+    throw InputError(origin + ": not an OpenEXR file");
+  stream.seekg(0);
+  check_attribute_sizes(stream, total_bytes, origin);
   stream.seekg(0);
   Imf::MultiPartInputFile file(stream, Imf::globalThreadCount(), /*reconstructChunkOffsetTable=*/false);
   std::vector<int> rgb_parts;
@@ -122,9 +185,13 @@ RgbImage read_rgb(Imf::IStream& stream, const std::string& origin, std::vector<s
   const Imf::Header& h = file.header(part);
   const Imath::Box2i dw = h.dataWindow(), disp = h.displayWindow();
   const int64_t w = int64_t(dw.max.x) - dw.min.x + 1, ht = int64_t(dw.max.y) - dw.min.y + 1;
-  if (w <= 0 || ht <= 0 || double(w) * double(ht) > 1e8)
+  if (w <= 0 || ht <= 0 || double(w) * double(ht) > max_pixels)
     throw InputError(origin + ": unsupported image size " + std::to_string(w) + " x " + std::to_string(ht) +
-                     " (at most 1e8 pixels)");
+                     " (at most " + fmt_pixels(max_pixels) + " pixels)");
+  // Read as scan lines, a tiled part buffers a whole row of tiles first.
+  if (h.hasTileDescription() && double(w) * double(h.tileDescription().ySize) > max_pixels)
+    throw InputError(origin + ": tiles of " + std::to_string(h.tileDescription().ySize) + " rows across " +
+                     std::to_string(w) + " pixels exceed the largest image read (" + fmt_pixels(max_pixels) + " pixels)");
   if (dw != disp)
     throw InputError(origin + ": its data window (" + std::to_string(w) + " x " + std::to_string(ht) +
                      " pixels) is not its display window: a crop, not the camera's whole frame");
@@ -173,7 +240,7 @@ RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warning
   if (!in) throw InputError(path + ": cannot open the file");
   try {
     Imf::StdIFStream stream(in, path.c_str());
-    return read_rgb(stream, path, warnings);
+    return read_rgb(stream, std::filesystem::file_size(path), path, warnings, kMaxImagePixels);
   } catch (const Error&) {
     throw;
   } catch (const std::bad_alloc&) {
@@ -183,10 +250,10 @@ RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warning
   }
 }
 
-RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin) {
+RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin, double max_pixels) {
   try {
     MemoryStream stream(bytes, origin);
-    return read_rgb(stream, origin, nullptr);
+    return read_rgb(stream, bytes.size(), origin, nullptr, max_pixels);
   } catch (const Error&) {
     throw;
   } catch (const std::bad_alloc&) {

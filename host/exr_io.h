@@ -16,7 +16,11 @@ void write_rgb_exr(const std::string& path, const RgbImage& image, const RgbImag
 // Throws InputError naming the file (missing, not an EXR, no R/G/B channels...).
 // `warnings` (optional) receives what loads but may mislead (half floats below their normal range).
 RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warnings = nullptr);
-// The same from bytes in memory; `origin` names them in errors (the fuzzer's entry point).
-RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin);
+// The largest image read (1e8 pixels: 1.2 GB as float RGB), checked before allocating.
+constexpr double kMaxImagePixels = 1e8;
+// The same from bytes in memory; `origin` names them in errors (the fuzzer's entry point,
+// with a smaller bound so that it spends its time on parsing, not on zero-filling planes).
+RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin,
+                            double max_pixels = kMaxImagePixels);
 
 }  // namespace dilute
