@@ -121,9 +121,10 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
   };
   char magic_version[8];
   read(magic_version, 8);
-  const uint32_t flags = uint8_t(magic_version[5]) | uint32_t(uint8_t(magic_version[6])) << 8 |
-                         uint32_t(uint8_t(magic_version[7])) << 16;
-  const bool multipart = flags & 0x1000;  // headers follow each other; an empty one ends the list
+  // The version field: a little-endian int, the format version in its low byte, flags above.
+  const uint32_t version = uint32_t(uint8_t(magic_version[4])) | uint32_t(uint8_t(magic_version[5])) << 8 |
+                           uint32_t(uint8_t(magic_version[6])) << 16 | uint32_t(uint8_t(magic_version[7])) << 24;
+  const bool multipart = version & 0x1000;  // headers follow each other; an empty one ends the list
   for (int part = 0;; ++part) {
     std::string name, type;
     read_name(name);

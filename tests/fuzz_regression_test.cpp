@@ -51,16 +51,27 @@ TEST(FuzzSeeds, EveryLayoutLoadsExceptDeepData) {
   for (const auto& f : files(kFuzz / "seeds" / "scene")) EXPECT_NO_THROW(dilute::parse_scene_text(slurp(f), f.string())) << f;
 }
 
-TEST(FuzzRegressions, ImagesAreRefusedWithAMessage) {
-  for (const auto& f : files(kFuzz / "regressions" / "exr")) {
+// Each once crashed, hung or allocated gigabytes; now it loads whole or is refused with a
+// message naming it (any other exception fails the test), from memory and from the file.
+TEST(FuzzRegressions, ImagesLoadOrAreRefusedWithAMessage) {
+  const auto found = files(kFuzz / "regressions" / "exr");
+  ASSERT_FALSE(found.empty());
+  for (const auto& f : found) {
     const std::string data = slurp(f);
+    bool loaded = false;
     try {
-      dilute::read_rgb_exr_bytes(bytes(data), f.filename().string());
-      ADD_FAILURE() << f << " loaded; it is a damaged file";
+      dilute::RgbImage img = dilute::read_rgb_exr_bytes(bytes(data), f.filename().string());
+      for (const auto& ch : img.channel) EXPECT_EQ(ch.size(), size_t(img.width) * size_t(img.height)) << f;
+      loaded = true;
     } catch (const dilute::InputError& e) {
       EXPECT_NE(std::string(e.what()).find(f.filename().string()), std::string::npos) << e.what();
     }
-    EXPECT_THROW(dilute::read_rgb_exr(f.string()), dilute::InputError) << f;
+    try {
+      dilute::read_rgb_exr(f.string());
+      EXPECT_TRUE(loaded) << f << ": the file reader accepted what the memory reader refused";
+    } catch (const dilute::InputError&) {
+      EXPECT_FALSE(loaded) << f << ": the file reader refused what the memory reader accepted";
+    }
   }
 }
 
