@@ -20,6 +20,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <span>
 #include <stdexcept>
 
@@ -101,24 +102,37 @@ bool has_rgb(const Imf::Header& h) {
   return true;
 }
 
-// Walks the headers' attribute list (name, type, int32 size, value) and refuses any value
-// that claims more bytes than the file holds: OpenEXR allocates an attribute's claimed size
-// before reading it (a 300-byte file asked for 1.7 GB in the fuzzer).
+// Walks the headers' attribute lists (name, type, int32 size, value) the way OpenEXR will
+// read them, and refuses a header whose values claim more bytes than the file holds or whose
+// declared sizes disagree with their types: OpenEXR allocates what an attribute claims before
+// reading it, and its readers of fixed-size types and channel lists ignore the declared size
+// (the fuzzer found a 300-byte file that made it allocate 1.7 GB). Valid files always agree.
 void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::string& origin) {
   auto fail = [&](const std::string& what) { throw InputError(origin + ": damaged header (" + what + ")"); };
-  auto read = [&](char* out, int n) {
-    if (stream.tellg() + uint64_t(n) > total) fail("it ends inside the header");
-    stream.read(out, n);
+  auto read = [&](char* out, uint64_t n) {
+    if (stream.tellg() > total || n > total - stream.tellg()) fail("it ends inside the header");
+    stream.read(out, int(n));
   };
   auto read_name = [&](std::string& name) {
     name.clear();
     for (char c;;) {
       read(&c, 1);
       if (c == 0) return;
-      if (name.size() >= 255) fail("an attribute name longer than 255 bytes");
+      if (name.size() >= 255) fail("a name longer than 255 bytes");
       name += c;
     }
   };
+  auto read_int = [&] {
+    unsigned char b[4];
+    read(reinterpret_cast<char*>(b), 4);
+    return int32_t(uint32_t(b[0]) | uint32_t(b[1]) << 8 | uint32_t(b[2]) << 16 | uint32_t(b[3]) << 24);
+  };
+  // The value sizes OpenEXR's readers consume whatever the declared size says.
+  static const std::map<std::string, int> fixed = {
+      {"box2i", 16}, {"box2f", 16}, {"chromaticities", 32}, {"compression", 1}, {"double", 8},
+      {"envmap", 1}, {"float", 4}, {"int", 4}, {"keycode", 28}, {"lineOrder", 1}, {"m33f", 36},
+      {"m33d", 72}, {"m44f", 64}, {"m44d", 128}, {"rational", 8}, {"tiledesc", 9}, {"timecode", 8},
+      {"v2i", 8}, {"v2f", 8}, {"v2d", 16}, {"v3i", 12}, {"v3f", 12}, {"v3d", 24}, {"deepImageState", 1}};
   char magic_version[8];
   read(magic_version, 8);
   // The version field: a little-endian int, the format version in its low byte, flags above.
@@ -132,17 +146,27 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
       if (!multipart || part > 0) return;  // single part: its header ended; multipart: the list ended
       fail("an empty header");
     }
-    for (;;) {
+    for (; !name.empty(); read_name(name)) {
       read_name(type);
-      char size_bytes[4];
-      read(size_bytes, 4);
-      const int32_t size = int32_t(uint32_t(uint8_t(size_bytes[0])) | uint32_t(uint8_t(size_bytes[1])) << 8 |
-                                   uint32_t(uint8_t(size_bytes[2])) << 16 | uint32_t(uint8_t(size_bytes[3])) << 24);
-      if (size < 0 || stream.tellg() + uint64_t(size) > total)
-        fail("attribute \"" + name + "\" claims " + std::to_string(size) + " bytes, more than the file holds");
-      stream.seekg(stream.tellg() + uint64_t(size));
-      read_name(name);
-      if (name.empty()) break;  // this header's end
+      const int32_t size = read_int();
+      const std::string what = "attribute \"" + name + "\" of type " + type;
+      if (size < 0 || stream.tellg() > total || uint64_t(size) > total - stream.tellg())
+        fail(what + " claims " + std::to_string(size) + " bytes, more than the file holds");
+      const uint64_t end = stream.tellg() + uint64_t(size);
+      if (auto f = fixed.find(type); f != fixed.end()) {
+        if (size != f->second) fail(what + " declares " + std::to_string(size) + " bytes, its type has " + std::to_string(f->second));
+      } else if (type == "chlist") {  // records until an empty name: they must fill the size
+        std::string channel;
+        for (read_name(channel); !channel.empty(); read_name(channel)) {
+          char record[16];
+          read(record, 16);
+        }
+        if (stream.tellg() != end) fail(what + ": its channel records do not fill its declared size");
+      } else if (type == "preview") {  // width, height, then 4 bytes a pixel
+        const int64_t w = uint32_t(read_int()), h = uint32_t(read_int());
+        if (8 + 4 * w * h != size) fail(what + ": " + std::to_string(w) + " x " + std::to_string(h) + " does not fit its size");
+      }
+      stream.seekg(end);
     }
     if (!multipart) return;
   }

@@ -63,6 +63,14 @@ std::string slurp(const fs::path& p) {
   return ss.str();
 }
 
+// Whether process `pid` has a handler for `sig` (the SigCgt mask in /proc/PID/status).
+bool catches(pid_t pid, int sig) {
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  for (std::string line; std::getline(status, line);)
+    if (line.rfind("SigCgt:", 0) == 0) return (std::stoull(line.substr(7), nullptr, 16) >> (sig - 1)) & 1;
+  return false;
+}
+
 Outcome run(const std::vector<std::string>& args, const How& how, const fs::path& scratch) {
   const fs::path out_file = scratch / "stdout.txt", err_file = scratch / "stderr.txt";
   pid_t pid = fork();
@@ -85,6 +93,10 @@ Outcome run(const std::vector<std::string>& args, const How& how, const fs::path
     _exit(127);
   }
   if (how.interrupt_after_s > 0) {
+    // The delay counts from when the program catches the signal (its handlers are installed
+    // first thing in main; before that the default action would kill it, whatever the load).
+    for (int k = 0; k < 3000 && !catches(pid, how.interrupt_signal); ++k)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
     std::this_thread::sleep_for(std::chrono::duration<double>(how.interrupt_after_s));
     kill(pid, how.interrupt_signal);
   }
@@ -563,6 +575,15 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
   const std::vector<std::string> fit_out{"DIR/out.json"};
   const std::vector<std::string> render{"render", "DIR/scene.json", "-o", "DIR/out.exr"};
   const std::vector<std::string> fit{"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json"};
+  // A fit of 256 x 192 pixels: still running half a second after it starts.
+  scene_with("scene256.json", [](auto& j) { j["camera"]["pixels"] = {256, 192}, j["camera"]["mm_per_pixel"] = 1.171875; });
+  {
+    nlohmann::json j = nlohmann::json::parse(slurp(dir / "scene256.json"));
+    j.erase("medium");
+    text("start256.json", j.dump());
+    ASSERT_EQ(run({"render", path("scene256.json"), "-o", path("img256.exr")}, {}, dir).code, 0);
+  }
+  const std::vector<std::string> long_fit{"fit", "DIR/img256.exr", "--scene", "DIR/start256.json", "-o", "DIR/out.json"};
   // Long enough to be interrupted in the middle whatever the machine's load (tens of seconds).
   const std::vector<std::string> long_sweep{"sweep", "validity", "--scene", "DIR/centre.json", "--extinction", "0.001:0.04:40",
                                             "--absorption", "0", "--g", "0.5", "--photons", "4194304", "-o", "DIR/out.csv"};
@@ -582,7 +603,7 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
       {"output", "the output is the input", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/img.exr"}, 2, "img.exr: is an input of this command", {}},
       {"interrupt", "SIGINT during a sweep", long_sweep, 130, "interrupted", {"DIR/out.csv"}, How{{}, -1, 4.0, SIGINT}},
       {"interrupt", "SIGTERM during a Monte Carlo render", long_render, 130, "interrupted", out, How{{}, -1, 4.0, SIGTERM}},
-      {"interrupt", "SIGINT during a fit", fit, 130, "interrupted", fit_out, How{{}, -1, 0.3, SIGINT}},
+      {"interrupt", "SIGINT during a fit (256 x 192)", long_fit, 130, "interrupted", fit_out, How{{}, -1, 0.5, SIGINT}},
   };
   check_doc_section("faults", run_cases(cases));
 }
