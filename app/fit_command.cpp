@@ -157,8 +157,13 @@ int run_fit(const FitCommand& a) {
     opt.start = m;
   }
   fit::FitResult result;
+  std::optional<fit::RadialProfile> measured_profile;
   try {
-    result = fit::fit_image(fm, image, mask.mask, opt);
+    // Without residuals the host image is not needed once it is on the device (the plot's
+    // measured profile is taken first): a full-resolution fit holds it once, not twice.
+    if (!a.plot.empty()) measured_profile = fit::radial_profile(scene, image, mask.mask);
+    const bool keep_image = !a.residuals.empty();
+    result = keep_image ? fit::fit_image(fm, image, mask.mask, opt) : fit::fit_image(fm, std::move(image), mask.mask, opt);
   } catch (const InputError& e) {
     throw InputError(a.image + ": " + e.what());
   }
@@ -185,10 +190,11 @@ int run_fit(const FitCommand& a) {
     m.scattering[c] = result.channels[c].scattering;
     m.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
   }
+  fm.release_measurement();
   fm.set_medium(m, false);
   RgbImage pred = fm.render(EvalPath::Auto);
   if (!a.plot.empty())
-    fit::write_profile_plot(a.plot, fit::radial_profile(scene, image, mask.mask), fit::radial_profile(scene, pred, mask.mask),
+    fit::write_profile_plot(a.plot, *measured_profile, fit::radial_profile(scene, pred, mask.mask),
                             a.image + ": measured and fitted radial profiles (" + fit::method_name(opt.method) + ")");
   if (a.residuals.empty()) return kExitOk;
   for (int c = 0; c < 3; ++c)

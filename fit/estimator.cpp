@@ -1,11 +1,14 @@
 #include "estimator.h"
 
+#include <functional>
+
 #include <Eigen/Dense>
 
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <optional>
 
 #include "errors.h"
 #include "nelder_mead.h"
@@ -225,8 +228,7 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
 // better of the two kept. Each evaluation is one trace of ~200 lines; three per dispatch.
 class ProfileCost {
  public:
-  ProfileCost(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask)
-      : scene_(model.scene()), data_(radial_profile(model.scene(), image, mask, 256)) {
+  ProfileCost(ForwardModel& model, RadialProfile data) : scene_(model.scene()), data_(std::move(data)) {
     for (double r : data_.rho_mm) offsets_.push_back({r, 0.0});
     // A bulb's cap costs its samples per node; for a start its far field suffices: the point
     // source with I0 A(sigma r) (docs/SCENE.md), in float32.
@@ -278,8 +280,8 @@ struct Candidates {
   std::array<double, 2> cost;
 };
 
-std::array<Candidates, 3> grid_start(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask) {
-  ProfileCost cost(model, image, mask);
+std::array<Candidates, 3> grid_start(ForwardModel& model, RadialProfile data) {
+  ProfileCost cost(model, std::move(data));
   std::vector<Shape> grid;
   for (int a = 0; a < 17; ++a)
     for (int t = 0; t < 19; ++t) grid.push_back({std::log(1e-4) + a * std::log(2000.0) / 16, std::atanh(-0.95 + t * 1.93 / 18)});
@@ -365,7 +367,24 @@ void run_rounds(Evaluator& eval, std::array<ChannelState, 3>& st, const FitOptio
 
 }  // namespace
 
+namespace {
+FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
+                   const std::function<void()>& release_image);
+}  // namespace
+
 FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
+  return fit_impl(model, image, mask, o, [] {});
+}
+
+FitResult fit_image(ForwardModel& model, RgbImage&& image, const std::vector<uint8_t>& mask, const FitOptions& o) {
+  return fit_impl(model, image, mask, o, [&] {
+    for (auto& ch : image.channel) std::vector<float>().swap(ch);
+  });
+}
+
+namespace {
+FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
+                   const std::function<void()>& release_image) {
   auto t0 = std::chrono::steady_clock::now();
   FitResult result;
   result.method = o.method;
@@ -383,6 +402,11 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
     if (!(data_max[c] > 0))
       throw InputError(std::string("channel ") + kChannelName[c] + " has no positive pixel under the mask (all zero?)");
   model.upload_measurement(image, mask);
+  // The global start needs only the image's radial profile: taken now, the image can go
+  // before the weight model's planes are made.
+  std::optional<RadialProfile> start_profile;
+  if (o.global_start) start_profile = radial_profile(model.scene(), image, mask, 256);
+  release_image();  // the image is not read again
   // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
   const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
   Evaluator eval(model, result.weighting, floor, o.method == Method::Paper);
@@ -396,7 +420,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
   std::array<Candidates, 3> cand{};
   bool second = false;
   if (o.global_start) {
-    cand = grid_start(model, image, mask);
+    cand = grid_start(model, std::move(*start_profile));
     for (int c = 0; c < 3; ++c) {
       from[c] = cand[c].x[0];
       // The other sign of g is run too where the profile cannot tell them apart clearly.
@@ -474,5 +498,7 @@ FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vecto
   result.evaluations = eval.evaluations;
   return result;
 }
+
+}  // namespace
 
 }  // namespace dilute::fit

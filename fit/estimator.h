@@ -47,5 +47,8 @@ struct FitResult {
 
 // The image and mask (1 = use) must match the model's camera.
 FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& options);
+// The same, freeing the host image once it is on the device and its start profile taken: a
+// full-resolution fit then holds the image once, not twice (6000 x 4000: 288 MB less).
+FitResult fit_image(ForwardModel& model, RgbImage&& image, const std::vector<uint8_t>& mask, const FitOptions& options);
 
 }  // namespace dilute::fit

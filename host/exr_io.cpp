@@ -84,11 +84,7 @@ std::string one_line(std::string s) {
   return s;
 }
 
-std::string fmt_pixels(double n) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.3g", n);
-  return buf;
-}
+std::string fmt_pixels(double n) { return std::to_string((long long)n); }
 
 std::string channel_names(const Imf::ChannelList& list) {
   std::string names;

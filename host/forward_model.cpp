@@ -642,6 +642,12 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
 }
 
 // The fit shaders' bindings (fit_reduce.comp, fit_project.comp share them) and push constants.
+void ForwardModel::release_measurement() {
+  for (auto& m : measured_) m.reset();
+  mask_.reset();
+  projection_.valid = false;
+}
+
 void ForwardModel::bind_fit_buffers(vk::Pipeline& pipe, vk::Buffer& partial) {
   vk::Buffer* bufs[] = {param_buffer_.get(), profile_.get(), measured_[0].get(), measured_[1].get(),
                         measured_[2].get(),  mask_.get(),    &partial,           planes_[0].get(),

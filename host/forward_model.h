@@ -69,6 +69,8 @@ class ForwardModel {
   // the source, and O(bins) on the host; need_max (the paper's objective: max R) or a medium
   // too attenuating for the projection's basis visits every pixel instead (exact path).
   void upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask);
+  // Frees the measurement's device planes (after a fit, before rendering its prediction).
+  void release_measurement();
   std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor, bool need_max = false);
   // For tests and benchmarks: whether the last reduce() used the projection.
   bool last_reduce_projected() const { return last_projected_; }

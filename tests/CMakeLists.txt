@@ -3,13 +3,21 @@ add_library(dilute_test_support STATIC test_support.cpp)
 target_link_libraries(dilute_test_support PUBLIC dilute_host)
 
 include(GoogleTest)
+# Sanitized builds: leaks in third-party libraries that hold memory for the process's life are
+# suppressed (tests/sanitizers/lsan.supp says which and why); the children the CLI tests spawn
+# inherit the settings.
+set(DILUTE_TEST_PROPERTIES TIMEOUT 1800)
+if(DILUTE_SANITIZE)
+  list(APPEND DILUTE_TEST_PROPERTIES ENVIRONMENT
+       "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/sanitizers/lsan.supp:print_suppressions=0")
+endif()
 # Each test file is its own binary, and each of its tests its own ctest entry (listed when
 # ctest runs), so `ctest -j` balances the long ones across cores.
 function(dilute_test name)
   add_executable(${name} ${name}.cpp)
   target_link_libraries(${name} PRIVATE dilute_test_support GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE DILUTE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
-  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1800)
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 120 PROPERTIES ${DILUTE_TEST_PROPERTIES})
 endfunction()
 
 # The longest first: ctest starts them in this order.

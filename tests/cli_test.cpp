@@ -590,7 +590,8 @@ TEST_F(Cli, FitReportsTheShareOfHigherOrdersAtItsEstimate) {
   r = run("fit " + path("img.exr") + " --scene " + path("scene.json") + " -o " + path("side_r.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   std::ifstream g(path("side_r.json"));
-  for (const auto& ch : nlohmann::json::parse(g)["channels"]) EXPECT_TRUE(ch["higher_order_share"].is_null());
+  const auto side = nlohmann::json::parse(g);  // named: a range-for over a temporary's member dangles
+  for (const auto& ch : side["channels"]) EXPECT_TRUE(ch["higher_order_share"].is_null());
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {

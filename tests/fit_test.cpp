@@ -101,8 +101,17 @@ void recover(int pixels, int images, fit::Method method, uint32_t seed) {
 }
 
 TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::LevenbergMarquardt, 1); }
-TEST(Fit, NelderMeadRecoversNoiseFreeParameters256) { recover(256, 17, fit::Method::NelderMead, 1); }
-TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters512) { recover(512, 17, fit::Method::LevenbergMarquardt, 2); }
+// The same 17 parameter sets in three tests, so that ctest runs them side by side.
+void recover_part(int pixels, int images, fit::Method method, uint32_t seed, int part, int parts) {
+  const auto all = cases(images, seed);
+  const size_t a = all.size() * part / parts, b = all.size() * (part + 1) / parts;
+  recover(camera_scene(pixels), std::vector<Case>(all.begin() + a, all.begin() + b), method, "point HG");
+}
+TEST(Fit, NelderMeadRecoversNoiseFreeParameters256Part1) { recover_part(256, 17, fit::Method::NelderMead, 1, 0, 3); }
+TEST(Fit, NelderMeadRecoversNoiseFreeParameters256Part2) { recover_part(256, 17, fit::Method::NelderMead, 1, 1, 3); }
+TEST(Fit, NelderMeadRecoversNoiseFreeParameters256Part3) { recover_part(256, 17, fit::Method::NelderMead, 1, 2, 3); }
+TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters512Part1) { recover_part(512, 17, fit::Method::LevenbergMarquardt, 2, 0, 2); }
+TEST(Fit, LevenbergMarquardtRecoversNoiseFreeParameters512Part2) { recover_part(512, 17, fit::Method::LevenbergMarquardt, 2, 1, 2); }
 TEST(Fit, NelderMeadRecoversNoiseFreeParameters512) { recover(512, 1, fit::Method::NelderMead, 3); }
 
 // The paper's real source: a frosted bulb (cap samples in the model and its derivatives).

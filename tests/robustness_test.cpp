@@ -73,6 +73,16 @@ bool catches(pid_t pid, int sig) {
 
 Outcome run(const std::vector<std::string>& args, const How& how, const fs::path& scratch) {
   const fs::path out_file = scratch / "stdout.txt", err_file = scratch / "stderr.txt";
+  // "nobody" may not reach the build tree (a checkout under /root): it runs a copy of the
+  // binary (its shaders are embedded) from the scratch directory.
+  std::string binary = DILUTE_BINARY;
+  const fs::path copy = fs::temp_directory_path() / ("dilute_unprivileged_" + std::to_string(getpid()));
+  if (how.unprivileged && geteuid() == 0) {
+    fs::copy_file(DILUTE_BINARY, copy, fs::copy_options::overwrite_existing);
+    fs::permissions(copy, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                              fs::perms::others_read | fs::perms::others_exec);
+    binary = copy.string();
+  }
   pid_t pid = fork();
   if (pid == 0) {
     int o = open(out_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
@@ -86,10 +96,10 @@ Outcome run(const std::vector<std::string>& args, const How& how, const fs::path
       setrlimit(RLIMIT_FSIZE, &r);
     }
     for (const auto& kv : how.env) putenv(const_cast<char*>(kv.c_str()));
-    std::vector<char*> argv{const_cast<char*>(DILUTE_BINARY)};
+    std::vector<char*> argv{const_cast<char*>(binary.c_str())};
     for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
     argv.push_back(nullptr);
-    execv(DILUTE_BINARY, argv.data());
+    execv(binary.c_str(), argv.data());
     _exit(127);
   }
   if (how.interrupt_after_s > 0) {
@@ -106,7 +116,7 @@ Outcome run(const std::vector<std::string>& args, const How& how, const fs::path
   if (WIFEXITED(status)) r.code = WEXITSTATUS(status);
   else r.signal = WTERMSIG(status);
   r.out = slurp(out_file), r.err = slurp(err_file);
-  fs::remove(out_file), fs::remove(err_file);
+  fs::remove(out_file), fs::remove(err_file), fs::remove(copy);
   return r;
 }
 
@@ -459,7 +469,7 @@ TEST_F(Robustness, ImagesTheFitIsGiven) {
       {"image", "a directory", fit("folder.exr"), 4, "folder.exr: is not a file", out},
       {"image", "empty file (0 bytes)", fit("empty.exr"), 4, "empty.exr: not an OpenEXR file", out},
       {"image", "not EXR (text)", fit("text.exr"), 4, "text.exr: not an OpenEXR file", out},
-      {"image", "truncated to its first 40 bytes", fit("header_only.exr"), 4, "header_only.exr: cannot read", out},
+      {"image", "truncated to its first 40 bytes", fit("header_only.exr"), 4, "header_only.exr: damaged header", out},
       {"image", "truncated to half its bytes", fit("truncated.exr"), 4, "truncated.exr: cannot read", out},
       {"image", "64 bytes of its compressed pixels altered", fit("corrupt.exr"), 4, "corrupt.exr: cannot read", out},
       {"image", "tiled (16 x 16 tiles)", fit("tiled.exr"), 0, "pixels used", out, {}, same_fit(1e-12)},
@@ -515,6 +525,10 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
   scene_with("beyond_buffer.json", [](auto& j) { j["camera"]["pixels"] = {10000, 9000}; j["camera"]["mm_per_pixel"] = 0.03; });
   scene_with("effect_unknown.json", [](auto& j) { j["effects"] = {"single", "fluorescence"}; });
   scene_with("intensity_negative.json", [](auto& j) { j["source"]["intensity"] = -1; });
+  text("not_sweep.csv", "not,a,sweep\n1,2\n");
+  text("not_result.json", R"({"channels": 3})");
+  text("bad_catalogue.json", "{bad");
+  text("truncated.png", std::string("\x89PNG\r\n\x1a\nxxxx", 12));
   text("points_header.csv", "x,y\n1,2\n");
   text("points_text.csv", "x_mm,y_mm\n1,abc\n");
   text("points_empty.csv", "");
@@ -558,6 +572,11 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"points", "a value not a number", {"model", "DIR/scene.json", "--points", "DIR/points_text.csv", "-o", "DIR/out.csv"}, 4, "is not a number", csv},
       {"points", "empty file", {"model", "DIR/scene.json", "--points", "DIR/points_empty.csv", "-o", "DIR/out.csv"}, 4, "points_empty.csv", csv},
       {"points", "a point on the source's axis", {"model", "DIR/scene.json", "--points", "DIR/points_axis.csv", "-o", "DIR/out.csv"}, 4, "on the point source's axis", csv},
+      {"other inputs", "sweep merge of a CSV that is not a sweep", {"sweep", "merge", "DIR/not_sweep.csv", "-o", "DIR/out.csv"}, 4, "not_sweep.csv: not a sweep CSV", csv},
+      {"other inputs", "material save of a JSON that is not a fit result", {"material", "save", "DIR/not_result.json", "--name", "X", "--catalogue", "DIR/out.json"}, 4, "not_result.json: not a dilute fit result", {"DIR/out.json"}},
+      {"other inputs", "a user catalogue that is not JSON", {"material", "list"}, 4, "bad_catalogue.json: not valid JSON", {}, How{{"DILUTE_MATERIALS=" + path("bad_catalogue.json")}}},
+      {"other inputs", "a material that does not exist", {"material", "show", "no such thing"}, 4, "no material \"no such thing\"", {}},
+      {"other inputs", "a PNG mask cut short", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--mask", "DIR/truncated.png"}, 4, "truncated.png: cannot read the PNG mask", {"DIR/out.json"}},
       {"command line", "unknown option", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--colour", "blue"}, 2, "--colour", out},
       {"command line", "unknown noise model", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--noise", "laser:3"}, 2, "--noise", out},
       {"command line", "no subcommand", {}, 2, "subcommand", out},
