@@ -159,8 +159,9 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
         }
         if (stream.tellg() != end) fail(what + ": its channel records do not fill its declared size");
       } else if (type == "preview") {  // width, height, then 4 bytes a pixel
-        const int64_t w = uint32_t(read_int()), h = uint32_t(read_int());
-        if (8 + 4 * w * h != size) fail(what + ": " + std::to_string(w) + " x " + std::to_string(h) + " does not fit its size");
+        const uint32_t w = uint32_t(read_int()), h = uint32_t(read_int());
+        // In double: w x h x 4 can exceed int64 (UBSan under the fuzzer); exact below 2^53.
+        if (8.0 + 4.0 * double(w) * double(h) != double(size)) fail(what + ": " + std::to_string(w) + " x " + std::to_string(h) + " does not fit its size");
       }
       stream.seekg(end);
     }
