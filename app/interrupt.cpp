@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "atomic_file.h"
+#include "errors.h"
 
 namespace dilute::cmd {
 
@@ -28,13 +29,22 @@ extern "C" void dilute_on_signal(int sig) {
 void install_interrupt_handlers() {
   struct sigaction sa {};
   sa.sa_handler = dilute_on_signal;
+  sa.sa_flags = SA_RESTART;  // as std::signal did: a blocking write is not cut short by EINTR
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
 }
 
 InterruptScope::InterruptScope() { ++g_scopes; }
-InterruptScope::~InterruptScope() { --g_scopes; }
+InterruptScope::~InterruptScope() {
+  if (open_) --g_scopes;
+}
+void InterruptScope::close() {
+  if (!open_) return;
+  open_ = false;
+  --g_scopes;
+  if (g_interrupted.load()) throw Error(ExitCode(130), "interrupted: nothing written");
+}
 const std::atomic<bool>& InterruptScope::flag() { return g_interrupted; }
 
 }  // namespace dilute::cmd

@@ -14,8 +14,14 @@ class InterruptScope {
  public:
   InterruptScope();
   ~InterruptScope();
+  // Ends the polling before the outputs are written: a signal from here on exits at once,
+  // removing the temporary. Throws the interrupt (exit 130) if one came before.
+  void close();
   static const std::atomic<bool>& flag();
   static bool interrupted() { return flag().load(); }
+
+ private:
+  bool open_ = true;
 };
 
 }  // namespace dilute::cmd

@@ -64,6 +64,7 @@ int run_simulate(const SimulateCommand& a) {
     if (tty) std::fprintf(stderr, "\n");
   }
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
+  interrupt.close();
   std::string csv = "rho_min_mm,rho_max_mm";
   for (const char* c : {"R", "G", "B"})
     csv += std::string(",single_") + c + ",single_" + c + "_se,multiple_" + c + ",multiple_" + c + "_se";

@@ -260,6 +260,7 @@ int run_sweep(const SweepCommand& a) {
     std::fprintf(stderr, "dilute: sweep validity: %zu points x %llu photons in %.2f s (%.3g points/s)\n", pts.size(),
                  (unsigned long long)a.photons, mc[0].seconds, double(pts.size()) / mc[0].seconds);
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
+  interrupt.close();
   std::string csv = kValidityHeader + "\n";
   char buf[160];
   for (const auto& p : pts) {
@@ -340,6 +341,7 @@ int run_accuracy_sweep(const SweepCommand& a) {
     }
   if (tty) std::fprintf(stderr, "\n");
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
+  interrupt.close();
   if (done == 0) throw Error(kExitUsage, "sweep accuracy: this shard has no point");
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::fprintf(stderr, "dilute: sweep accuracy: %zu points x %d seeds in %.2f s (%.3g points/s)\n", done, a.seeds, seconds,

@@ -76,10 +76,18 @@ class MemoryStream : public Imf::IStream {
   uint64_t pos_ = 0;
 };
 
+// Bytes from a file, fit for a one-line message: control and non-ASCII bytes become '?'.
+std::string printable(std::string s) {
+  for (char& ch : s)
+    if (uint8_t(ch) < 0x20 || uint8_t(ch) >= 0x7f) ch = '?';
+  if (s.size() > 64) s = s.substr(0, 64) + "...";
+  return s;
+}
+
 // Library messages can span lines; the command line prints one.
 std::string one_line(std::string s) {
   for (char& ch : s)
-    if (ch == '\n' || ch == '\r') ch = ' ';
+    if (uint8_t(ch) < 0x20 || ch == 0x7f) ch = ' ';  // line breaks, and terminal escapes a file name could carry
   if (s.size() > 300) s = s.substr(0, 300) + "...";
   return s;
 }
@@ -88,7 +96,7 @@ std::string fmt_pixels(double n) { return std::to_string((long long)n); }
 
 std::string channel_names(const Imf::ChannelList& list) {
   std::string names;
-  for (auto it = list.begin(); it != list.end(); ++it) names += (names.empty() ? "" : ", ") + std::string(it.name());
+  for (auto it = list.begin(); it != list.end(); ++it) names += (names.empty() ? "" : ", ") + printable(it.name());
   return names.empty() ? "none" : names;
 }
 
@@ -118,6 +126,8 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
       name += c;
     }
   };
+  // Names come from the file: shown in a one-line message, control bytes are not.
+  auto shown = [](std::string n) { return printable(std::move(n)); };
   auto read_int = [&] {
     unsigned char b[4];
     read(reinterpret_cast<char*>(b), 4);
@@ -145,7 +155,7 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
     for (; !name.empty(); read_name(name)) {
       read_name(type);
       const int32_t size = read_int();
-      const std::string what = "attribute \"" + name + "\" of type " + type;
+      const std::string what = "attribute \"" + shown(name) + "\" of type " + shown(type);
       if (size < 0 || stream.tellg() > total || uint64_t(size) > total - stream.tellg())
         fail(what + " claims " + std::to_string(size) + " bytes, more than the file holds");
       const uint64_t end = stream.tellg() + uint64_t(size);
@@ -158,6 +168,17 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
           read(record, 16);
         }
         if (stream.tellg() != end) fail(what + ": its channel records do not fill its declared size");
+      } else if (type == "floatvector") {  // whole floats only: a remainder would be the next name
+        if (size % 4 != 0) fail(what + " declares " + std::to_string(size) + " bytes, not whole floats");
+      } else if (type == "stringvector") {  // length-prefixed strings that must end at its size
+        while (stream.tellg() < end) {
+          if (end - stream.tellg() < 4) fail(what + ": a string length runs past its size");
+          const int32_t length = read_int();
+          if (length < 0 || uint64_t(length) > end - stream.tellg()) fail(what + ": a string runs past its size");
+          stream.seekg(stream.tellg() + uint64_t(length));
+        }
+      } else if (type == "idmanifest") {  // an int, then the compressed manifest
+        if (size < 4) fail(what + " declares " + std::to_string(size) + " bytes, fewer than its header");
       } else if (type == "preview") {  // width, height, then 4 bytes a pixel
         const uint32_t w = uint32_t(read_int()), h = uint32_t(read_int());
         // In double: w x h x 4 can exceed int64 (UBSan under the fuzzer); exact below 2^53.

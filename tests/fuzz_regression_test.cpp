@@ -51,32 +51,33 @@ TEST(FuzzSeeds, EveryLayoutLoadsExceptDeepData) {
   for (const auto& f : files(kFuzz / "seeds" / "scene")) EXPECT_NO_THROW(dilute::parse_scene_text(slurp(f), f.string())) << f;
 }
 
-// Each once crashed, hung or allocated gigabytes; now it loads whole or is refused with a
-// message naming it (any other exception fails the test), from memory and from the file.
-TEST(FuzzRegressions, ImagesLoadOrAreRefusedWithAMessage) {
+// Each once crashed, hung or allocated gigabytes. Those found so far are damaged headers:
+// each must now be refused by the header walk, before OpenEXR allocates anything (a later
+// refusal, after the allocation, would still be an InputError - hence the message check),
+// from memory and from the file; any other exception fails the test.
+TEST(FuzzRegressions, DamagedHeadersAreRefusedBeforeOpenExrAllocates) {
   const auto found = files(kFuzz / "regressions" / "exr");
   ASSERT_FALSE(found.empty());
   for (const auto& f : found) {
     const std::string data = slurp(f);
-    bool loaded = false;
-    try {
-      dilute::RgbImage img = dilute::read_rgb_exr_bytes(bytes(data), f.filename().string());
-      for (const auto& ch : img.channel) EXPECT_EQ(ch.size(), size_t(img.width) * size_t(img.height)) << f;
-      loaded = true;
-    } catch (const dilute::InputError& e) {
-      EXPECT_NE(std::string(e.what()).find(f.filename().string()), std::string::npos) << e.what();
-    }
-    try {
-      dilute::read_rgb_exr(f.string());
-      EXPECT_TRUE(loaded) << f << ": the file reader accepted what the memory reader refused";
-    } catch (const dilute::InputError&) {
-      EXPECT_FALSE(loaded) << f << ": the file reader refused what the memory reader accepted";
+    for (bool from_file : {false, true}) {
+      try {
+        if (from_file) dilute::read_rgb_exr(f.string());
+        else dilute::read_rgb_exr_bytes(bytes(data), f.filename().string());
+        ADD_FAILURE() << f << " loaded";
+      } catch (const dilute::InputError& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find(f.filename().string() + ": damaged header"), std::string::npos) << what;
+        EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+      }
     }
   }
 }
 
 TEST(FuzzRegressions, ScenesAreParsedOrRefusedWithAMessage) {
-  for (const auto& f : files(kFuzz / "regressions" / "scene")) {
+  const auto found = files(kFuzz / "regressions" / "scene");
+  if (found.empty()) GTEST_SKIP() << "the scene fuzzer has found nothing yet";
+  for (const auto& f : found) {
     try {
       dilute::parse_scene_text(slurp(f), f.filename().string());
     } catch (const dilute::InputError&) {

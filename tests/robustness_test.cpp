@@ -5,6 +5,7 @@
 // test fails when the committed table no longer matches what the program does).
 #include <gtest/gtest.h>
 #include <fcntl.h>
+#include <grp.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -89,7 +90,7 @@ Outcome run(const std::vector<std::string>& args, const How& how, const fs::path
     int e = open(err_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(o, 1), dup2(e, 2);
     if (how.unprivileged && geteuid() == 0) {  // "nobody": permissions apply to it
-      if (setgid(65534) != 0 || setuid(65534) != 0) _exit(126);
+      if (setgroups(0, nullptr) != 0 || setgid(65534) != 0 || setuid(65534) != 0) _exit(126);
     }
     if (how.file_size_limit_bytes >= 0) {
       rlimit r{rlim_t(how.file_size_limit_bytes), rlim_t(how.file_size_limit_bytes)};
@@ -338,7 +339,14 @@ std::vector<std::string> Robustness::run_cases(std::vector<Case>& cases) {
         break;
       }
     line = replace_all(replace_all(replace_all(line, d, ""), "|", "\\|"), "`", "'");
-    std::string cmd = "dilute";
+    // What depends on the machine, not the program: how many devices it has.
+    if (const size_t k = line.find("there are only "); k != std::string::npos)
+      line.replace(k + 15, line.find(' ', k + 15) - (k + 15), "N");
+    std::string cmd;  // with the environment the case sets (injected faults, small buffers)
+    for (const auto& e : c.how.env) cmd += replace_all(e, d, "") + " ";
+    if (c.how.file_size_limit_bytes >= 0) cmd += "(ulimit -f " + std::to_string(c.how.file_size_limit_bytes / 1024) + ") ";
+    if (c.how.unprivileged) cmd += "(as nobody) ";
+    cmd += "dilute";
     for (const auto& a : c.args) cmd += " " + replace_all(a, d, "");
     rows.push_back("| " + c.area + " | " + c.what + " | `" + cmd + "` | " +
                    (r.signal ? "signal " + std::to_string(r.signal) : std::to_string(r.code)) + " | " + line + " | " +
@@ -562,7 +570,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"scene", "negative intensity", render("intensity_negative.json"), 4, "intensity_negative.json: source.intensity: must be >= 0", out},
       {"scene", "unknown effect", render("effect_unknown.json"), 4, "effect_unknown.json: effects: unknown effect", out},
       {"request", "10^9 pixels (40000 x 25000)", render("giga_pixels.json"), 4, "at most 1e8 are supported", out},
-      {"request", "9e7 pixels: a plane beyond one device buffer", render("beyond_buffer.json"), 2, "this device's limit (maxStorageBufferRange)", out},
+      {"request", "9e7 pixels: a plane beyond one 128 MiB device buffer", render("beyond_buffer.json"), 2, "this device's limit (maxStorageBufferRange)", out, How{{"DILUTE_MAX_BUFFER_BYTES=134217728"}}},
       {"request", "10^12 photons (render)", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--photons", "1000000000000"}, 2, "--photons must be 1..2^31", out},
       {"request", "10^12 photons (simulate)", {"simulate", "DIR/centre.json", "-o", "DIR/out.csv", "--photons", "1000000000000"}, 2, "photons", csv},
       {"request", "10^9 radial bins (simulate)", {"simulate", "DIR/centre.json", "-o", "DIR/out.csv", "--bins", "1000000000"}, 2, "bins", csv},
@@ -602,10 +610,13 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
     text("start256.json", j.dump());
     ASSERT_EQ(run({"render", path("scene256.json"), "-o", path("img256.exr")}, {}, dir).code, 0);
   }
-  const std::vector<std::string> long_fit{"fit", "DIR/img256.exr", "--scene", "DIR/start256.json", "-o", "DIR/out.json"};
+  // Nelder-Mead: hundreds of evaluations, seconds even where the driver is fast.
+  const std::vector<std::string> long_fit{"fit", "DIR/img256.exr", "--scene", "DIR/start256.json", "-o", "DIR/out.json",
+                                          "--method", "nelder-mead"};
   // Long enough to be interrupted in the middle whatever the machine's load (tens of seconds).
-  const std::vector<std::string> long_sweep{"sweep", "validity", "--scene", "DIR/centre.json", "--extinction", "0.001:0.04:40",
-                                            "--absorption", "0", "--g", "0.5", "--photons", "4194304", "-o", "DIR/out.csv"};
+  // (200 points x 2^31 photons: minutes even on a large GPU)
+  const std::vector<std::string> long_sweep{"sweep", "validity", "--scene", "DIR/centre.json", "--extinction", "0.001:0.04:200",
+                                            "--absorption", "0", "--g", "0.5", "--photons", "2147483648", "-o", "DIR/out.csv"};
   const std::vector<std::string> long_render{"render", "DIR/multiple.json", "-o", "DIR/out.exr", "--photons", "2147483648"};
   std::vector<Case> cases = {
       {"device", "no Vulkan driver installed", render, 3, "Vulkan", out, How{{no_icd, no_drv}}},
@@ -621,8 +632,8 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
       {"output", "disk full part-way, an earlier result in place", {"render", "DIR/scene.json", "-o", "DIR/keep.exr"}, 5, "keep.exr: cannot write", {}, How{{}, 4096}},
       {"output", "the output is the input", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/img.exr"}, 2, "img.exr: is an input of this command", {}},
       {"interrupt", "SIGINT during a sweep", long_sweep, 130, "interrupted", {"DIR/out.csv"}, How{{}, -1, 4.0, SIGINT}},
-      {"interrupt", "SIGTERM during a Monte Carlo render", long_render, 130, "interrupted", out, How{{}, -1, 4.0, SIGTERM}},
-      {"interrupt", "SIGINT during a fit (256 x 192)", long_fit, 130, "interrupted", fit_out, How{{}, -1, 0.5, SIGINT}},
+      {"interrupt", "SIGTERM during a Monte Carlo render", long_render, 130, "interrupted", out, How{{}, -1, 2.0, SIGTERM}},
+      {"interrupt", "SIGINT during a Nelder-Mead fit (256 x 192)", long_fit, 130, "interrupted", fit_out, How{{}, -1, 0.5, SIGINT}},
   };
   check_doc_section("faults", run_cases(cases));
 }

@@ -25,7 +25,7 @@ for target in scene exr; do
     tail -40 "$out/$target.log"
     status=1
   else
-    grep -E "stat::number_of_executed_units|stat::peak_rss_mb|cov:" "$out/$target.log" | tail -3
+    grep -E "stat::number_of_executed_units|stat::peak_rss_mb|cov:" "$out/$target.log" | tail -3 || true
   fi
 done
 exit $status
