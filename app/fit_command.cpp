@@ -6,12 +6,15 @@
 #include <cmath>
 #include <cstdio>
 
+#include <unistd.h>
+
 #include "app_support.h"
 #include "atomic_file.h"
 #include "errors.h"
 #include "estimator.h"
 #include "exr_io.h"
 #include "fit_mask.h"
+#include "full_transport.h"
 #include "forward_model.h"
 #include "profile_plot.h"
 #include "result_json.h"
@@ -88,6 +91,16 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
   f->add_option("--precision", a.precision, "Shader arithmetic (default fp64)")->check(CLI::IsMember({"fp32", "fp64"}));
   f->add_option("--quality", a.quality, "fast (fp32), balanced (fp64, the default), exact; --precision overrides")
       ->check(CLI::IsMember({"fast", "balanced", "exact"}));
+  f->add_option("--transport", a.transport,
+                "single (default): single scattering; full (experimental, docs/FULL_TRANSPORT.md): all orders, the Monte Carlo "
+                "inside the fit; auto: full where the start predicts more than --transport-tolerance of higher orders")
+      ->check(CLI::IsMember({"single", "full", "auto"}));
+  f->add_option("--photons", a.photons, "Full transport: Monte Carlo photons per medium and evaluation (default 2^21)")
+      ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
+  f->add_option("--mc-seed", a.mc_seed, "Full transport: the Monte Carlo's seed (the same for every iterate)");
+  f->add_option("--transport-tolerance", a.transport_tolerance,
+                "Auto: the share of the light at rho >= 5 mm that single scattering may miss (default 0.05)")
+      ->check(CLI::Range(1e-6, 1.0));
   f->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
   f->callback([f, &a] { a.precision_given = f->count("--precision") > 0; });
   return f;
@@ -111,6 +124,12 @@ int run_fit(const FitCommand& a) {
   if (a.exclude_mm >= 0 && a.exclude_mm < r)
     throw Error(kExitUsage, "--exclude-mm " + std::to_string(a.exclude_mm) + " is inside the bulb (radius " +
                                 std::to_string(r) + " mm): its disk is direct light, not scattering");
+  const bool transport = a.transport != "single";
+  if (transport && a.method != "lm")
+    throw Error(kExitUsage, "--transport " + a.transport + " fits by Levenberg-Marquardt only (--method " + a.method + ")");
+  if (transport && (!a.residuals.empty() || !a.plot.empty()))
+    throw Error(kExitUsage, "--transport " + a.transport + ": --residuals and --plot show the single-scattering model only; "
+                            "not available with the full transport yet");
   for (const auto& out : {a.output, a.residuals, a.plot})
     if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
 
@@ -163,12 +182,32 @@ int run_fit(const FitCommand& a) {
     // measured profile is taken first): a full-resolution fit holds it once, not twice.
     if (!a.plot.empty()) measured_profile = fit::radial_profile(scene, image, mask.mask);
     const bool keep_image = !a.residuals.empty();
-    result = keep_image ? fit::fit_image(fm, image, mask.mask, opt) : fit::fit_image(fm, std::move(image), mask.mask, opt);
+    std::string why;
+    const bool room = scene.face_disc_radius_mm() > 2 * excl + 3 * p;
+    if (a.transport == "auto" && !room)
+      why = "full transport needs a disc on the tank's face around the source for its radial Monte Carlo (this scene's is " +
+            std::to_string(scene.face_disc_radius_mm()) + " mm): fitted with single scattering";
+    if (transport && (a.transport == "full" || room)) {
+      fit::FullTransportOptions ft;
+      ft.photons = a.photons;
+      ft.seed = a.mc_seed;
+      ft.auto_tolerance = a.transport == "auto" ? a.transport_tolerance : -1;
+      if (isatty(STDERR_FILENO))
+        ft.progress = [](const std::string& line) { std::fprintf(stderr, "\r\033[K%s", line.c_str()); };
+      result = fit::fit_full_transport(fm, image, mask.mask, opt, ft);
+      if (ft.progress) std::fprintf(stderr, "\r\033[K");
+      why = result.transport_why;
+    }
+    if (a.transport == "auto" && !room) result.transport = "single";
+    if (result.transport == "single") {
+      result = keep_image ? fit::fit_image(fm, image, mask.mask, opt) : fit::fit_image(fm, std::move(image), mask.mask, opt);
+      result.transport_why = why;
+    }
   } catch (const InputError& e) {
     throw InputError(a.image + ": " + e.what());
   }
   result.warnings.insert(result.warnings.begin(), load_warnings.begin(), load_warnings.end());
-  check_higher_orders(ctx, scene, result);
+  if (result.transport == "single") check_higher_orders(ctx, scene, result);
   if (cal) {
     Medium fitted = *scene.medium;
     for (int c = 0; c < 3; ++c) {

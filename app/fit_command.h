@@ -1,5 +1,6 @@
 // `dilute fit`: its options and its run (image + scene [+ water] -> table, RESULT.json, plot).
 #pragma once
+#include <cstdint>
 #include <optional>
 #include <string>
 
@@ -12,6 +13,10 @@ namespace dilute::cmd {
 struct FitCommand {
   std::string image, scene, output, method = "lm", weighting = "poisson", mask, residuals, plot, water;
   std::string start = "grid", precision = "fp64", quality;
+  std::string transport = "single";  // single | full | auto (issue 8)
+  uint64_t photons = uint64_t(1) << 21;  // full transport: per medium and evaluation
+  uint32_t mc_seed = 1;
+  double transport_tolerance = 0.05;  // auto: share of higher orders single scattering may miss
   double exclude_mm = -1;  // < 0: default (the bulb's radius, if any, + 3 pixels)
   int device = -1;
   bool precision_given = false;

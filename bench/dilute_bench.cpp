@@ -14,11 +14,13 @@
 #include <limits>
 #include <thread>
 
+#include "all_orders.h"
 #include "atomic_file.h"
 #include "cpu_reference.h"
 #include "errors.h"
 #include "estimator.h"
 #include "fit_mask.h"
+#include "full_transport_report.h"
 #include "forward_model.h"
 #include "monte_carlo.h"
 #include "native_kernel.h"
@@ -36,6 +38,9 @@ namespace {
 
 using namespace dilute;
 using bench::Measurement;
+using bench::all_orders_image;
+using bench::expose;
+using bench::multiple_only_image;
 
 struct Case {
   std::string name;
@@ -479,21 +484,6 @@ int run_accuracy(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
-RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed);
-
-// Poisson noise at an exposure where the median lit pixel (all channels) collects 1e4
-// photo-electrons (1 %), as a well-exposed HDR photograph (a channel where nothing scatters
-// stays dark).
-void expose(RgbImage& img, uint64_t seed) {
-  std::vector<float> v;
-  for (const auto& ch : img.channel)
-    for (float x : ch)
-      if (std::isfinite(x) && x > 0) v.push_back(x);
-  if (v.empty()) return;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, 1e4 / double(v[v.size() / 2])}, seed);
-}
-
 // Issue 8, part 1: how biased is a single-scattering fit of an all-orders photograph? Table 1
 // media at their listed dilutions (and four outside the table) in the paper's tank, all orders
 // (analytic single + the Monte Carlo's multiple from its radial profile), Poisson noise, fitted
@@ -742,65 +732,6 @@ int run_crosscheck(bool quick, const std::string& out_dir) {
   return kExitOk;
 }
 
-// All orders per pixel: the analytic single scattering (float64) plus the Monte Carlo's
-// multiple scattering from its radial profile (64 log bins, interpolated log-log at the pixel
-// centres). Per-pixel tallies would be firefly-dominated at these photon counts (a collision
-// next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the radial
-// profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
-// (where the walls break the symmetry) are NaN: the fit's mask leaves them out.
-RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
-  scene.medium = m;
-  const auto& sp = scene.source.position_mm;
-  const double room = scene.face_disc_radius_mm();
-  MonteCarloSettings set;
-  set.photons = photons;
-  set.seed = seed;
-  set.bins = 64;
-  set.rho_min_mm = 0.5;
-  set.rho_max_mm = room;
-  const auto& cam = scene.camera;
-  RgbImage img;
-  img.width = cam.pixels[0], img.height = cam.pixels[1];
-  for (int c = 0; c < 3; ++c) {
-    img.channel[c].assign(size_t(img.width) * img.height, 0.0f);
-    set.channel = c;
-    if (!(m.scattering[c] > 0)) continue;
-    const MonteCarloProfile mc = run_monte_carlo(ctx, scene, set);
-    std::vector<double> lr, lv;
-    for (int b = 0; b < set.bins; ++b) {
-      lr.push_back(0.5 * (std::log(mc.rho_edges_mm[b]) + std::log(mc.rho_edges_mm[b + 1])));
-      lv.push_back(std::log(std::max(mc.radiance[1][b], 1e-300)));
-    }
-    for (int j = 0; j < cam.pixels[1]; ++j)
-      for (int i = 0; i < cam.pixels[0]; ++i) {
-        const double rho = std::hypot(cam.origin_mm[0] + (i + 0.5) * cam.mm_per_pixel - sp[0],
-                                      cam.origin_mm[1] + (j + 0.5) * cam.mm_per_pixel - sp[1]);
-        float& px = img.channel[c][size_t(j) * cam.pixels[0] + i];
-        if (rho > room) {
-          px = std::numeric_limits<float>::quiet_NaN();
-          continue;
-        }
-        const double u = std::clamp(std::log(std::max(rho, 1e-9)), lr.front(), lr.back());
-        const size_t k = std::min<size_t>(size_t(std::upper_bound(lr.begin(), lr.end(), u) - lr.begin()), lr.size() - 1);
-        const size_t k0 = k == 0 ? 0 : k - 1;
-        const double t = k == k0 ? 0 : (u - lr[k0]) / (lr[k] - lr[k0]);
-        px = float(std::exp(lv[k0] + t * (lv[k] - lv[k0])));
-      }
-  }
-  return img;
-}
-
-RgbImage all_orders_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
-  scene.medium = m;
-  scene.effects = {true, scene.source.kind == Source::Kind::Sphere, false, false};
-  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
-  RgbImage img = fm.render(EvalPath::Auto);
-  const RgbImage multiple = multiple_only_image(ctx, scene, m, photons, seed);
-  for (int c = 0; c < 3; ++c)
-    for (size_t i = 0; i < img.channel[c].size(); ++i) img.channel[c][i] += multiple.channel[c][i];
-  return img;
-}
-
 // Issue 8, evidence for a method: "fit single -> simulate the higher orders at the estimate
 // (common random numbers: one seed for every iterate) -> subtract -> refit", from the product's
 // single-scattering fit, on all-orders images of two Table 1 media; the iterates' errors.
@@ -1004,6 +935,20 @@ int main(int argc, char** argv) {
   auto* cross = app.add_subcommand("crosscheck", "The validity map's points by a second renderer (CPU float64 track-length Monte Carlo)");
   cross->add_flag("--quick", quick, "Two points, 2^18 photons");
   cross->add_option("--out", out, "Output directory (must exist)")->required();
+  bench::FullReportOptions fo;
+  auto add_full = [&](CLI::App* f) {
+    f->add_flag("--quick", fo.quick, "One medium, 64^2, fewer photons");
+    f->add_option("--pixels", fo.pixels, "Camera pixels per side over the 300 mm face (default 128)")->check(CLI::Range(32, 4096));
+    f->add_option("--truth-photons", fo.truth_photons, "The photographs' Monte Carlo photons per channel (default 2^23)");
+    f->add_option("--photons", fo.photons, "The fit's Monte Carlo photons per medium and evaluation (default 2^21)");
+    f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
+    f->add_option("--out", fo.out_dir, "Output directory (must exist)");
+  };
+  auto* full = app.add_subcommand("full", "Issue 8: full-transport and single-scattering fits of all-orders photographs");
+  add_full(full);
+  auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
+  add_full(seeds);
+  seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -1012,6 +957,11 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   try {
+    if (full->parsed() || seeds->parsed()) {
+      if (fo.quick) fo.pixels = std::min(fo.pixels, 64), fo.truth_photons = std::min<uint64_t>(fo.truth_photons, 1 << 20),
+                    fo.photons = std::min<uint64_t>(fo.photons, 1 << 18);
+      return full->parsed() ? bench::run_full_transport(fo) : bench::run_full_transport_seeds(fo);
+    }
     if (cross->parsed()) return run_crosscheck(quick, out);
     if (extra->parsed()) return run_extrapolate(quick, out);
     if (tab->parsed()) return run_table1(quick, out);

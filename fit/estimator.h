@@ -32,6 +32,8 @@ struct ChannelResult {
   std::string stopped;                                    // why the optimiser stopped
   // The Monte Carlo's share of higher orders at the estimate (rho >= 5 mm), when computed.
   std::optional<double> higher_order_share, higher_order_share_se;
+  // Full transport: the part of the sd above that the model's own Monte Carlo noise adds.
+  double sd_mc_extinction = 0, sd_mc_scattering = 0, sd_mc_g = 0;
 };
 
 struct FitResult {
@@ -43,6 +45,9 @@ struct FitResult {
   int reweighting_rounds = 0;
   int evaluations = 0;  // device evaluations (each: profile + reduction over every masked pixel)
   std::vector<std::string> warnings;
+  std::string transport = "single";  // the model fitted: "single" scattering or "full" (all orders)
+  std::string transport_why;         // --transport auto: why that one
+  uint64_t monte_carlo_photons = 0;  // full transport: photons simulated in all
 };
 
 // The image and mask (1 = use) must match the model's camera.

@@ -14,6 +14,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
     const ChannelResult& ch = r.channels[c];
     json u = {{"extinction", ch.sd_extinction}, {"scattering", ch.sd_scattering}};
     u["g"] = ch.g_defined ? json(ch.sd_g) : json(nullptr);
+    if (r.transport == "full")  // the part of the above that the model's own Monte Carlo adds
+      u["monte_carlo"] = {{"extinction", ch.sd_mc_extinction}, {"scattering", ch.sd_mc_scattering}, {"g", ch.sd_mc_g}};
     channels.push_back({{"name", names[c]},
                         {"extinction", ch.extinction},
                         {"scattering", ch.scattering},
@@ -29,6 +31,9 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
   json j = {{"channels", channels},
             {"units", "mm^-1 (extinction, scattering, absorption); g dimensionless"},
             {"method", method_name(r.method)},
+            {"transport", r.transport},
+            {"transport_why", r.transport_why},
+            {"monte_carlo_photons", r.monte_carlo_photons},
             {"weighting", weighting_name(r.weighting)},
             {"pixels_used", r.pixels_used},
             {"reweighting_rounds", r.reweighting_rounds},
@@ -65,6 +70,14 @@ std::string result_table(const FitResult& r) {
   std::snprintf(buf, sizeof buf, "method %s, weighting %s, %zu pixels, %d device evaluations in %d weighting rounds, %.2f s\n",
                 method_name(r.method), weighting_name(r.weighting), r.pixels_used, r.evaluations, r.reweighting_rounds, r.seconds);
   out += buf;
+  if (r.transport == "full") {
+    std::snprintf(buf, sizeof buf, "transport full: all orders (%.3g Monte Carlo photons); higher orders carry %.1f %%, %.1f %%, %.1f %% "
+                  "of the light at rho >= 5 mm\n", double(r.monte_carlo_photons),
+                  100 * r.channels[0].higher_order_share.value_or(0), 100 * r.channels[1].higher_order_share.value_or(0),
+                  100 * r.channels[2].higher_order_share.value_or(0));
+    out += buf;
+  }
+  if (!r.transport_why.empty()) out += "transport " + r.transport + " (auto): " + r.transport_why + "\n";
   for (const auto& w : r.warnings) out += "warning: " + w + "\n";
   return out;
 }

@@ -105,7 +105,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
-                     {20, kWorkgroup}},
+                     {7, !image && s.tent}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);
@@ -172,7 +172,7 @@ MonteCarloProfile profile_from_sums(const Scene& scene, const MonteCarloSettings
                                     double u0, double du) {
   MonteCarloProfile out;
   out.photons = done;
-  for (int k = 0; k <= s.bins; ++k) out.rho_edges_mm.push_back(std::exp(u0 + k * du));
+  for (int k = 0; k <= (s.tent ? s.bins - 1 : s.bins); ++k) out.rho_edges_mm.push_back(std::exp(u0 + k * du));
   if (done == 0) return out;
   fill_energy(out, scene, s, b, 2 * s.bins, 0);
   const double power = out.emitted;
@@ -180,10 +180,22 @@ MonteCarloProfile profile_from_sums(const Scene& scene, const MonteCarloSettings
     out.radiance[o].assign(s.bins, 0.0);
     out.std_error[o].assign(s.bins, 0.0);
     for (int i = 0; i < s.bins; ++i) {
-      const double r0 = out.rho_edges_mm[i], r1 = out.rho_edges_mm[i + 1];
-      const double area = std::numbers::pi * (r1 * r1 - r0 * r0);
+      // Tent: the hat's area, 2 pi e^{2c} du 2 (cosh 2du - 1) / (2du)^2 around centre c.
+      const double r0 = std::exp(u0 + i * du), r1 = std::exp(u0 + (i + 1) * du), a = 2 * du;
+      const double area = s.tent ? 2 * std::numbers::pi * r0 * r0 * du * 2 * (std::cosh(a) - 1) / (a * a)
+                                 : std::numbers::pi * (r1 * r1 - r0 * r0);
       b.mean_se([&](int k) { return power * b.sums[k][o * s.bins + i] / (b.photons[k] * area); }, out.radiance[o][i],
                 out.std_error[o][i]);
+    }
+  }
+  out.batch_multiple.assign(s.batches, {});
+  for (int k = 0; k < s.batches; ++k) {
+    if (b.photons[k] == 0) continue;
+    for (int i = 0; i < s.bins; ++i) {
+      const double r0 = std::exp(u0 + i * du), r1 = std::exp(u0 + (i + 1) * du), a = 2 * du;
+      const double area = s.tent ? 2 * std::numbers::pi * r0 * r0 * du * 2 * (std::cosh(a) - 1) / (a * a)
+                                 : std::numbers::pi * (r1 * r1 - r0 * r0);
+      out.batch_multiple[k].push_back(power * b.sums[k][s.bins + i] / (b.photons[k] * area));
     }
   }
   // Ratio of means over the batches, error by the delta method with the batch covariance.
@@ -226,6 +238,7 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
       throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 and |g| < 1");
   std::vector<double> P = scene_params(scene);
+  // Tent: centres at u0 + k du, k < bins, the last hat ending at rho_max.
   const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
   P[P_LOG_RHO0] = u0;
   P[P_LOG_RHO_STEP] = du;

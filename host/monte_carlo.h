@@ -23,6 +23,10 @@ struct MonteCarloSettings {
   int max_bounces = 3000;     // weight still alive there is tallied as `capped`
   int bins = 48;              // radial: log-spaced bins over [rho_min, rho_max], <= 64
   double rho_min_mm = 1, rho_max_mm = 140;
+  // Tent bins: bin k is the hat-weighted mean around rho_min e^{k du}, du = log(rho_max /
+  // rho_min) / bins (its hat spans the neighbouring centres; the last hat ends at rho_max), a
+  // tally continuous in the collision's position (the full-transport fit's finite differences).
+  bool tent = false;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch
@@ -38,9 +42,13 @@ struct MonteCarloEnergy {
 };
 
 struct MonteCarloProfile : MonteCarloEnergy {
-  std::vector<double> rho_edges_mm;                 // bins + 1
+  std::vector<double> rho_edges_mm;                 // bins + 1 (tent: the centres, bins of them)
   std::array<std::vector<double>, 2> radiance;      // [0] single, [1] multiple: W mm^-2 sr^-1 per bin
   std::array<std::vector<double>, 2> std_error;
+  // The multiple scattering of each batch alone ([batch][bin], batches without photons empty):
+  // errors of anything computed from several bins, with their correlation (a photon's path
+  // crosses many bins).
+  std::vector<std::vector<double>> batch_multiple;
   // Over all bins (area-weighted, i.e. energy through the annuli): multiple / (single +
   // multiple), the paper's Fig. 5 measure, with its batch-means (delta-method) error.
   double multiple_fraction = 0, multiple_fraction_se = 0;

@@ -30,6 +30,11 @@ const bool IMAGE = false;
 #endif
 layout(constant_id = 5) const bool TALLY_SINGLE = true; // IMAGE: also the first order (else multiple only)
 layout(constant_id = 6) const int BATCHES = 16;         // IMAGE: batch-mean images
+// Radial: each collision shared between the two nearest bin centres (integer positions on the
+// log-rho grid) by linear weights, so a tally is continuous in the collision's position and a
+// common-random-numbers Monte Carlo is continuous in the medium (the full-transport fit
+// differentiates it); off, each bin counts its own annulus.
+layout(constant_id = 7) const bool TENT = false;
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -185,7 +190,14 @@ void trace_photon(uint id) {
 #else
       {
         float b = (log(max(rho, 1e-30)) - u0) / du;
-        if (b >= 0.0 && b < float(BINS)) acc[(min(order, 2) - 1) * BINS + int(b)] += value;
+        int o = (min(order, 2) - 1) * BINS;
+        if (TENT) {
+          float k = floor(b), t = b - k;
+          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - t) * value;
+          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += t * value;
+        } else if (b >= 0.0 && b < float(BINS)) {
+          acc[o + int(b)] += value;
+        }
       }
 #endif
     }

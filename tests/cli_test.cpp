@@ -594,6 +594,40 @@ TEST_F(Cli, FitReportsTheShareOfHigherOrdersAtItsEstimate) {
   for (const auto& ch : side["channels"]) EXPECT_TRUE(ch["higher_order_share"].is_null());
 }
 
+TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
+  write("dense.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6},
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
+  ASSERT_EQ(run("render " + path("dense.json") + " -o " + path("dense.exr")).code, 0);
+  const std::string fit = "fit " + path("dense.exr") + " --scene " + path("dense.json");
+  Result r = run(fit + " --transport full --photons 16384 -o " + path("full.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("transport full"), std::string::npos) << r.out;
+  std::ifstream f(path("full.json"));
+  const nlohmann::json j = nlohmann::json::parse(f);
+  EXPECT_EQ(j["transport"], "full");
+  EXPECT_GT(j["monte_carlo_photons"].get<double>(), 0);
+  for (const auto& ch : j["channels"]) {
+    EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
+    EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
+  }
+  for (const std::string& bad : std::vector<std::string>{" --transport full --method paper", " --transport auto --method nelder-mead",
+                                " --transport full --plot " + path("p.png"), " --transport full --photons 100"}) {
+    r = run(fit + bad + " -o " + path("bad.json"));
+    EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
+    EXPECT_FALSE(fs::exists(path("bad.json"))) << bad;
+  }
+  // auto on a scene with no room for the radial Monte Carlo: single scattering, and why.
+  ASSERT_EQ(run("render " + path("scene.json") + " -o " + path("img.exr")).code, 0);
+  r = run("fit " + path("img.exr") + " --scene " + path("scene.json") + " --transport auto -o " + path("auto.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream g(path("auto.json"));
+  const nlohmann::json a = nlohmann::json::parse(g);
+  EXPECT_EQ(a["transport"], "single");
+  EXPECT_NE(a["transport_why"].get<std::string>().find("disc"), std::string::npos) << a["transport_why"];
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;

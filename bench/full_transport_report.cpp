@@ -1,0 +1,333 @@
+#include "full_transport_report.h"
+
+#include <cairo.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+
+#include "all_orders.h"
+#include "atomic_file.h"
+#include "errors.h"
+#include "estimator.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "full_transport.h"
+#include "material_catalogue.h"
+#include "png_canvas.h"
+#include "scene.h"
+#include "vulkan_context.h"
+
+namespace dilute::bench {
+
+namespace {
+
+struct Case {
+  std::string name;
+  Medium medium;
+};
+
+Medium uniform_medium(double s, double k, double g) { return Medium{{s, s, s}, {s - k, s - k, s - k}, {g, g, g}}; }
+
+// Eleven Table 1 media at their listed dilutions (two milks, espresso, soy milk, a wine, a
+// beer, two juices, two shampoos, sea water) and four outside the table.
+std::vector<Case> cases(const FullReportOptions& o) {
+  std::vector<std::string> table =
+      o.quick ? std::vector<std::string>{"Mission Bay Surface Water (1-2 hours)"}
+              : std::vector<std::string>{"Milk (lowfat)", "Milk (regular)", "Coffee (espresso)", "Soy Milk (lowfat)", "Wine (chardonnay)",
+                                         "Beer (yuengling)", "Apple Juice", "White Grapefruit Juice", "Shampoo (balancing)",
+                                         "Head & Shoulders", "Mission Bay Surface Water (1-2 hours)"};
+  std::vector<Case> outside = {{"outside 1: sigma 0.0005, g 0.95", uniform_medium(0.0005, 0, 0.95)},
+                               {"outside 2: sigma 0.002, g -0.3", uniform_medium(0.002, 0, -0.3)},
+                               {"outside 3: sigma 0.01, kappa 0.005, g 0.5", uniform_medium(0.01, 0.005, 0.5)},
+                               {"outside 4: sigma 0.05, kappa 0.045, g 0.8", uniform_medium(0.05, 0.045, 0.8)}};
+  if (o.quick) outside.resize(0);
+  std::vector<Case> out;
+  auto table_case = [](const std::string& n) {
+    const Material& m = find_material(table1(), n);
+    return Case{n + " (Table 1 dilution)", at_fraction(m, measured_fraction(m)).medium()};
+  };
+  if (!o.media.empty()) {
+    for (const auto& n : o.media) {
+      bool found = false;
+      for (const auto& c : outside)
+        if (c.name.rfind(n, 0) == 0) out.push_back(c), found = true;
+      if (!found) out.push_back(table_case(n));
+    }
+    return out;
+  }
+  for (const auto& n : table) out.push_back(table_case(n));
+  for (const auto& c : outside) out.push_back(c);
+  return out;
+}
+
+Scene tank(int pixels) {
+  Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  scene.camera.pixels = {pixels, pixels};
+  scene.camera.mm_per_pixel = 300.0 / pixels;
+  return scene;
+}
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+struct Photo {
+  RgbImage image;
+  std::vector<uint8_t> mask;
+};
+
+Photo photograph(vk::Context& ctx, const Scene& scene, const Medium& truth, uint64_t photons, uint32_t mc_seed, uint64_t noise_seed) {
+  Photo p;
+  p.image = all_orders_image(ctx, scene, truth, photons, mc_seed);
+  expose(p.image, noise_seed);
+  p.mask = fit::build_mask(scene, p.image, nullptr, 3 * scene.camera.mm_per_pixel).mask;
+  return p;
+}
+
+// |sigma error| against the share of higher orders, single-scattering and full-transport fits.
+void write_plot(const std::string& path, const std::vector<std::array<double, 4>>& pts) {
+  // pts: share, |error| single, |error| full, sd full (relative)
+  const int W = 900, H = 600, left = 90, right = 30, top = 50, bottom = 70;
+  PngCanvas canvas(W, H, "Full-transport and single-scattering fits of all-orders photographs");
+  cairo_t* cr = canvas.cr();
+  const double ly0 = -5, ly1 = 1;
+  auto X = [&](double x) { return left + (W - left - right) * std::clamp(x, 0.0, 1.0); };
+  auto Y = [&](double e) { return top + (H - top - bottom) * (ly1 - std::clamp(std::log10(std::max(e, 1e-5)), ly0, ly1)) / (ly1 - ly0); };
+  cairo_set_source_rgb(cr, 0, 0, 0);
+  cairo_set_line_width(cr, 1);
+  cairo_rectangle(cr, left, top, W - left - right, H - top - bottom);
+  cairo_stroke(cr);
+  cairo_set_font_size(cr, 12);
+  char buf[64];
+  for (int t = 0; t <= 10; t += 2) {
+    std::snprintf(buf, sizeof buf, "%d %%", t * 10);
+    cairo_move_to(cr, X(t / 10.0) - 12, H - bottom + 18);
+    cairo_show_text(cr, buf);
+  }
+  for (int e = int(ly0); e <= int(ly1); ++e) {
+    std::snprintf(buf, sizeof buf, "1e%d", e);
+    cairo_set_source_rgb(cr, 0, 0, 0);
+    cairo_move_to(cr, 40, Y(std::pow(10.0, e)) + 4);
+    cairo_show_text(cr, buf);
+    cairo_set_source_rgba(cr, 0, 0, 0, e == -2 ? 0.5 : 0.15);
+    cairo_move_to(cr, left, Y(std::pow(10.0, e)));
+    cairo_line_to(cr, W - right, Y(std::pow(10.0, e)));
+    cairo_stroke(cr);
+  }
+  cairo_set_source_rgb(cr, 0, 0, 0);
+  cairo_move_to(cr, W / 2 - 200, H - 25);
+  cairo_show_text(cr, "share of the light at rho >= 5 mm in higher orders (full fit's estimate)");
+  cairo_move_to(cr, 10, top - 10);
+  cairo_show_text(cr, "|sigma error| (relative); bars: the full fit's reported standard error; line: 1 %");
+  for (const auto& p : pts) {
+    cairo_set_source_rgb(cr, 0.85, 0.1, 0.1);
+    cairo_arc(cr, X(p[0]), Y(p[1]), 3.5, 0, 2 * M_PI);
+    cairo_fill(cr);
+    cairo_set_source_rgb(cr, 0.1, 0.2, 0.85);
+    cairo_move_to(cr, X(p[0]), Y(std::max(p[2] - p[3], 1e-5)));
+    cairo_line_to(cr, X(p[0]), Y(p[2] + p[3]));
+    cairo_stroke(cr);
+    cairo_arc(cr, X(p[0]), Y(p[2]), 3.5, 0, 2 * M_PI);
+    cairo_fill(cr);
+  }
+  const char* names[2] = {"single-scattering fit", "full-transport fit"};
+  const double colour[2][3] = {{0.85, 0.1, 0.1}, {0.1, 0.2, 0.85}};
+  for (int k = 0; k < 2; ++k) {
+    cairo_set_source_rgb(cr, colour[k][0], colour[k][1], colour[k][2]);
+    cairo_move_to(cr, left + 12, top + 18 + 16 * k);
+    cairo_show_text(cr, names[k]);
+  }
+  canvas.save(path);
+}
+
+}  // namespace
+
+int run_full_transport(const FullReportOptions& o) {
+  vk::Context ctx;
+  Scene scene = tank(o.pixels);
+  const auto list = cases(o);
+  std::string csv =
+      "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
+      "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
+      "full_rms_percent,full_seconds,full_evaluations,full_photons,within\n";
+  std::vector<std::array<double, 4>> pts;
+  std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation\n", o.pixels, o.pixels,
+              double(o.truth_photons), double(o.photons));
+  std::printf("%-44s %s %6s | %-22s | %-40s | %s\n", "medium", "ch", "share", "single: sigma beta g err", "full: sigma beta g err (sd)",
+              "time single / full");
+  int n = 0, pass = 0, pass1sd = 0;
+  char buf[1000];
+  for (size_t i = 0; i < list.size(); ++i) {
+    const Medium& truth = list[i].medium;
+    scene.medium = truth;
+    Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i), 7 + i);
+    ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+    if (std::getenv("DILUTE_BENCH_SELF")) {
+      fit::FullTransportOptions ft;
+      ft.photons = o.photons;
+      ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
+      if (std::string(std::getenv("DILUTE_BENCH_SELF")) == "noisy") expose(ph.image, 7 + i);
+      for (size_t k = 0; k < ph.mask.size(); ++k) ph.mask[k] = ph.mask[k] && std::isfinite(ph.image.channel[0][k]);
+    }
+    fit::FitOptions opt;
+    auto t0 = std::chrono::steady_clock::now();
+    const fit::FitResult single = fit::fit_image(fm, ph.image, ph.mask, opt);
+    const double t_single = since(t0);
+    fit::FullTransportOptions ft;
+    ft.photons = o.photons;
+    if (std::getenv("DILUTE_BENCH_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+    t0 = std::chrono::steady_clock::now();
+    const fit::FitResult full = fit::fit_full_transport(fm, ph.image, ph.mask, opt, ft);
+    const double t_full = since(t0);
+    for (int c = 0; c < 3; ++c) {
+      const auto& s = single.channels[c];
+      const auto& f = full.channels[c];
+      const double es[3] = {s.extinction / truth.extinction[c] - 1, s.scattering / truth.scattering[c] - 1, s.g - truth.g[c]};
+      const double ef[3] = {f.extinction / truth.extinction[c] - 1, f.scattering / truth.scattering[c] - 1, f.g - truth.g[c]};
+      const double sd[3] = {f.sd_extinction / truth.extinction[c], f.sd_scattering / truth.scattering[c], f.sd_g};
+      const double tol[3] = {0.01, 0.01, 0.01};
+      bool ok = true, ok1 = true;
+      for (int k = 0; k < 3; ++k) {
+        ok = ok && std::abs(ef[k]) <= std::max(tol[k], 2 * sd[k]);
+        ok1 = ok1 && std::abs(ef[k]) <= std::max(tol[k], sd[k]);
+      }
+      ++n, pass += ok, pass1sd += ok1;
+      const double share = f.higher_order_share.value_or(0);
+      std::printf("%-44s %c  %5.1f%% | %+6.1f%% %+6.1f%% %+6.3f | %+6.2f%% (%.2f) %+6.2f%% (%.2f) %+6.3f (%.3f) %s | %.1f / %.1f s\n",
+                  list[i].name.c_str(), "RGB"[c], 100 * share, 100 * es[0], 100 * es[1], es[2], 100 * ef[0], 100 * sd[0], 100 * ef[1],
+                  100 * sd[1], ef[2], sd[2], ok ? "ok" : "MISS", t_single, t_full);
+      std::snprintf(buf, sizeof buf,
+                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d\n",
+                    list[i].name.c_str(), "RGB"[c], share, truth.extinction[c], truth.scattering[c], truth.g[c], es[0], es[1], es[2],
+                    t_single, f.extinction, f.scattering, f.g, ef[0], ef[1], ef[2], sd[0], sd[1], sd[2],
+                    f.sd_mc_extinction / truth.extinction[c], f.sd_mc_scattering / truth.scattering[c], f.sd_mc_g,
+                    f.rms_error_percent, t_full, full.evaluations, double(full.monte_carlo_photons), int(ok));
+      csv += buf;
+      pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
+    }
+    for (const auto& w : full.warnings) std::printf("  warning: %s\n", w.c_str());
+    if (std::getenv("DILUTE_BENCH_COMPARE")) {
+      const RgbImage pred = fit::full_transport_prediction(fm, ph.mask, ft, truth);
+      Scene sc = scene;
+      sc.effects = {true, false, false, false};
+      ForwardModel f64(ctx, sc, Precision::FP64, default_quadrature(Precision::FP64));
+      const RgbImage single_img = f64.render(EvalPath::Auto);
+      const RgbImage mt = multiple_only_image(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i));
+      const auto& cam = scene.camera;
+      for (int j = 0; j < cam.pixels[1]; j += 4) {
+        const size_t k = size_t(j) * cam.pixels[0] + cam.pixels[0] / 2 + 2;
+        if (!ph.mask[k]) continue;
+        std::printf("   row %d: single %.4g  M fit %.4g  M truth %.4g  ratio %.4f\n", j, single_img.channel[0][k],
+                    pred.channel[0][k] - single_img.channel[0][k], mt.channel[0][k], (pred.channel[0][k] - single_img.channel[0][k]) / mt.channel[0][k]);
+      }
+    }
+    if (std::getenv("DILUTE_BENCH_VERBOSE")) {
+      const auto rms = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, truth);
+      std::printf("  the full model's rms at the truth: %.3f %.3f %.3f %%\n", rms[0], rms[1], rms[2]);
+      for (int k = 0; k <= 10; ++k) {
+        Medium m = truth;
+        for (int c = 0; c < 3; ++c) {
+          const auto& f = full.channels[c];
+          const double a = k / 10.0;
+          m.extinction[c] = std::exp((1 - a) * std::log(f.extinction) + a * std::log(truth.extinction[c]));
+          m.scattering[c] = std::min(std::exp((1 - a) * std::log(f.scattering) + a * std::log(truth.scattering[c])), m.extinction[c]);
+          m.g[c] = std::tanh((1 - a) * std::atanh(f.g) + a * std::atanh(truth.g[c]));
+        }
+        const auto r2 = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, m);
+        std::printf("    line fit -> truth %.1f: rms %.4f %.4f %.4f\n", k / 10.0, r2[0], r2[1], r2[2]);
+      }
+      if (std::getenv("DILUTE_BENCH_SCAN"))
+      for (int p = 0; p < 3; ++p)
+        for (int k = -4; k <= 4; ++k) {
+          Medium m = truth;
+          for (int c = 0; c < 3; ++c) {
+            if (p == 0) m.extinction[c] *= 1 + 0.01 * k;
+            if (p == 1) m.scattering[c] *= 1 + 0.01 * k;
+            if (p == 2) m.g[c] += 0.005 * k;
+            m.scattering[c] = std::min(m.scattering[c], m.extinction[c]);
+          }
+          const auto r2 = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, m);
+          std::printf("    param %d step %+d: rms %.4f %.4f %.4f\n", p, k, r2[0], r2[1], r2[2]);
+        }
+    }
+    for (int c = 0; c < 3; ++c)
+      std::printf("  %c: %d iterations (%s), rms %.3f %%, sd from the fit's Monte Carlo: sigma %.2g, beta %.2g, g %.2g\n", "RGB"[c],
+                  full.channels[c].iterations, full.channels[c].stopped.c_str(), full.channels[c].rms_error_percent,
+                  full.channels[c].sd_mc_extinction, full.channels[c].sd_mc_scattering, full.channels[c].sd_mc_g);
+    std::fflush(stdout);
+  }
+  std::printf("full fit within max(1 %% / 0.01, 2 sd): %d of %d channels; within max(1 %% / 0.01, 1 sd): %d\n", pass, n, pass1sd);
+  if (!o.out_dir.empty()) {
+    write_text_atomically(o.out_dir + "/full.csv", csv);
+    write_plot(o.out_dir + "/full.png", pts);
+    std::printf("wrote %s/full.csv and %s/full.png\n", o.out_dir.c_str(), o.out_dir.c_str());
+  }
+  return kExitOk;
+}
+
+// Over seeds k: a new photograph (its Monte Carlo seed and its photon noise) and a new seed for
+// the fit's own Monte Carlo; the spread of the estimates against the mean reported error.
+int run_full_transport_seeds(const FullReportOptions& o) {
+  vk::Context ctx;
+  Scene scene = tank(o.pixels);
+  FullReportOptions one = o;
+  if (one.media.empty()) one.media = {"Mission Bay Surface Water (1-2 hours)"};
+  one.media.resize(1);
+  const Case cs = cases(one)[0];
+  scene.medium = cs.medium;
+  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  std::vector<std::array<std::array<double, 6>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3
+  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,seconds\n";
+  char buf[400];
+  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds\n", cs.name.c_str(), o.pixels, o.pixels,
+              double(o.truth_photons), double(o.photons), o.seeds);
+  for (int k = 0; k < o.seeds; ++k) {
+    const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(k), 5000 + uint64_t(k));
+    fit::FullTransportOptions ft;
+    ft.photons = o.photons;
+    ft.seed = 2000 + uint32_t(k);
+    const auto t0 = std::chrono::steady_clock::now();
+    const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fit::FitOptions{}, ft);
+    const double secs = since(t0);
+    std::array<std::array<double, 6>, 3> row;
+    for (int c = 0; c < 3; ++c) {
+      const auto& ch = r.channels[c];
+      row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g};
+      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.1f\n", k, "RGB"[c], row[c][0], row[c][1], row[c][2], row[c][3],
+                    row[c][4], row[c][5], secs);
+      csv += buf;
+    }
+    runs.push_back(row);
+    std::printf("seed %2d: sigma %.6f %.6f %.6f  beta %.6f %.6f %.6f  g %.4f %.4f %.4f  (%.1f s)\n", k, row[0][0], row[1][0], row[2][0],
+                row[0][1], row[1][1], row[2][1], row[0][2], row[1][2], row[2][2], secs);
+    std::fflush(stdout);
+  }
+  std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,ratio,bias_in_sd\n";
+  const char* pname[3] = {"sigma", "beta", "g"};
+  std::printf("%-8s %-6s %12s %12s %12s %12s %7s %9s\n", "channel", "param", "truth", "mean", "spread sd", "reported sd", "ratio",
+              "bias/sd");
+  for (int c = 0; c < 3; ++c)
+    for (int p = 0; p < 3; ++p) {
+      const double truth = p == 0 ? cs.medium.extinction[c] : p == 1 ? cs.medium.scattering[c] : cs.medium.g[c];
+      double m = 0, v = 0, rep = 0;
+      for (const auto& r : runs) m += r[c][p] / runs.size(), rep += r[c][3 + p] * r[c][3 + p] / runs.size();
+      for (const auto& r : runs) v += (r[c][p] - m) * (r[c][p] - m) / (runs.size() - 1);
+      const double spread = std::sqrt(v), reported = std::sqrt(rep);
+      std::printf("%-8c %-6s %12.6g %12.6g %12.4g %12.4g %7.2f %+9.2f\n", "RGB"[c], pname[p], truth, m, spread, reported, spread / reported,
+                  (m - truth) / reported);
+      std::snprintf(buf, sizeof buf, "%c,%s,%.7g,%.7g,%.4g,%.4g,%.3f,%.3f\n", "RGB"[c], pname[p], truth, m, spread, reported,
+                    spread / reported, (m - truth) / reported);
+      summary += buf;
+    }
+  if (!o.out_dir.empty()) {
+    write_text_atomically(o.out_dir + "/full_seeds.csv", csv);
+    write_text_atomically(o.out_dir + "/full_seeds_summary.csv", summary);
+    std::printf("wrote %s/full_seeds.csv and %s/full_seeds_summary.csv\n", o.out_dir.c_str(), o.out_dir.c_str());
+  }
+  return kExitOk;
+}
+
+}  // namespace dilute::bench

@@ -1,0 +1,25 @@
+// Issue 8, part 2: the full-transport fit against the single-scattering fit on all-orders
+// Monte Carlo photographs of Table 1 media at their dilutions and of media outside the table
+// (`dilute-bench full`), and the honesty of its standard errors over noise seeds
+// (`dilute-bench full-seeds`).
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace dilute::bench {
+
+struct FullReportOptions {
+  bool quick = false;
+  int pixels = 128;                         // camera pixels per side over the 300 mm face
+  uint64_t truth_photons = uint64_t(1) << 23;  // the photographs' Monte Carlo, per channel
+  uint64_t photons = uint64_t(1) << 21;        // the fit's, per medium and evaluation
+  std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set
+  int seeds = 20;                           // full-seeds
+  std::string out_dir;
+};
+
+int run_full_transport(const FullReportOptions& o);
+int run_full_transport_seeds(const FullReportOptions& o);
+
+}  // namespace dilute::bench

@@ -1,0 +1,671 @@
+#include "full_transport.h"
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <memory>
+
+#include "errors.h"
+#include "monte_carlo.h"
+
+namespace dilute::fit {
+
+namespace {
+
+const char* kChannelName[3] = {"R", "G", "B"};
+constexpr int kBins = 64;  // the radial Monte Carlo's most bins
+// Beyond sigma ~ 0.2 mm^-1 a photon in a 300 mm tank bounces (sigma L)^2 ~ 10^3 times: the
+// Monte Carlo inside every iteration would take minutes; such media are not dilute.
+constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0.99
+// The Monte Carlo's central-difference step (log sigma, log beta, atanh g). The image is
+// strongly curved in sigma (e^{-sigma d}, sigma d ~ 5 at the far pixels), so one-sided
+// differences bend the Jacobian enough to spoil Gauss-Newton in the sigma-beta-g valley; with
+// common random numbers and tent bins a 2 % step differences the trend, not the noise.
+constexpr double kMcStep = 0.02;
+constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
+
+// Optimiser coordinates: log sigma, log beta, atanh g.
+struct Params {
+  double ls = 0, lb = 0, t = 0;
+  double sigma() const { return std::exp(ls); }
+  double beta() const { return std::exp(lb); }
+  double g() const { return std::tanh(t); }
+};
+
+Params clamp(Params p) {
+  p.ls = std::clamp(p.ls, std::log(kSigmaLo), std::log(kSigmaHi));
+  // beta may exceed sigma only by noise; far below it, the scattering is invisible anyway.
+  p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls + std::log(1.2));
+  p.t = std::clamp(p.t, -kAtanhMax, kAtanhMax);
+  return p;
+}
+
+SweepMedium sweep_medium(double sigma, double beta, double g) { return {sigma, std::min(beta, sigma), g}; }
+
+// The used pixels, their radial bins (log-spaced, the Monte Carlo's tent bins) and the log-log
+// interpolation between bin centres that spreads a radial profile over them.
+struct PixelGeometry {
+  std::vector<uint32_t> index;
+  std::vector<int> bin, k0;
+  std::vector<float> t;
+  std::vector<uint8_t> far;  // rho >= kShareRho
+  double rho_min = 0, rho_max = 0;
+  std::vector<int> count;     // pixels per bin
+  std::vector<double> rho;    // mean rho of each bin's pixels
+};
+
+PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mask) {
+  const auto& cam = scene.camera;
+  const auto& sp = scene.source.position_mm;
+  const double room = scene.face_disc_radius_mm(), p = cam.mm_per_pixel;
+  PixelGeometry g;
+  std::vector<double> rho;
+  double lo = HUGE_VAL;
+  for (int j = 0; j < cam.pixels[1]; ++j)
+    for (int i = 0; i < cam.pixels[0]; ++i) {
+      const size_t k = size_t(j) * cam.pixels[0] + i;
+      if (!mask[k]) continue;
+      const double r = std::hypot(cam.origin_mm[0] + (i + 0.5) * p - sp[0], cam.origin_mm[1] + (j + 0.5) * p - sp[1]);
+      if (r > room || r < 0.25 * p) continue;
+      g.index.push_back(uint32_t(k));
+      rho.push_back(r);
+      lo = std::min(lo, r);
+    }
+  if (g.index.size() < 16)
+    throw InputError("the full-transport fit uses pixels within the largest disc on the tank's face around the source (" +
+                     std::to_string(room) + " mm); the mask leaves " + std::to_string(g.index.size()) + " there, at least 16 are needed");
+  g.rho_min = 0.999 * lo, g.rho_max = room;
+  const double u0 = std::log(g.rho_min), du = (std::log(g.rho_max) - u0) / kBins;
+  g.count.assign(kBins, 0);
+  g.rho.assign(kBins, 0.0);
+  for (double r : rho) {
+    // Tent bins (MonteCarloSettings::tent): centre k at u0 + k du; a pixel's data bin is its
+    // nearest centre, its model the log-log interpolation between the two around it.
+    const double f = (std::log(r) - u0) / du;
+    const int b = std::clamp(int(std::lround(f)), 0, kBins - 1);
+    g.bin.push_back(b);
+    ++g.count[b];
+    g.rho[b] += r;
+    const int k = std::clamp(int(std::floor(f)), 0, kBins - 2);
+    g.k0.push_back(k);
+    g.t.push_back(float(std::clamp(f - k, 0.0, 1.0)));
+    g.far.push_back(r >= kShareRho);
+  }
+  for (int b = 0; b < kBins; ++b)
+    if (g.count[b]) g.rho[b] /= g.count[b];
+  return g;
+}
+
+// Log-log interpolation between two bin values (linear where one is empty).
+double interp(double m0, double m1, double t, double& d0, double& d1) {
+  if (m0 > 0 && m1 > 0) {
+    const double v = std::exp((1 - t) * std::log(m0) + t * std::log(m1));
+    d0 = (1 - t) * v / m0, d1 = t * v / m1;
+    return v;
+  }
+  d0 = 1 - t, d1 = t;
+  return (1 - t) * m0 + t * m1;
+}
+
+struct ChannelEval {
+  double cost = HUGE_VAL, ee = 0, share = 0, share_se = 0;
+  // mc: the covariance of H^-1 sum_b g_b dm_b over the Monte Carlo's batches (dm_b: a batch's
+  // deviation in bin b), i.e. how its noise, correlated across bins, moves the estimate.
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+};
+
+struct LmState {
+  Params x, trial;
+  ChannelEval at;
+  double lambda = 1e-2;
+  bool done = false;
+  int iterations = 0;
+  std::string stopped;
+};
+
+class FullModel {
+ public:
+  FullModel(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, Weighting weighting,
+            const FullTransportOptions& ft)
+      : ctx_(model.context()), scene_(model.scene()), ft_(ft), geo_(pixel_geometry(scene_, mask)) {
+    // The scattered light alone: the bulb's own disk is outside the mask.
+    Scene s = scene_;
+    s.effects.direct = false;
+    s.effects.multiple = s.effects.automatic = false;
+    if (!s.medium) s.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+    single_ = std::make_unique<ForwardModel>(ctx_, s, model.precision(), default_quadrature(model.precision()));
+    h_single_ = model.precision() == Precision::FP64 ? 1e-4 : 2e-3;
+    ref_ = int(std::max_element(scene_.source.intensity.begin(), scene_.source.intensity.end()) - scene_.source.intensity.begin());
+    for (int c = 0; c < 3; ++c) {
+      if (!(scene_.source.intensity[c] > 0))
+        throw InputError(std::string("the full-transport fit needs a positive source intensity in every channel (") + kChannelName[c] +
+                         " has " + std::to_string(scene_.source.intensity[c]) + ")");
+      scale_[c] = scene_.source.intensity[c] / scene_.source.intensity[ref_];
+    }
+    // Data and weights: the weight model is the data's own radial profile (bin means over
+    // hundreds of pixels: no small-count bias, and nothing to reweight).
+    double top = 0;
+    for (int c = 0; c < 3; ++c) {
+      data_[c].resize(geo_.index.size());
+      profile_[c].assign(kBins, 0.0);
+      for (size_t i = 0; i < geo_.index.size(); ++i) {
+        data_[c][i] = image.channel[c][geo_.index[i]];
+        profile_[c][geo_.bin[i]] += data_[c][i];
+        top = std::max(top, double(data_[c][i]));
+      }
+      for (int b = 0; b < kBins; ++b)
+        if (geo_.count[b]) profile_[c][b] /= geo_.count[b];
+    }
+    const double floor = 1e-6 * top;
+    for (int c = 0; c < 3; ++c) {
+      bin_weight_[c].assign(kBins, 0.0);
+      for (int b = 0; b < kBins; ++b) {
+        const double mu = std::max(profile_[c][b], floor);
+        bin_weight_[c][b] = weighting == Weighting::Uniform ? 1.0 : weighting == Weighting::Poisson ? 1 / mu : 1 / (mu * mu);
+      }
+    }
+  }
+
+  size_t pixels() const { return geo_.index.size(); }
+  uint64_t photons_used() const { return photons_used_; }
+  int evaluations() const { return evaluations_; }
+
+  MonteCarloSettings mc_settings(uint64_t photons) const {
+    MonteCarloSettings s;
+    s.photons = photons;
+    s.seed = ft_.seed;
+    s.bins = kBins;
+    s.rho_min_mm = geo_.rho_min;
+    s.rho_max_mm = geo_.rho_max;
+    s.channel = ref_;
+    s.tent = true;
+    return s;
+  }
+
+  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons) {
+    photons_used_ += photons * media.size();
+    return run_monte_carlo_sweep(ctx_, scene_, media, mc_settings(photons));
+  }
+
+  // Single scattering per unit beta at (sigma_c, g_c), every pixel.
+  void render_unit(const std::array<double, 3>& sigma, const std::array<double, 3>& g, RgbImage& out) {
+    Medium m;
+    for (int c = 0; c < 3; ++c) m.extinction[c] = m.scattering[c] = sigma[c], m.g[c] = g[c];
+    single_->set_medium(m);
+    single_->render(EvalPath::Auto, out);
+    for (int c = 0; c < 3; ++c)
+      for (float& v : out.channel[c]) v = float(v / sigma[c]);
+  }
+
+  // Cost (and with `jacobian` its Gauss-Newton system and the Monte Carlo's noise term) of
+  // each active channel at x, with `photons` per simulated medium.
+  std::array<ChannelEval, 3> evaluate(const std::array<Params, 3>& x, const std::array<bool, 3>& active, uint64_t photons,
+                                      bool jacobian) {
+    ++evaluations_;
+    std::array<double, 3> sig, gg;
+    for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
+    render_unit(sig, gg, r0_);
+    if (jacobian) {  // central differences of the single scattering
+      for (int k = 0; k < 2; ++k) {
+        const double h = k ? -h_single_ : h_single_;
+        std::array<double, 3> s1 = sig, g1 = gg;
+        for (int c = 0; c < 3; ++c) s1[c] = std::exp(x[c].ls + h), g1[c] = std::tanh(x[c].t + h);
+        render_unit(s1, gg, rs_[k]);
+        render_unit(sig, g1, rt_[k]);
+      }
+    }
+    // Monte Carlo: per active channel the point and (jacobian) its six neighbours.
+    std::vector<SweepMedium> media;
+    std::array<std::array<double, 2>, 3> beta_steps{};
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      const double s = x[c].sigma(), b = x[c].beta(), g = x[c].g();
+      media.push_back(sweep_medium(s, b, g));
+      if (!jacobian) continue;
+      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x[c].ls + h), b, g));
+      // Central in beta unless the upper point would pass sigma (the albedo is capped at 1).
+      beta_steps[c] = b * std::exp(kMcStep) <= s ? std::array<double, 2>{kMcStep, -kMcStep} : std::array<double, 2>{0.0, -kMcStep};
+      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x[c].lb + h), g));
+      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(s, b, std::tanh(x[c].t + h)));
+    }
+    const auto mc = simulate(media, photons);
+    std::array<ChannelEval, 3> out;
+    size_t next = 0;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      const int per = jacobian ? 7 : 1;
+      std::array<std::vector<double>, 7> m;
+      for (int k = 0; k < per; ++k) {
+        m[k] = mc[next + k].radiance[1];
+        for (double& v : m[k]) v *= scale_[c];
+      }
+      std::vector<double> se = mc[next].std_error[1];
+      for (double& v : se) v *= scale_[c];
+      batches_ = mc[next].batch_multiple;
+      for (auto& bm : batches_)
+        for (double& v : bm) v *= scale_[c];
+      next += per;
+      out[c] = accumulate(c, x[c], m, se, jacobian, beta_steps[c]);
+    }
+    return out;
+  }
+
+  // The model at x over the used pixels, into `out` (others untouched).
+  void predict(const std::array<Params, 3>& x, uint64_t photons, RgbImage& out) {
+    std::array<double, 3> sig, gg;
+    for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
+    render_unit(sig, gg, r0_);
+    std::vector<SweepMedium> media;
+    for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(x[c].sigma(), x[c].beta(), x[c].g()));
+    const auto mc = simulate(media, photons);
+    for (int c = 0; c < 3; ++c)
+      for (size_t i = 0; i < geo_.index.size(); ++i) {
+        double d0, d1;
+        const int k0 = geo_.k0[i];
+        const double M = scale_[c] * interp(mc[c].radiance[1][k0], mc[c].radiance[1][k0 + 1], geo_.t[i], d0, d1);
+        out.channel[c][geo_.index[i]] = float(x[c].beta() * r0_.channel[c][geo_.index[i]] + M);
+      }
+  }
+
+  // The start: the data's radial profile against a coarse (sigma, albedo, g) grid of the full
+  // model (a low-photon Monte Carlo of every node in one batched dispatch, single scattering at
+  // the bins' mean radii), the albedo scanned finely between its nodes. Per channel the best
+  // node of each sign of g (the centred source leaves the sign weakly identified) and the
+  // predicted share of higher orders there.
+  struct Start {
+    std::array<std::array<Params, 2>, 3> x;
+    std::array<std::array<double, 2>, 3> cost;
+    std::array<double, 3> share{};
+  };
+  // Per channel the grid sigmas[c] x gs[c] x kAlbedoNodes (channels with the same grid share
+  // one simulation).
+  Start grid_search(const std::array<std::vector<double>, 3>& sigmas, const std::array<std::vector<double>, 3>& gs,
+                    uint64_t photons) {
+    static const std::vector<double> nodes = {0.05, 0.15, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0};  // albedo
+    std::vector<SweepMedium> media;
+    std::array<size_t, 3> first{};
+    for (int c = 0; c < 3; ++c) {
+      int same = -1;
+      for (int d = 0; d < c; ++d)
+        if (sigmas[d] == sigmas[c] && gs[d] == gs[c]) same = d;
+      if (same >= 0) {
+        first[c] = first[same];
+        continue;
+      }
+      first[c] = media.size();
+      for (double s : sigmas[c])
+        for (double g : gs[c])
+          for (double w : nodes) media.push_back({s, w * s, g});
+    }
+    const auto mc = simulate(media, photons);
+    // Single scattering per unit beta and intensity at the non-empty bins' radii.
+    std::vector<int> bins;
+    std::vector<std::array<double, 2>> pts;
+    for (int b = 0; b < kBins; ++b)
+      if (geo_.count[b]) bins.push_back(b), pts.push_back({scene_.source.position_mm[0] + geo_.rho[b], scene_.source.position_mm[1]});
+    std::vector<double> scan;
+    for (int i = 1; i <= 100; ++i) scan.push_back(0.01 * i);
+    for (double w : {0.995, 0.998, 0.999}) scan.push_back(w);
+    std::sort(scan.begin(), scan.end());
+    Start st;
+    for (int c = 0; c < 3; ++c) {
+      std::vector<std::pair<double, double>> sg;
+      for (double s : sigmas[c])
+        for (double g : gs[c]) sg.push_back({s, g});
+      std::vector<std::vector<double>> unit(sg.size());
+      for (size_t q = 0; q < sg.size(); q += 3) {
+        Medium m;
+        for (int k = 0; k < 3; ++k) {
+          const auto& [s, g] = sg[std::min(q + k, sg.size() - 1)];
+          m.extinction[k] = m.scattering[k] = s, m.g[k] = g;
+        }
+        single_->set_medium(m);
+        const auto rad = single_->radiance_at(pts, EvalPath::Auto);
+        for (int k = 0; k < 3 && q + k < sg.size(); ++k)
+          for (const auto& v : rad) unit[q + k].push_back(v[k] / (sg[q + k].first * scene_.source.intensity[k]));
+      }
+      std::array<double, 2> best{HUGE_VAL, HUGE_VAL}, share{};  // per sign of g: [0] g < 0, [1] g >= 0
+      std::array<Params, 2> bx{};
+      for (size_t q = 0; q < sg.size(); ++q) {
+        const auto& [s, g] = sg[q];
+        const size_t base = first[c] + q * nodes.size();
+        for (double w : scan) {
+          // M(albedo): log-log between nodes (M ~ albedo^2 where second order dominates);
+          // below the first node ~ albedo^2.
+          size_t j = 0;
+          while (j + 2 < nodes.size() && nodes[j + 1] < w) ++j;
+          const double t = std::min(std::log(w / nodes[j]) / std::log(nodes[j + 1] / nodes[j]), 1.0);
+          double cost = 0, far_m = 0, far_all = 0;
+          for (size_t k = 0; k < bins.size(); ++k) {
+            const int b = bins[k];
+            double mv, d0, d1;
+            if (w <= nodes[0]) mv = mc[base].radiance[1][b] * (w / nodes[0]) * (w / nodes[0]);
+            else mv = interp(mc[base + j].radiance[1][b], mc[base + j + 1].radiance[1][b], t, d0, d1);
+            mv *= scale_[c];
+            const double pred = w * s * scene_.source.intensity[c] * unit[q][k] + mv;
+            const double r = profile_[c][b] - pred;
+            cost += geo_.count[b] * bin_weight_[c][b] * r * r;
+            if (geo_.rho[b] >= kShareRho) far_m += geo_.count[b] * mv, far_all += geo_.count[b] * pred;
+          }
+          const int sign = g >= 0;
+          if (cost < best[sign]) {
+            best[sign] = cost;
+            bx[sign] = clamp({std::log(s), std::log(w * s), std::atanh(g)});
+            share[sign] = far_all > 0 ? far_m / far_all : 0;
+          }
+        }
+      }
+      const int k = best[1] <= best[0];  // the better sign first
+      st.x[c] = {bx[k], bx[1 - k]};
+      st.cost[c] = {best[k], best[1 - k]};
+      st.share[c] = share[k];
+    }
+    return st;
+  }
+
+  // A coarse grid over dilute media (sigma 1e-4 .. 0.1 mm^-1, g -0.8 .. 0.95), then per channel
+  // a finer one around its best node (sigma within 1.8x, g within 0.15): the full model's cost
+  // has separate basins 10 % apart in sigma (seen on sea water), which the coarse grid alone
+  // cannot tell apart.
+  Start grid_start() {
+    std::vector<double> sigmas, gs = {-0.8, -0.5, -0.2, 0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95};
+    for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
+    const Start coarse = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
+    std::array<std::vector<double>, 3> fs, fg;
+    for (int c = 0; c < 3; ++c) {
+      const Params& b = coarse.x[c][0];
+      for (int i = -4; i <= 4; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, i / 4.0), kSigmaLo, kSigmaHi));
+      for (int i = -3; i <= 3; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, -0.95, 0.97));
+      fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
+    }
+    Start fine = grid_search(fs, fg, 2 * ft_.start_photons);
+    // The other sign of g: the coarse grid's (the fine one stays near the best sign).
+    for (int c = 0; c < 3; ++c)
+      if ((fine.x[c][0].t >= 0) == (fine.x[c][1].t >= 0) || !(fine.cost[c][1] < HUGE_VAL))
+        fine.x[c][1] = coarse.x[c][1], fine.cost[c][1] = coarse.cost[c][1] * fine.cost[c][0] / coarse.cost[c][0];
+    return fine;
+  }
+
+ private:
+  // m: the Monte Carlo at x, then (jacobian) at sigma up/down, beta at beta_steps, g up/down.
+  ChannelEval accumulate(int c, const Params& x, const std::array<std::vector<double>, 7>& m, const std::vector<double>& se,
+                         bool jacobian, const std::array<double, 2>& beta_steps) {
+    ChannelEval e;
+    e.cost = 0;
+    const double beta = x.beta();
+    const auto& R0 = r0_.channel[c];
+    std::vector<Eigen::Vector3d> gb(jacobian ? kBins : 0, Eigen::Vector3d::Zero());
+    double far_m = 0, far_all = 0;
+    std::vector<double> far_pixels(kBins, 0.0);
+    for (size_t i = 0; i < geo_.index.size(); ++i) {
+      const uint32_t p = geo_.index[i];
+      const int k0 = geo_.k0[i];
+      const double t = geo_.t[i], w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
+      double d0, d1;
+      const double M = interp(m[0][k0], m[0][k0 + 1], t, d0, d1);
+      const double pred = beta * R0[p] + M;
+      const double r = E - pred;
+      e.cost += w * r * r;
+      e.ee += w * E * E;
+      if (geo_.far[i]) far_m += M, far_all += pred, far_pixels[geo_.bin[i]] += M;
+      if (!jacobian) continue;
+      double u0, u1;
+      auto at = [&](int k) { return interp(m[k][k0], m[k][k0 + 1], t, u0, u1); };
+      const double Mb_hi = beta_steps[0] == 0 ? M : at(3);
+      const Eigen::Vector3d J(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_) + (at(1) - at(2)) / (2 * kMcStep),
+                              beta * R0[p] + (Mb_hi - at(4)) / (beta_steps[0] - beta_steps[1]),
+                              beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_) + (at(5) - at(6)) / (2 * kMcStep));
+      e.H += w * J * J.transpose();
+      e.b += w * r * J;
+      // How the Monte Carlo's error in bins k0, k0+1 moves this pixel's residual.
+      gb[k0] += w * d0 * J;
+      gb[k0 + 1] += w * d1 * J;
+    }
+    if (jacobian) {
+      // Per batch: the shift sum_b g_b dm_b of the normal equations' right side, and their
+      // covariance over batches divided by the batches (the mean's); H^-1 . H^-1 later.
+      std::vector<Eigen::Vector3d> shift;
+      for (const auto& bm : batches_) {
+        if (bm.empty()) continue;
+        Eigen::Vector3d v = Eigen::Vector3d::Zero();
+        for (int b = 0; b < kBins; ++b) v += gb[b] * (bm[b] - m[0][b]);
+        shift.push_back(v);
+      }
+      const double n = double(shift.size());
+      if (n >= 2) {
+        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+        for (const auto& v : shift) mean += v / n;
+        for (const auto& v : shift) e.mc += (v - mean) * (v - mean).transpose() / ((n - 1) * n);
+      }
+    }
+    e.share = far_all > 0 ? far_m / far_all : 0;
+    // The share's error: the far pixels' M summed bin by bin, each bin's relative error.
+    double v = 0;
+    for (int b = 0; b < kBins; ++b)
+      if (m[0][b] > 0) v += std::pow(far_pixels[b] * se[b] / m[0][b], 2);
+    e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
+    return e;
+  }
+
+  vk::Context& ctx_;
+  const Scene& scene_;
+  const FullTransportOptions& ft_;
+  PixelGeometry geo_;
+  std::unique_ptr<ForwardModel> single_;
+  double h_single_ = 1e-4;
+  int ref_ = 0;
+  std::array<double, 3> scale_{};
+  std::array<std::vector<float>, 3> data_;
+  std::array<std::vector<double>, 3> profile_, bin_weight_;
+  RgbImage r0_, rs_[2], rt_[2];
+  std::vector<std::vector<double>> batches_;  // the current channel's Monte Carlo per batch
+  uint64_t photons_used_ = 0;
+  int evaluations_ = 0;
+};
+
+void propose(LmState& s) {
+  Eigen::Matrix3d M = s.at.H;
+  for (int i = 0; i < 3; ++i) M(i, i) += s.lambda * std::max(s.at.H(i, i), 1e-300);
+  Eigen::Vector3d d = M.ldlt().solve(s.at.b);
+  if (!d.allFinite()) d.setZero();
+  for (int i = 0; i < 3; ++i) d(i) = std::clamp(d(i), -1.0, 1.0);
+  s.trial = clamp({s.x.ls + d(0), s.x.lb + d(1), s.x.t + d(2)});
+}
+
+// Levenberg-Marquardt on the channels in `active`, in lockstep (one Monte Carlo dispatch for
+// all of them per step), at `photons` per medium.
+void run_lm(FullModel& model, std::array<LmState, 3>& st, std::array<bool, 3> active, uint64_t photons, int max_iterations,
+            double tolerance, const std::string& stage, const FullTransportOptions& ft) {
+  std::array<Params, 3> at;
+  for (int c = 0; c < 3; ++c) at[c] = st[c].x;
+  auto e = model.evaluate(at, active, photons, true);
+  for (int c = 0; c < 3; ++c)
+    if (active[c]) st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
+  for (int it = 0; it < max_iterations; ++it) {
+    std::array<bool, 3> live{};
+    bool any = false;
+    for (int c = 0; c < 3; ++c) {
+      live[c] = active[c] && !st[c].done;
+      at[c] = live[c] ? st[c].trial : st[c].x;
+      any = any || live[c];
+    }
+    if (!any) break;
+    e = model.evaluate(at, live, photons, true);
+    for (int c = 0; c < 3; ++c) {
+      if (!live[c]) continue;
+      LmState& s = st[c];
+      ++s.iterations;
+      const double step = std::max({std::abs(s.trial.ls - s.x.ls), std::abs(s.trial.lb - s.x.lb), std::abs(s.trial.t - s.x.t)});
+      if (e[c].cost < s.at.cost) {
+        const double gain = (s.at.cost - e[c].cost) / s.at.cost;
+        s.x = s.trial, s.at = e[c];
+        s.lambda = std::max(s.lambda / 10, 1e-9);
+        if (step < tolerance) s.done = true, s.stopped = "step below tolerance";
+        else if (gain < 1e-9) s.done = true, s.stopped = "cost settled";
+      } else {
+        s.lambda *= 10;
+        if (s.lambda > 1e8 || step < tolerance) s.done = true, s.stopped = "no further decrease";
+      }
+      if (!s.done) propose(s);
+    }
+    if (ft.progress) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "full transport, %s: iteration %d, sigma %.5g %.5g %.5g mm^-1", stage.c_str(), it + 1,
+                    st[0].x.sigma(), st[1].x.sigma(), st[2].x.sigma());
+      ft.progress(buf);
+    }
+  }
+  for (int c = 0; c < 3; ++c)
+    if (active[c] && !st[c].done) st[c].done = true, st[c].stopped = "iteration limit";
+}
+
+}  // namespace
+
+std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
+                                         const FitOptions& o, const FullTransportOptions& ft, const Medium& medium) {
+  FullModel fm(model, image, mask, o.weighting, ft);
+  std::array<Params, 3> x;
+  for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
+  const auto e = fm.evaluate(x, {true, true, true}, ft.photons, false);
+  std::array<double, 3> out;
+  for (int c = 0; c < 3; ++c) out[c] = e[c].ee > 0 ? 100 * std::sqrt(e[c].cost / e[c].ee) : 0;
+  return out;
+}
+
+RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_t>& mask, const FullTransportOptions& ft,
+                                   const Medium& medium) {
+  const auto& cam = model.scene().camera;
+  RgbImage out;
+  out.width = cam.pixels[0], out.height = cam.pixels[1];
+  for (auto& ch : out.channel) ch.assign(size_t(out.width) * out.height, std::numeric_limits<float>::quiet_NaN());
+  RgbImage ones = out;  // the data only sets the weights, which a prediction does not use
+  for (auto& ch : ones.channel) std::fill(ch.begin(), ch.end(), 1.0f);
+  FullModel fm(model, ones, mask, Weighting::Uniform, ft);
+  std::array<Params, 3> x;
+  for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
+  fm.predict(x, ft.photons, out);
+  return out;
+}
+
+FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
+                             const FullTransportOptions& ft) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const Scene& scene = model.scene();
+  if (!scene.symmetric())
+    throw Error(kExitUsage, scene.origin + ": the full-transport fit needs a scene symmetric about the source's z line "
+                                           "(its Monte Carlo tallies radial bins)");
+  if (o.method != Method::LevenbergMarquardt)
+    throw Error(kExitUsage, std::string("the full-transport fit runs Levenberg-Marquardt only (asked ") + method_name(o.method) + ")");
+  if (ft.photons < 4096 || ft.start_photons < 256)
+    throw Error(kExitUsage, "the full-transport fit needs at least 4096 photons per medium (and 256 for the start)");
+  FitResult result;
+  result.method = o.method;
+  result.weighting = o.weighting;
+  result.transport = "full";
+  FullModel fm(model, image, mask, o.weighting, ft);
+  result.pixels_used = fm.pixels();
+  // The grid's start, or (global_start off) the given one.
+  FullModel::Start start;
+  if (o.global_start || !o.start) {
+    if (ft.progress) ft.progress("full transport: start grid (1040 + 1512 media x " + std::to_string(ft.start_photons) + " photons)");
+    start = fm.grid_start();
+  } else {
+    for (int c = 0; c < 3; ++c) {
+      const Medium& m = *o.start;
+      start.x[c][0] = start.x[c][1] = clamp({std::log(std::max(m.extinction[c], kSigmaLo)), std::log(std::max(m.scattering[c], 1e-12)),
+                                             std::atanh(std::clamp(m.g[c], -0.99, 0.99))});
+      start.cost[c] = {0, HUGE_VAL};
+    }
+  }
+  if (ft.progress)
+    for (int c = 0; c < 3; ++c)
+      for (int k = 0; k < 2; ++k) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "full transport: start %s %d: sigma %.4g beta %.4g g %.3f cost %.4g", kChannelName[c], k,
+                      start.x[c][k].sigma(), start.x[c][k].beta(), start.x[c][k].g(), start.cost[c][k]);
+        ft.progress(buf);
+      }
+  if (ft.auto_tolerance > 0 && (o.global_start || !o.start)) {
+    const double top = *std::max_element(start.share.begin(), start.share.end());
+    char buf[300];
+    std::snprintf(buf, sizeof buf, "the start predicts %.1f %%, %.1f %%, %.1f %% of the light at rho >= %g mm in higher orders (R, G, B); "
+                  "tolerance %.1f %%", 100 * start.share[0], 100 * start.share[1], 100 * start.share[2], kShareRho,
+                  100 * ft.auto_tolerance);
+    result.transport_why = buf;
+    if (top <= ft.auto_tolerance) {
+      result.transport = "single";
+      result.monte_carlo_photons = fm.photons_used();
+      return result;
+    }
+  }
+  // Stage 1 at an eighth of the photons (at least 2^16: fewer make the cost too rough to descend) from both signs' best nodes where the grid cannot
+  // tell them apart (within 2x), the better kept; stage 2 at the full count from there.
+  const uint64_t coarse = std::max(ft.photons / 8, std::min<uint64_t>(ft.photons, uint64_t(1) << 16));
+  std::array<LmState, 3> a, b;
+  std::array<bool, 3> all{true, true, true}, second{};
+  bool any_second = false;
+  for (int c = 0; c < 3; ++c) {
+    a[c].x = start.x[c][0];
+    b[c].x = start.x[c][1];
+    second[c] = start.cost[c][1] < 2 * start.cost[c][0];
+    any_second = any_second || second[c];
+  }
+  run_lm(fm, a, all, coarse, ft.max_iterations, 1e-3, "stage 1", ft);
+  if (any_second) {
+    run_lm(fm, b, second, coarse, ft.max_iterations, 1e-3, "stage 1, other sign of g", ft);
+    for (int c = 0; c < 3; ++c)
+      if (second[c] && b[c].at.cost < a[c].at.cost) a[c] = b[c];
+  }
+  run_lm(fm, a, all, ft.photons, ft.max_iterations, 1e-4, "stage 2", ft);
+
+  for (int c = 0; c < 3; ++c) {
+    ChannelResult& r = result.channels[c];
+    const LmState& s = a[c];
+    r.extinction = s.x.sigma();
+    r.scattering = s.x.beta();
+    r.g = s.x.g();
+    r.iterations = s.iterations;
+    r.stopped = s.stopped;
+    r.rms_error_percent = s.at.ee > 0 ? 100 * std::sqrt(std::max(s.at.cost, 0.0) / s.at.ee) : 0;
+    r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
+    // Photon noise: (J^T W J)^-1 chi^2 / (n - 3); the model's Monte Carlo noise propagated
+    // through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
+    const Eigen::Matrix3d Hi = s.at.H.inverse();
+    const Eigen::Matrix3d data = Hi * (s.at.cost / std::max(double(result.pixels_used) - 3, 1.0));
+    const Eigen::Matrix3d mc = Hi * s.at.mc * Hi;
+    const Eigen::Matrix3d cov = data + mc;
+    const double jac[3] = {r.extinction, r.scattering, 1 - r.g * r.g};
+    if (cov.allFinite()) {
+      r.sd_extinction = jac[0] * std::sqrt(std::max(cov(0, 0), 0.0));
+      r.sd_scattering = jac[1] * std::sqrt(std::max(cov(1, 1), 0.0));
+      r.sd_g = jac[2] * std::sqrt(std::max(cov(2, 2), 0.0));
+      r.sd_mc_extinction = jac[0] * std::sqrt(std::max(mc(0, 0), 0.0));
+      r.sd_mc_scattering = jac[1] * std::sqrt(std::max(mc(1, 1), 0.0));
+      r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
+    }
+    const std::string ch = kChannelName[c];
+    if (r.stopped == "iteration limit")
+      result.warnings.push_back("channel " + ch + ": the full-transport optimiser stopped at its iteration limit without converging");
+    if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
+      result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
+    if (r.scattering > r.extinction) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "channel %s: scattering exceeds extinction by %.3g (%.1f standard errors)", ch.c_str(),
+                    r.scattering - r.extinction, (r.scattering - r.extinction) / std::max(r.sd_scattering, 1e-300));
+      result.warnings.push_back(buf);
+    }
+  }
+  result.warnings.push_back("the full-transport fit is experimental: on images of its own model it does not yet converge "
+                            "reliably (docs/FULL_TRANSPORT.md); compare its rms with the single-scattering fit's");
+  result.evaluations = fm.evaluations();
+  result.monte_carlo_photons = fm.photons_used();
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+}  // namespace dilute::fit

@@ -1,0 +1,48 @@
+// The full-transport fit (issue 8): sigma, beta, g per channel from a photograph in which
+// light that scattered more than once is not negligible. The model of each pixel is the
+// analytic single scattering (the GPU forward model, per pixel) plus all higher orders from
+// the radial Monte Carlo (shaders/monte_carlo.glsl) run at the current estimate inside the
+// optimiser, with one seed for every iterate (common random numbers: the model is a smooth,
+// deterministic function of the parameters, and finite differences of it are usable
+// Jacobians). Why this method and what it costs: docs/FULL_TRANSPORT.md.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "estimator.h"
+
+namespace dilute::fit {
+
+struct FullTransportOptions {
+  uint64_t photons = uint64_t(1) << 21;        // per medium and evaluation in the final stage
+  uint64_t start_photons = uint64_t(1) << 14;  // per medium of the start's (sigma, albedo, g) grid
+  uint32_t seed = 1;                           // the Monte Carlo's: the same for every iterate
+  int max_iterations = 30;                     // per stage
+  // "auto": above 0, the fit runs only where the start's predicted share of higher orders
+  // (rho >= 5 mm) exceeds this in some channel; otherwise it returns with `transport` "single"
+  // and no estimate, and the caller fits single scattering.
+  double auto_tolerance = -1;
+  std::function<void(const std::string&)> progress;  // one line per stage and iteration
+};
+
+// The scene must be symmetric about the source's z line (the Monte Carlo's radial bins).
+// Pixels beyond the largest disc on the tank's face around the source are not used (the walls
+// break the symmetry there). The weighting is applied with the data's radial profile as the
+// weight model (no reweighting rounds).
+FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
+                             const FullTransportOptions& ft);
+
+// The full model's rms error (percent, as FitResult's) of each channel at a given medium, with
+// the options' photons and seed: a diagnostic (is the truth a better fit than the estimate?).
+std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
+                                         const FitOptions& o, const FullTransportOptions& ft, const Medium& medium);
+
+// The full model's image at a medium (the used pixels of `mask`; others NaN): single scattering
+// per pixel plus the Monte Carlo's higher orders with the options' photons and seed.
+RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_t>& mask, const FullTransportOptions& ft,
+                                   const Medium& medium);
+
+}  // namespace dilute::fit

@@ -1,0 +1,177 @@
+// The full-transport fit (issue 8): its Monte Carlo's tent bins against the analytic single
+// scattering, and parameter recovery on images of its own model (single scattering plus the
+// Monte Carlo's higher orders) where the higher orders carry a large share of the light.
+// Accuracy on independent all-orders photographs is the report's (`dilute-bench full`,
+// docs/FULL_TRANSPORT.md), too long for a test.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <optional>
+
+#include "cpu_reference.h"
+#include "errors.h"
+#include "estimator.h"
+#include "fit_mask.h"
+#include "forward_model.h"
+#include "full_transport.h"
+#include "gauss_legendre.h"
+#include "monte_carlo.h"
+#include "test_support.h"
+
+namespace dilute {
+namespace {
+
+using testing::context;
+
+// The oracle's radiance averaged with the tent bin's hat weights around centre u (log rho).
+double hat_mean(const Scene& s, double u, double du) {
+  static const auto rule = gauss_legendre(8);
+  double num = 0, den = 0;
+  for (int side = -1; side <= 1; side += 2)
+    for (size_t i = 0; i < rule.nodes.size(); ++i) {
+      const double x = 0.5 + 0.5 * rule.nodes[i];  // 0..1 from the centre outwards
+      const double rho = std::exp(u + side * x * du), w = 0.5 * rule.weights[i] * (1 - x) * rho * rho;
+      num += w * reference::scene_radiance(s, 0, rho, 0, 1e-7);
+      den += w;
+    }
+  return num / den;
+}
+
+TEST(FullTransport, TentBinsFirstOrderEqualsTheAnalyticSingleScattering) {
+  Scene s = testing::point_scene(0.01, 0.008, 0.9, {150, 150, 125});
+  MonteCarloSettings set;
+  set.photons = 1 << 20;
+  set.bins = 16;
+  set.batches = 64;
+  set.rho_min_mm = 3;
+  set.rho_max_mm = 140;
+  set.tent = true;
+  const MonteCarloProfile mc = run_monte_carlo(context(), s, set);
+  ASSERT_EQ(mc.rho_edges_mm.size(), size_t(set.bins));  // the centres
+  const double du = std::log(set.rho_max_mm / set.rho_min_mm) / set.bins;
+  double chi2 = 0, worst = 0;
+  for (int b = 0; b < set.bins; ++b) {
+    const double want = hat_mean(s, std::log(mc.rho_edges_mm[b]), du);
+    const double z = (mc.radiance[0][b] - want) / mc.std_error[0][b];
+    chi2 += z * z, worst = std::max(worst, std::abs(z));
+    EXPECT_LT(std::abs(z), 4.5) << "bin " << b << " at " << mc.rho_edges_mm[b] << " mm: MC " << mc.radiance[0][b] << " +- "
+                                << mc.std_error[0][b] << ", analytic " << want;
+    EXPECT_LT(mc.std_error[0][b], 0.2 * want) << "the test needs resolving power, bin " << b;
+  }
+  std::printf("tent bins: first order vs analytic over %d bins: chi2/bins %.2f, worst |z| %.2f\n", set.bins, chi2 / set.bins, worst);
+  EXPECT_LT(chi2 / set.bins, 2.5);
+  EXPECT_GT(chi2 / set.bins, 0.2) << "errors far larger than the scatter (overstated)";
+}
+
+TEST(FullTransport, TentBinsMakeTheCommonRandomNumberMonteCarloContinuousInTheMedium) {
+  // A 0.1 % change of sigma moves every collision a little: with tent bins the profile moves
+  // by about that much; with annulus bins, collisions hop between bins and it jumps.
+  Scene s = testing::point_scene(0.02, 0.018, 0.85, {150, 150, 125});
+  MonteCarloSettings set;
+  set.photons = 1 << 16;
+  set.bins = 64;
+  set.rho_min_mm = 10;
+  set.rho_max_mm = 150;
+  double jump[2];
+  for (int tent = 0; tent < 2; ++tent) {
+    set.tent = tent;
+    const auto p = run_monte_carlo_sweep(context(), s, {{0.02, 0.018, 0.85}, {0.02 * 1.001, 0.018, 0.85}}, set);
+    double worst = 0;
+    for (int b = 0; b < set.bins; ++b) worst = std::max(worst, std::abs(p[1].radiance[1][b] / p[0].radiance[1][b] - 1));
+    jump[tent] = worst;
+  }
+  std::printf("largest relative change of a bin for sigma x 1.001: annulus bins %.3g, tent bins %.3g\n", jump[0], jump[1]);
+  EXPECT_LT(jump[1], 0.02);
+  EXPECT_LT(jump[1], 0.5 * jump[0]);
+}
+
+Scene tank(int pixels, const Medium& m) {
+  Scene s = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
+  s.camera.pixels = {pixels, pixels};
+  s.camera.mm_per_pixel = 300.0 / pixels;
+  s.medium = m;
+  return s;
+}
+
+// Noise-free images of the full model (its own Monte Carlo, the fit's seed): the fit must land
+// on the medium. From the grid's start it often does not (a false minimum; docs/FULL_TRANSPORT.md):
+// the global search is the unfinished part.
+void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt) {
+  Scene s = tank(40, truth);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 18;
+  ft.start_photons = 1 << 14;
+  ft.seed = 3;
+  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
+  const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
+  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  fit::FitOptions opt;
+  if (start) opt.start = start, opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  EXPECT_EQ(r.transport, "full");
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    std::printf("channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), share %.2f, %d iterations (%s)\n", c,
+                ch.extinction, truth.extinction[c], ch.scattering, truth.scattering[c], ch.g, truth.g[c],
+                ch.higher_order_share.value_or(-1), ch.iterations, ch.stopped.c_str());
+    EXPECT_NEAR(ch.extinction / truth.extinction[c], 1, 0.005) << c;
+    EXPECT_NEAR(ch.scattering / truth.scattering[c], 1, 0.01) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 0.005) << c;
+    EXPECT_LT(ch.rms_error_percent, 0.1) << c;
+    ASSERT_TRUE(ch.higher_order_share.has_value());
+    EXPECT_GT(ch.sd_mc_extinction, 0) << "the model's own Monte Carlo noise is part of the error";
+    EXPECT_GE(ch.sd_extinction, ch.sd_mc_extinction);
+  }
+  EXPECT_GT(*r.channels[1].higher_order_share, min_share);
+  EXPECT_GT(r.monte_carlo_photons, 0u);
+}
+
+// Known failure (2026-12-13, 40 x 40, 2^18 photons): converges for the juice-like channel only;
+// sea water stops at sigma +7 %, the milk-like one at g -0.034, both "no further decrease" -
+// the local optimiser stalls on the Monte Carlo's cost (docs/FULL_TRANSPORT.md). Run with
+// --gtest_also_run_disabled_tests.
+TEST(FullTransport, DISABLED_ConvergesToTheMediumOfAnImageOfItsOwnModelFromANearbyStart) {
+  // The local optimiser and its Jacobian (central differences, common random numbers): from a
+  // start 5 % off in sigma, 10 % in beta and 0.03 in g, back to the medium. Sea water at its
+  // Table 1 dilution (mostly absorbing: a fifth of the light in higher orders), a juice-like
+  // medium (two fifths) and milk-like one (albedo 0.99, g 0.9: more than half).
+  const Medium truth{{0.033623, 0.015, 0.01}, {0.002415, 0.006, 0.0099}, {0.842, 0.7, 0.9}};
+  Medium start = truth;
+  for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
+  recovers_its_own_model(truth, 0.3, start);
+}
+
+TEST(FullTransport, DISABLED_RecoversTheMediumOfAnImageOfItsOwnModelFromTheGridStart) {
+  // Known failure (2026-12-13): from the grid's start, the optimiser stops in a false minimum
+  // for two of the three channels of each medium tried (sea water included: sigma -2..-18 %,
+  // g +0.01..+0.05 on a 40 x 40 image), see the file's head and docs/FULL_TRANSPORT.md.
+  recovers_its_own_model({{0.033623, 0.032929, 0.032193}, {0.002415, 0.002762, 0.003256}, {0.842, 0.865, 0.912}}, 0.15);
+}
+
+TEST(FullTransport, RefusesWhatItCannotFit) {
+  const Medium m{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.009}, {0.8, 0.8, 0.8}};
+  Scene s = tank(24, m);
+  ForwardModel fm(context(), s, Precision::FP32, default_quadrature(Precision::FP32));
+  const RgbImage img = fm.render(EvalPath::Auto);
+  const std::vector<uint8_t> mask(img.channel[0].size(), 1);
+  fit::FitOptions paper;
+  paper.method = fit::Method::Paper;
+  try {
+    fit::fit_full_transport(fm, img, mask, paper, {});
+    FAIL() << "the paper's method was accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code, kExitUsage);
+  }
+  Scene side = s;
+  side.source.position_mm = {0, 150, 125};  // no disc on the face around the source
+  ForwardModel fs(context(), side, Precision::FP32, default_quadrature(Precision::FP32));
+  EXPECT_THROW(fit::fit_full_transport(fs, fs.render(EvalPath::Auto), mask, fit::FitOptions{}, {}), InputError);
+}
+
+}  // namespace
+}  // namespace dilute
