@@ -6,6 +6,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <functional>
 #include <limits>
 #include <memory>
 
@@ -26,7 +28,11 @@ constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0
 // differences bend the Jacobian enough to spoil Gauss-Newton in the sigma-beta-g valley; with
 // common random numbers and tent bins a 2 % step differences the trend, not the noise.
 constexpr double kMcStep = 0.02;
-constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
+// In g wider: near g ~ 0.9 each photon's contribution changes on a scale of ~0.005 in g, so
+// the Monte Carlo wiggles in g; a secant over 0.1 in atanh g follows the trend, not the wiggles.
+constexpr double kMcStepG = 0.1;
+constexpr double kShareRho = 5;
+constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start  // mm: the validity map's measure of the higher orders' share
 
 // Optimiser coordinates: log sigma, log beta, atanh g.
 struct Params {
@@ -128,8 +134,19 @@ struct LmState {
   std::string stopped;
 };
 
+// The higher orders linearised at x0 for one channel (FullModel::linearize).
+struct Linear {
+  bool valid = false;
+  Params x0;
+  std::vector<double> m0, se;
+  std::vector<std::vector<double>> batches;
+  std::vector<float> M0;
+  std::array<std::vector<float>, 3> dM;
+};
+
 class FullModel {
  public:
+  Linear& linear(int c) { return lin_[c]; }
   FullModel(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, Weighting weighting,
             const FullTransportOptions& ft)
       : ctx_(model.context()), scene_(model.scene()), ft_(ft), geo_(pixel_geometry(scene_, mask)) {
@@ -184,6 +201,7 @@ class FullModel {
     s.rho_max_mm = geo_.rho_max;
     s.channel = ref_;
     s.tent = true;
+    s.forced = true;
     return s;
   }
 
@@ -251,6 +269,116 @@ class FullModel {
         for (double& v : bm) v *= scale_[c];
       next += per;
       out[c] = accumulate(c, x[c], m, se, jacobian, beta_steps[c]);
+    }
+    return out;
+  }
+
+  // The outer step: the Monte Carlo at x0 (and its six neighbours) per active channel, kept as
+  // a per-pixel linear model M(p) = M0 + dM (p - p0) that inner_eval uses.
+  void linearize(const std::array<Params, 3>& x0, const std::array<bool, 3>& active, uint64_t photons) {
+    std::vector<SweepMedium> media;
+    std::array<std::array<double, 2>, 3> beta_steps{};
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      const double s = x0[c].sigma(), b = x0[c].beta(), g = x0[c].g();
+      media.push_back(sweep_medium(s, b, g));
+      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x0[c].ls + h), b, g));
+      beta_steps[c] = b * std::exp(kMcStep) <= s ? std::array<double, 2>{kMcStep, -kMcStep} : std::array<double, 2>{0.0, -kMcStep};
+      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x0[c].lb + h), g));
+      for (double h : {kMcStepG, -kMcStepG}) media.push_back(sweep_medium(s, b, std::tanh(x0[c].t + h)));
+    }
+    const auto mc = simulate(media, photons);
+    size_t next = 0;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      std::array<std::vector<double>, 7> m;
+      for (int k = 0; k < 7; ++k) {
+        m[k] = mc[next + k].radiance[1];
+        for (double& v : m[k]) v *= scale_[c];
+      }
+      Linear& L = lin_[c];
+      L.x0 = x0[c];
+      L.m0 = m[0];
+      L.se = mc[next].std_error[1];
+      for (double& v : L.se) v *= scale_[c];
+      L.batches = mc[next].batch_multiple;
+      for (auto& bm : L.batches)
+        for (double& v : bm) v *= scale_[c];
+      next += 7;
+      const size_t n = geo_.index.size();
+      L.M0.resize(n);
+      for (auto& d : L.dM) d.resize(n);
+      for (size_t i = 0; i < n; ++i) {
+        const int k0 = geo_.k0[i];
+        const double t = geo_.t[i];
+        double u0, u1;
+        auto at = [&](int k) { return interp(m[k][k0], m[k][k0 + 1], t, u0, u1); };
+        const double M = at(0);
+        L.M0[i] = M;
+        L.dM[0][i] = (at(1) - at(2)) / (2 * kMcStep);
+        L.dM[1][i] = ((beta_steps[c][0] == 0 ? M : at(3)) - at(4)) / (beta_steps[c][0] - beta_steps[c][1]);
+        L.dM[2][i] = (at(5) - at(6)) / (2 * kMcStepG);
+      }
+      L.valid = true;
+    }
+  }
+
+  // The inner problem's cost and Gauss-Newton system at x: exact single scattering (renders),
+  // the higher orders from the last linearize(). Smooth and deterministic, so Levenberg-Marquardt
+  // descends it without the Monte Carlo's roughness stalling it; with `mc_noise` also how the
+  // Monte Carlo's batches move the estimate.
+  std::array<ChannelEval, 3> inner_eval(const std::array<Params, 3>& x, const std::array<bool, 3>& active, bool mc_noise = false) {
+    ++evaluations_;
+    std::array<double, 3> sig, gg;
+    for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
+    render_unit(sig, gg, r0_);
+    for (int k = 0; k < 2; ++k) {
+      const double h = k ? -h_single_ : h_single_;
+      std::array<double, 3> s1 = sig, g1 = gg;
+      for (int c = 0; c < 3; ++c) s1[c] = std::exp(x[c].ls + h), g1[c] = std::tanh(x[c].t + h);
+      render_unit(s1, gg, rs_[k]);
+      render_unit(sig, g1, rt_[k]);
+    }
+    std::array<ChannelEval, 3> out;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c] || !lin_[c].valid) continue;
+      const Linear& L = lin_[c];
+      const Eigen::Vector3d dp(x[c].ls - L.x0.ls, x[c].lb - L.x0.lb, x[c].t - L.x0.t);
+      ChannelEval& e = out[c];
+      e.cost = 0;
+      const double beta = x[c].beta();
+      const RgbImage& R0 = r0_;
+      std::vector<Eigen::Vector3d> gb(mc_noise ? kBins : 0, Eigen::Vector3d::Zero());
+      double far_m = 0, far_all = 0;
+      std::vector<double> far_pixels(kBins, 0.0);
+      for (size_t i = 0; i < geo_.index.size(); ++i) {
+        const uint32_t p = geo_.index[i];
+        const double w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
+        const double M = L.M0[i] + L.dM[0][i] * dp(0) + L.dM[1][i] * dp(1) + L.dM[2][i] * dp(2);
+        const double pred = beta * R0.channel[c][p] + M;
+        const double r = E - pred;
+        e.cost += w * r * r;
+        e.ee += w * E * E;
+        if (geo_.far[i]) far_m += M, far_all += pred, far_pixels[geo_.bin[i]] += M;
+        const Eigen::Vector3d J(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_) + L.dM[0][i],
+                                beta * R0.channel[c][p] + L.dM[1][i],
+                                beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_) + L.dM[2][i]);
+        e.H += w * J * J.transpose();
+        e.b += w * r * J;
+        if (mc_noise) {
+          const int k0 = geo_.k0[i];
+          double d0, d1;
+          interp(L.m0[k0], L.m0[k0 + 1], geo_.t[i], d0, d1);
+          gb[k0] += w * d0 * J;
+          gb[k0 + 1] += w * d1 * J;
+        }
+      }
+      e.share = far_all > 0 ? far_m / far_all : 0;
+      double v = 0;
+      for (int b = 0; b < kBins; ++b)
+        if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
+      e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
+      if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0);
     }
     return out;
   }
@@ -392,6 +520,27 @@ class FullModel {
   }
 
  private:
+  // Per batch: the shift sum_b g_b dm_b of the normal equations' right side (dm_b: the batch's
+  // deviation in bin b), and the covariance of their mean over the batches; H^-1 . H^-1 later.
+  static Eigen::Matrix3d batch_covariance(const std::vector<Eigen::Vector3d>& gb, const std::vector<std::vector<double>>& batches,
+                                          const std::vector<double>& m) {
+    std::vector<Eigen::Vector3d> shift;
+    for (const auto& bm : batches) {
+      if (bm.empty()) continue;
+      Eigen::Vector3d v = Eigen::Vector3d::Zero();
+      for (int b = 0; b < kBins; ++b) v += gb[b] * (bm[b] - m[b]);
+      shift.push_back(v);
+    }
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    const double n = double(shift.size());
+    if (n < 2) return cov;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const auto& v : shift) mean += v / n;
+    for (const auto& v : shift) cov += (v - mean) * (v - mean).transpose() / ((n - 1) * n);
+    return cov;
+  }
+
+
   // m: the Monte Carlo at x, then (jacobian) at sigma up/down, beta at beta_steps, g up/down.
   ChannelEval accumulate(int c, const Params& x, const std::array<std::vector<double>, 7>& m, const std::vector<double>& se,
                          bool jacobian, const std::array<double, 2>& beta_steps) {
@@ -426,23 +575,7 @@ class FullModel {
       gb[k0] += w * d0 * J;
       gb[k0 + 1] += w * d1 * J;
     }
-    if (jacobian) {
-      // Per batch: the shift sum_b g_b dm_b of the normal equations' right side, and their
-      // covariance over batches divided by the batches (the mean's); H^-1 . H^-1 later.
-      std::vector<Eigen::Vector3d> shift;
-      for (const auto& bm : batches_) {
-        if (bm.empty()) continue;
-        Eigen::Vector3d v = Eigen::Vector3d::Zero();
-        for (int b = 0; b < kBins; ++b) v += gb[b] * (bm[b] - m[0][b]);
-        shift.push_back(v);
-      }
-      const double n = double(shift.size());
-      if (n >= 2) {
-        Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-        for (const auto& v : shift) mean += v / n;
-        for (const auto& v : shift) e.mc += (v - mean) * (v - mean).transpose() / ((n - 1) * n);
-      }
-    }
+    if (jacobian) e.mc = batch_covariance(gb, batches_, m[0]);
     e.share = far_all > 0 ? far_m / far_all : 0;
     // The share's error: the far pixels' M summed bin by bin, each bin's relative error.
     double v = 0;
@@ -463,6 +596,7 @@ class FullModel {
   std::array<std::vector<float>, 3> data_;
   std::array<std::vector<double>, 3> profile_, bin_weight_;
   RgbImage r0_, rs_[2], rt_[2];
+  std::array<Linear, 3> lin_;
   std::vector<std::vector<double>> batches_;  // the current channel's Monte Carlo per batch
   uint64_t photons_used_ = 0;
   int evaluations_ = 0;
@@ -479,11 +613,13 @@ void propose(LmState& s) {
 
 // Levenberg-Marquardt on the channels in `active`, in lockstep (one Monte Carlo dispatch for
 // all of them per step), at `photons` per medium.
-void run_lm(FullModel& model, std::array<LmState, 3>& st, std::array<bool, 3> active, uint64_t photons, int max_iterations,
-            double tolerance, const std::string& stage, const FullTransportOptions& ft) {
+using Eval = std::function<std::array<ChannelEval, 3>(const std::array<Params, 3>&, const std::array<bool, 3>&)>;
+
+void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> active, int max_iterations, double tolerance,
+            const std::string& stage, const FullTransportOptions& ft) {
   std::array<Params, 3> at;
   for (int c = 0; c < 3; ++c) at[c] = st[c].x;
-  auto e = model.evaluate(at, active, photons, true);
+  auto e = eval(at, active);
   for (int c = 0; c < 3; ++c)
     if (active[c]) st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
   for (int it = 0; it < max_iterations; ++it) {
@@ -495,7 +631,7 @@ void run_lm(FullModel& model, std::array<LmState, 3>& st, std::array<bool, 3> ac
       any = any || live[c];
     }
     if (!any) break;
-    e = model.evaluate(at, live, photons, true);
+    e = eval(at, live);
     for (int c = 0; c < 3; ++c) {
       if (!live[c]) continue;
       LmState& s = st[c];
@@ -603,9 +739,46 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       return result;
     }
   }
-  // Stage 1 at an eighth of the photons (at least 2^16: fewer make the cost too rough to descend) from both signs' best nodes where the grid cannot
-  // tell them apart (within 2x), the better kept; stage 2 at the full count from there.
+  // Outer iterations: the Monte Carlo linearised at the iterate (an eighth of the photons, at
+  // least 2^16, for the first three; then all), the inner problem solved exactly by
+  // Levenberg-Marquardt on the renders, until the outer step is below 2e-4 at full photons.
   const uint64_t coarse = std::max(ft.photons / 8, std::min<uint64_t>(ft.photons, uint64_t(1) << 16));
+  const Eval inner = [&](const std::array<Params, 3>& x, const std::array<bool, 3>& act) { return fm.inner_eval(x, act); };
+  // A fixed-point iteration, not a descent on the real cost: that cost wiggles (false minima a
+  // few thousandths apart in g where g ~ 0.9) and a trust region on it stops in the first one;
+  // the linearised model follows the trend across them. The step is bounded (0.3 in log sigma
+  // and atanh g, 0.5 in log beta) since the linearisation holds near x only.
+  auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label) {
+    std::array<bool, 3> converged{};
+    for (int outer = 0; outer < kMaxOuter; ++outer) {
+      std::array<bool, 3> live{};
+      bool any = false;
+      for (int c = 0; c < 3; ++c) live[c] = active[c] && !converged[c], any = any || live[c];
+      if (!any) break;
+      std::array<Params, 3> x;
+      for (int c = 0; c < 3; ++c) x[c] = st[c].x;
+      fm.linearize(x, live, outer < 3 ? coarse : ft.photons);
+      run_lm(inner, st, live, ft.max_iterations, 1e-8, label + ", outer " + std::to_string(outer + 1), ft);
+      for (int c = 0; c < 3; ++c) {
+        if (!live[c]) continue;
+        Params& y = st[c].x;
+        y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
+                   x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
+        const double step = std::max({std::abs(y.ls - x[c].ls), std::abs(y.lb - x[c].lb), std::abs(y.t - x[c].t)});
+        if (outer >= 3 && step < 2e-4) converged[c] = true, st[c].stopped = "outer step below tolerance";
+        else st[c].stopped = "outer iteration limit";
+      }
+    }
+  };
+  // The real cost (the Monte Carlo at full photons at the point itself) of each channel's state.
+  auto final_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active) {
+    std::array<Params, 3> x;
+    for (int c = 0; c < 3; ++c) x[c] = st[c].x;
+    fm.linearize(x, active, ft.photons);
+    const auto e = fm.inner_eval(x, active, true);
+    for (int c = 0; c < 3; ++c)
+      if (active[c]) st[c].at = e[c];
+  };
   std::array<LmState, 3> a, b;
   std::array<bool, 3> all{true, true, true}, second{};
   bool any_second = false;
@@ -615,13 +788,15 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     second[c] = start.cost[c][1] < 2 * start.cost[c][0];
     any_second = any_second || second[c];
   }
-  run_lm(fm, a, all, coarse, ft.max_iterations, 1e-3, "stage 1", ft);
+  solve(a, all, "best start");
   if (any_second) {
-    run_lm(fm, b, second, coarse, ft.max_iterations, 1e-3, "stage 1, other sign of g", ft);
+    solve(b, second, "other sign of g");
+    final_eval(a, second);
+    final_eval(b, second);
     for (int c = 0; c < 3; ++c)
       if (second[c] && b[c].at.cost < a[c].at.cost) a[c] = b[c];
   }
-  run_lm(fm, a, all, ft.photons, ft.max_iterations, 1e-4, "stage 2", ft);
+  final_eval(a, all);
 
   for (int c = 0; c < 3; ++c) {
     ChannelResult& r = result.channels[c];

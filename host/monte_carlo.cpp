@@ -105,7 +105,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
-                     {7, !image && s.tent}, {20, kWorkgroup}},
+                     {7, !image && s.tent}, {8, s.forced}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);

@@ -27,6 +27,9 @@ struct MonteCarloSettings {
   // rho_min) / bins (its hat spans the neighbouring centres; the last hat ends at rho_max), a
   // tally continuous in the collision's position (the full-transport fit's finite differences).
   bool tent = false;
+  // Forced collisions (shaders/monte_carlo.glsl): no escape or roulette switches a photon's path
+  // on and off, so a common-random-numbers run is continuous in the medium. Same expectation.
+  bool forced = false;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch

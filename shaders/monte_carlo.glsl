@@ -35,6 +35,13 @@ layout(constant_id = 6) const int BATCHES = 16;         // IMAGE: batch-mean ima
 // common-random-numbers Monte Carlo is continuous in the medium (the full-transport fit
 // differentiates it); off, each bin counts its own annulus.
 layout(constant_id = 7) const bool TENT = false;
+// Forced collisions: a flight never leaves the tank - the photon's weight takes the chance of
+// colliding before the wall (the rest is tallied as escaped) and the distance is drawn from the
+// exponential truncated at the wall. Escapes and roulette then no longer switch a photon's whole future on and off as the
+// medium changes: with common random numbers the result is continuous in sigma, albedo and g
+// (what the full-transport fit differentiates). A photon ends below 1e-6 of its weight
+// (tallied as capped) instead of by roulette. The bulb still absorbs discontinuously.
+layout(constant_id = 8) const bool FORCED = false;
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -94,7 +101,8 @@ vec3 isotropic() {
 vec3 turn(vec3 d, float v) {
   float ct = 1.0 - v, st = sqrt(max(0.0, v * (2.0 - v))), phi = 6.283185307179586 * uniform01();
   vec3 a = abs(d.z) < 0.9 ? vec3(0, 0, 1) : vec3(1, 0, 0);
-  vec3 e1 = normalize(cross(a, d)), e2 = cross(d, e1);
+  vec3 e1 = normalize(cross(a, d));
+  vec3 e2 = cross(d, e1);
   return normalize(ct * d + st * (cos(phi) * e1 + sin(phi) * e2));
 }
 
@@ -166,8 +174,23 @@ void trace_photon(uint id) {
   int order = 0;
   for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
     ++loop_count;
-    float t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
     float wall = exit_distance(x, d);
+    float t;
+    if (FORCED) {
+      float sw = sigma * wall;
+      float p = sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw);  // collides before the wall
+      if (!(p > 0.0)) {
+        escaped += w;
+        return;
+      }
+      escaped += w * (1.0 - p);
+      w *= p;
+      float up = uniform01() * p;
+      t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sigma;
+      t = min(t, wall * 0.999999);
+    } else {
+      t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
+    }
     if (SPHERE) {
       float tb = bulb_distance(x, d, src, r);
       if (tb < wall && t >= tb) {
@@ -203,7 +226,14 @@ void trace_photon(uint id) {
     }
     absorbed += w * (1.0 - albedo);
     w *= albedo;
-    if (w < 1e-3) {  // Russian roulette: survive with 1/10 at weight x 10 (unbiased)
+    if (FORCED) {
+      // No roulette (its kill switches a path off as the weight crosses the threshold): a
+      // photon ends below 1e-6 of its weight, a bias of that order.
+      if (w < 1e-6) {
+        capped += w;
+        return;
+      }
+    } else if (w < 1e-3) {  // Russian roulette: survive with 1/10 at weight x 10 (unbiased)
       if (uniform01() > 0.1) return;
       w *= 10.0;
     }

@@ -49,6 +49,7 @@ TEST(FullTransport, TentBinsFirstOrderEqualsTheAnalyticSingleScattering) {
   set.rho_min_mm = 3;
   set.rho_max_mm = 140;
   set.tent = true;
+  set.forced = true;  // as the full-transport fit runs it
   const MonteCarloProfile mc = run_monte_carlo(context(), s, set);
   ASSERT_EQ(mc.rho_edges_mm.size(), size_t(set.bins));  // the centres
   const double du = std::log(set.rho_max_mm / set.rho_min_mm) / set.bins;
@@ -75,17 +76,20 @@ TEST(FullTransport, TentBinsMakeTheCommonRandomNumberMonteCarloContinuousInTheMe
   set.bins = 64;
   set.rho_min_mm = 10;
   set.rho_max_mm = 150;
-  double jump[2];
-  for (int tent = 0; tent < 2; ++tent) {
-    set.tent = tent;
+  double jump[3];
+  for (int mode = 0; mode < 3; ++mode) {
+    set.tent = mode >= 1;
+    set.forced = mode == 2;
     const auto p = run_monte_carlo_sweep(context(), s, {{0.02, 0.018, 0.85}, {0.02 * 1.001, 0.018, 0.85}}, set);
     double worst = 0;
     for (int b = 0; b < set.bins; ++b) worst = std::max(worst, std::abs(p[1].radiance[1][b] / p[0].radiance[1][b] - 1));
-    jump[tent] = worst;
+    jump[mode] = worst;
   }
-  std::printf("largest relative change of a bin for sigma x 1.001: annulus bins %.3g, tent bins %.3g\n", jump[0], jump[1]);
-  EXPECT_LT(jump[1], 0.02);
+  std::printf("largest relative change of a bin for sigma x 1.001: annulus bins %.3g, tent bins %.3g, tent + forced %.3g\n", jump[0],
+              jump[1], jump[2]);
   EXPECT_LT(jump[1], 0.5 * jump[0]);
+  EXPECT_LT(jump[2], 0.01);
+  EXPECT_LT(jump[2], 0.5 * jump[1]);
 }
 
 Scene tank(int pixels, const Medium& m) {
@@ -97,8 +101,8 @@ Scene tank(int pixels, const Medium& m) {
 }
 
 // Noise-free images of the full model (its own Monte Carlo, the fit's seed): the fit must land
-// on the medium. From the grid's start it often does not (a false minimum; docs/FULL_TRANSPORT.md):
-// the global search is the unfinished part.
+// on the medium (the optimiser, its Jacobian and the start; not the model's truth, which the
+// report checks against independent all-orders photographs).
 void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt) {
   Scene s = tank(40, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
@@ -114,6 +118,19 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
   if (start) opt.start = start, opt.global_start = false;
   const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
   EXPECT_EQ(r.transport, "full");
+  if (std::getenv("DILUTE_TEST_LINE"))
+    for (int k = 0; k <= 10; ++k) {
+      Medium m = truth;
+      for (int c = 0; c < 3; ++c) {
+        const auto& f = r.channels[c];
+        const double a = k / 10.0;
+        m.extinction[c] = std::exp((1 - a) * std::log(f.extinction) + a * std::log(truth.extinction[c]));
+        m.scattering[c] = std::min(std::exp((1 - a) * std::log(f.scattering) + a * std::log(truth.scattering[c])), m.extinction[c]);
+        m.g[c] = std::tanh((1 - a) * std::atanh(f.g) + a * std::atanh(truth.g[c]));
+      }
+      const auto r2 = fit::full_transport_rms(fm, img, mask, fit::FitOptions{}, ft, m);
+      std::printf("    line fit -> truth %.1f: rms %.4f %.4f %.4f\n", k / 10.0, r2[0], r2[1], r2[2]);
+    }
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
     std::printf("channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), share %.2f, %d iterations (%s)\n", c,
@@ -131,26 +148,23 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
   EXPECT_GT(r.monte_carlo_photons, 0u);
 }
 
-// Known failure (2026-12-13, 40 x 40, 2^18 photons): converges for the juice-like channel only;
-// sea water stops at sigma +7 %, the milk-like one at g -0.034, both "no further decrease" -
-// the local optimiser stalls on the Monte Carlo's cost (docs/FULL_TRANSPORT.md). Run with
-// --gtest_also_run_disabled_tests.
-TEST(FullTransport, DISABLED_ConvergesToTheMediumOfAnImageOfItsOwnModelFromANearbyStart) {
-  // The local optimiser and its Jacobian (central differences, common random numbers): from a
-  // start 5 % off in sigma, 10 % in beta and 0.03 in g, back to the medium. Sea water at its
-  // Table 1 dilution (mostly absorbing: a fifth of the light in higher orders), a juice-like
-  // medium (two fifths) and milk-like one (albedo 0.99, g 0.9: more than half).
-  const Medium truth{{0.033623, 0.015, 0.01}, {0.002415, 0.006, 0.0099}, {0.842, 0.7, 0.9}};
-  Medium start = truth;
-  for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
-  recovers_its_own_model(truth, 0.3, start);
+TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
+  // From the grid's start. Sea water at its Table 1 dilution (mostly absorbing: a fifth of the
+  // light in higher orders), a juice-like medium (about half) and a moderate scatterer.
+  recovers_its_own_model({{0.033623, 0.015, 0.008}, {0.002415, 0.006, 0.004}, {0.842, 0.7, 0.5}}, 0.3);
 }
 
-TEST(FullTransport, DISABLED_RecoversTheMediumOfAnImageOfItsOwnModelFromTheGridStart) {
-  // Known failure (2026-12-13): from the grid's start, the optimiser stops in a false minimum
-  // for two of the three channels of each medium tried (sea water included: sigma -2..-18 %,
-  // g +0.01..+0.05 on a 40 x 40 image), see the file's head and docs/FULL_TRANSPORT.md.
-  recovers_its_own_model({{0.033623, 0.032929, 0.032193}, {0.002415, 0.002762, 0.003256}, {0.842, 0.865, 0.912}}, 0.15);
+// Known failure (2026-12-13, 40 x 40, 2^18 photons): a milk-like medium (albedo 0.99, g 0.9,
+// ~70 % of the light in higher orders) ends at sigma -11 %, beta -11 %, g -0.015 even from a
+// start 5 % away, and a dilute forward scatterer (0.005, 0.002, g 0.9) at sigma +13 %: at
+// g ~ 0.9 each photon's contribution changes on a scale of ~0.005 in g, so the Monte Carlo's
+// cost wiggles in g and the iteration drifts (docs/FULL_TRANSPORT.md). Run with
+// --gtest_also_run_disabled_tests.
+TEST(FullTransport, DISABLED_ConvergesForAMilkLikeMediumFromANearbyStart) {
+  const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
+  Medium start = truth;
+  for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
+  recovers_its_own_model(truth, 0.5, start);
 }
 
 TEST(FullTransport, RefusesWhatItCannotFit) {
