@@ -165,11 +165,11 @@ int run_full_transport(const FullReportOptions& o) {
     scene.medium = truth;
     Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i), 7 + i);
     ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
-    if (std::getenv("DILUTE_BENCH_SELF")) {
+    if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
       fit::FullTransportOptions ft;
       ft.photons = o.photons;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
-      if (std::string(std::getenv("DILUTE_BENCH_SELF")) == "noisy") expose(ph.image, 7 + i);
+      expose(ph.image, 7 + i);
       for (size_t k = 0; k < ph.mask.size(); ++k) ph.mask[k] = ph.mask[k] && std::isfinite(ph.image.channel[0][k]);
     }
     fit::FitOptions opt;
@@ -178,7 +178,7 @@ int run_full_transport(const FullReportOptions& o) {
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
     ft.photons = o.photons;
-    if (std::getenv("DILUTE_BENCH_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+    if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     t0 = std::chrono::steady_clock::now();
     const fit::FitResult full = fit::fit_full_transport(fm, ph.image, ph.mask, opt, ft);
     const double t_full = since(t0);
@@ -209,50 +209,10 @@ int run_full_transport(const FullReportOptions& o) {
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
     for (const auto& w : full.warnings) std::printf("  warning: %s\n", w.c_str());
-    if (std::getenv("DILUTE_BENCH_COMPARE")) {
-      const RgbImage pred = fit::full_transport_prediction(fm, ph.mask, ft, truth);
-      Scene sc = scene;
-      sc.effects = {true, false, false, false};
-      ForwardModel f64(ctx, sc, Precision::FP64, default_quadrature(Precision::FP64));
-      const RgbImage single_img = f64.render(EvalPath::Auto);
-      const RgbImage mt = multiple_only_image(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i));
-      const auto& cam = scene.camera;
-      for (int j = 0; j < cam.pixels[1]; j += 4) {
-        const size_t k = size_t(j) * cam.pixels[0] + cam.pixels[0] / 2 + 2;
-        if (!ph.mask[k]) continue;
-        std::printf("   row %d: single %.4g  M fit %.4g  M truth %.4g  ratio %.4f\n", j, single_img.channel[0][k],
-                    pred.channel[0][k] - single_img.channel[0][k], mt.channel[0][k], (pred.channel[0][k] - single_img.channel[0][k]) / mt.channel[0][k]);
-      }
-    }
-    if (std::getenv("DILUTE_BENCH_VERBOSE")) {
-      const auto rms = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, truth);
-      std::printf("  the full model's rms at the truth: %.3f %.3f %.3f %%\n", rms[0], rms[1], rms[2]);
-      for (int k = 0; k <= 10; ++k) {
-        Medium m = truth;
-        for (int c = 0; c < 3; ++c) {
-          const auto& f = full.channels[c];
-          const double a = k / 10.0;
-          m.extinction[c] = std::exp((1 - a) * std::log(f.extinction) + a * std::log(truth.extinction[c]));
-          m.scattering[c] = std::min(std::exp((1 - a) * std::log(f.scattering) + a * std::log(truth.scattering[c])), m.extinction[c]);
-          m.g[c] = std::tanh((1 - a) * std::atanh(f.g) + a * std::atanh(truth.g[c]));
-        }
-        const auto r2 = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, m);
-        std::printf("    line fit -> truth %.1f: rms %.4f %.4f %.4f\n", k / 10.0, r2[0], r2[1], r2[2]);
-      }
-      if (std::getenv("DILUTE_BENCH_SCAN"))
-      for (int p = 0; p < 3; ++p)
-        for (int k = -4; k <= 4; ++k) {
-          Medium m = truth;
-          for (int c = 0; c < 3; ++c) {
-            if (p == 0) m.extinction[c] *= 1 + 0.01 * k;
-            if (p == 1) m.scattering[c] *= 1 + 0.01 * k;
-            if (p == 2) m.g[c] += 0.005 * k;
-            m.scattering[c] = std::min(m.scattering[c], m.extinction[c]);
-          }
-          const auto r2 = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, m);
-          std::printf("    param %d step %+d: rms %.4f %.4f %.4f\n", p, k, r2[0], r2[1], r2[2]);
-        }
-    }
+    const auto rms_truth = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, truth);
+    std::printf("  the full model's rms at the truth: %.3f %.3f %.3f %% (at the estimate: %.3f %.3f %.3f %%)\n", rms_truth[0],
+                rms_truth[1], rms_truth[2], full.channels[0].rms_error_percent, full.channels[1].rms_error_percent,
+                full.channels[2].rms_error_percent);
     for (int c = 0; c < 3; ++c)
       std::printf("  %c: %d iterations (%s), rms %.3f %%, sd from the fit's Monte Carlo: sigma %.2g, beta %.2g, g %.2g\n", "RGB"[c],
                   full.channels[c].iterations, full.channels[c].stopped.c_str(), full.channels[c].rms_error_percent,

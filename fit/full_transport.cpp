@@ -220,59 +220,6 @@ class FullModel {
       for (float& v : out.channel[c]) v = float(v / sigma[c]);
   }
 
-  // Cost (and with `jacobian` its Gauss-Newton system and the Monte Carlo's noise term) of
-  // each active channel at x, with `photons` per simulated medium.
-  std::array<ChannelEval, 3> evaluate(const std::array<Params, 3>& x, const std::array<bool, 3>& active, uint64_t photons,
-                                      bool jacobian) {
-    ++evaluations_;
-    std::array<double, 3> sig, gg;
-    for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
-    render_unit(sig, gg, r0_);
-    if (jacobian) {  // central differences of the single scattering
-      for (int k = 0; k < 2; ++k) {
-        const double h = k ? -h_single_ : h_single_;
-        std::array<double, 3> s1 = sig, g1 = gg;
-        for (int c = 0; c < 3; ++c) s1[c] = std::exp(x[c].ls + h), g1[c] = std::tanh(x[c].t + h);
-        render_unit(s1, gg, rs_[k]);
-        render_unit(sig, g1, rt_[k]);
-      }
-    }
-    // Monte Carlo: per active channel the point and (jacobian) its six neighbours.
-    std::vector<SweepMedium> media;
-    std::array<std::array<double, 2>, 3> beta_steps{};
-    for (int c = 0; c < 3; ++c) {
-      if (!active[c]) continue;
-      const double s = x[c].sigma(), b = x[c].beta(), g = x[c].g();
-      media.push_back(sweep_medium(s, b, g));
-      if (!jacobian) continue;
-      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x[c].ls + h), b, g));
-      // Central in beta unless the upper point would pass sigma (the albedo is capped at 1).
-      beta_steps[c] = b * std::exp(kMcStep) <= s ? std::array<double, 2>{kMcStep, -kMcStep} : std::array<double, 2>{0.0, -kMcStep};
-      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x[c].lb + h), g));
-      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(s, b, std::tanh(x[c].t + h)));
-    }
-    const auto mc = simulate(media, photons);
-    std::array<ChannelEval, 3> out;
-    size_t next = 0;
-    for (int c = 0; c < 3; ++c) {
-      if (!active[c]) continue;
-      const int per = jacobian ? 7 : 1;
-      std::array<std::vector<double>, 7> m;
-      for (int k = 0; k < per; ++k) {
-        m[k] = mc[next + k].radiance[1];
-        for (double& v : m[k]) v *= scale_[c];
-      }
-      std::vector<double> se = mc[next].std_error[1];
-      for (double& v : se) v *= scale_[c];
-      batches_ = mc[next].batch_multiple;
-      for (auto& bm : batches_)
-        for (double& v : bm) v *= scale_[c];
-      next += per;
-      out[c] = accumulate(c, x[c], m, se, jacobian, beta_steps[c]);
-    }
-    return out;
-  }
-
   // The outer step: the Monte Carlo at x0 (and its six neighbours) per active channel, kept as
   // a per-pixel linear model M(p) = M0 + dM (p - p0) that inner_eval uses.
   void linearize(const std::array<Params, 3>& x0, const std::array<bool, 3>& active, uint64_t photons) {
@@ -541,50 +488,6 @@ class FullModel {
   }
 
 
-  // m: the Monte Carlo at x, then (jacobian) at sigma up/down, beta at beta_steps, g up/down.
-  ChannelEval accumulate(int c, const Params& x, const std::array<std::vector<double>, 7>& m, const std::vector<double>& se,
-                         bool jacobian, const std::array<double, 2>& beta_steps) {
-    ChannelEval e;
-    e.cost = 0;
-    const double beta = x.beta();
-    const auto& R0 = r0_.channel[c];
-    std::vector<Eigen::Vector3d> gb(jacobian ? kBins : 0, Eigen::Vector3d::Zero());
-    double far_m = 0, far_all = 0;
-    std::vector<double> far_pixels(kBins, 0.0);
-    for (size_t i = 0; i < geo_.index.size(); ++i) {
-      const uint32_t p = geo_.index[i];
-      const int k0 = geo_.k0[i];
-      const double t = geo_.t[i], w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
-      double d0, d1;
-      const double M = interp(m[0][k0], m[0][k0 + 1], t, d0, d1);
-      const double pred = beta * R0[p] + M;
-      const double r = E - pred;
-      e.cost += w * r * r;
-      e.ee += w * E * E;
-      if (geo_.far[i]) far_m += M, far_all += pred, far_pixels[geo_.bin[i]] += M;
-      if (!jacobian) continue;
-      double u0, u1;
-      auto at = [&](int k) { return interp(m[k][k0], m[k][k0 + 1], t, u0, u1); };
-      const double Mb_hi = beta_steps[0] == 0 ? M : at(3);
-      const Eigen::Vector3d J(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_) + (at(1) - at(2)) / (2 * kMcStep),
-                              beta * R0[p] + (Mb_hi - at(4)) / (beta_steps[0] - beta_steps[1]),
-                              beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_) + (at(5) - at(6)) / (2 * kMcStep));
-      e.H += w * J * J.transpose();
-      e.b += w * r * J;
-      // How the Monte Carlo's error in bins k0, k0+1 moves this pixel's residual.
-      gb[k0] += w * d0 * J;
-      gb[k0 + 1] += w * d1 * J;
-    }
-    if (jacobian) e.mc = batch_covariance(gb, batches_, m[0]);
-    e.share = far_all > 0 ? far_m / far_all : 0;
-    // The share's error: the far pixels' M summed bin by bin, each bin's relative error.
-    double v = 0;
-    for (int b = 0; b < kBins; ++b)
-      if (m[0][b] > 0) v += std::pow(far_pixels[b] * se[b] / m[0][b], 2);
-    e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
-    return e;
-  }
-
   vk::Context& ctx_;
   const Scene& scene_;
   const FullTransportOptions& ft_;
@@ -597,7 +500,6 @@ class FullModel {
   std::array<std::vector<double>, 3> profile_, bin_weight_;
   RgbImage r0_, rs_[2], rt_[2];
   std::array<Linear, 3> lin_;
-  std::vector<std::vector<double>> batches_;  // the current channel's Monte Carlo per batch
   uint64_t photons_used_ = 0;
   int evaluations_ = 0;
 };
@@ -667,7 +569,8 @@ std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& im
   FullModel fm(model, image, mask, o.weighting, ft);
   std::array<Params, 3> x;
   for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
-  const auto e = fm.evaluate(x, {true, true, true}, ft.photons, false);
+  fm.linearize(x, {true, true, true}, ft.photons);
+  const auto e = fm.inner_eval(x, {true, true, true});
   std::array<double, 3> out;
   for (int c = 0; c < 3; ++c) out[c] = e[c].ee > 0 ? 100 * std::sqrt(e[c].cost / e[c].ee) : 0;
   return out;

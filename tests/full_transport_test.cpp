@@ -118,19 +118,6 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
   if (start) opt.start = start, opt.global_start = false;
   const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
   EXPECT_EQ(r.transport, "full");
-  if (std::getenv("DILUTE_TEST_LINE"))
-    for (int k = 0; k <= 10; ++k) {
-      Medium m = truth;
-      for (int c = 0; c < 3; ++c) {
-        const auto& f = r.channels[c];
-        const double a = k / 10.0;
-        m.extinction[c] = std::exp((1 - a) * std::log(f.extinction) + a * std::log(truth.extinction[c]));
-        m.scattering[c] = std::min(std::exp((1 - a) * std::log(f.scattering) + a * std::log(truth.scattering[c])), m.extinction[c]);
-        m.g[c] = std::tanh((1 - a) * std::atanh(f.g) + a * std::atanh(truth.g[c]));
-      }
-      const auto r2 = fit::full_transport_rms(fm, img, mask, fit::FitOptions{}, ft, m);
-      std::printf("    line fit -> truth %.1f: rms %.4f %.4f %.4f\n", k / 10.0, r2[0], r2[1], r2[2]);
-    }
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
     std::printf("channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), share %.2f, %d iterations (%s)\n", c,
