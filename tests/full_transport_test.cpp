@@ -92,6 +92,35 @@ TEST(FullTransport, TentBinsMakeTheCommonRandomNumberMonteCarloContinuousInTheMe
   EXPECT_LT(jump[2], 0.5 * jump[1]);
 }
 
+TEST(FullTransport, ForcedCollisionsKeepTheHigherOrders) {
+  // The forced estimator against the analog one (independent seeds, the same tent bins) for
+  // all orders >= 2: the same expectation, bin by bin within their batch errors.
+  for (const SweepMedium m : {SweepMedium{0.033623, 0.002415, 0.842}, SweepMedium{0.01, 0.0099, 0.9}}) {
+    Scene s = testing::point_scene(m.sigma, m.beta, m.g, {150, 150, 125});
+    MonteCarloSettings set;
+    set.photons = 1 << 20;  // at 2^23: mean differences +0.04 % and -0.6 %, chi2/bins 1.26 and 0.83
+    set.bins = 16;
+    set.batches = 64;
+    set.rho_min_mm = 10;
+    set.rho_max_mm = 150;
+    set.tent = true;
+    const MonteCarloProfile analog = run_monte_carlo(context(), s, set);
+    set.forced = true;
+    set.seed = 2;
+    const MonteCarloProfile forced = run_monte_carlo(context(), s, set);
+    double chi2 = 0, worst = 0, mean = 0;
+    for (int b = 0; b < set.bins; ++b) {
+      const double d = forced.radiance[1][b] - analog.radiance[1][b];
+      const double z = d / std::hypot(forced.std_error[1][b], analog.std_error[1][b]);
+      chi2 += z * z, worst = std::max(worst, std::abs(z)), mean += d / analog.radiance[1][b] / set.bins;
+    }
+    std::printf("sigma %g albedo %.2f g %g: forced vs analog higher orders over %d bins: chi2/bins %.2f, worst |z| %.2f, mean "
+                "relative difference %+.4f\n", m.sigma, m.beta / m.sigma, m.g, set.bins, chi2 / set.bins, worst, mean);
+    EXPECT_LT(chi2 / set.bins, 2.5);
+    EXPECT_LT(worst, 4.5);
+  }
+}
+
 Scene tank(int pixels, const Medium& m) {
   Scene s = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
   s.camera.pixels = {pixels, pixels};
