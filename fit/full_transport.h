@@ -20,7 +20,7 @@ struct FullTransportOptions {
   uint64_t photons = uint64_t(1) << 21;        // per medium and evaluation in the final stage
   uint64_t start_photons = uint64_t(1) << 14;  // per medium of the start's (sigma, albedo, g) grid
   uint32_t seed = 1;                           // the Monte Carlo's: the same for every iterate
-  int max_iterations = 30;                     // per stage
+  int max_iterations = 30;                     // per inner Levenberg-Marquardt solve (one per outer iteration)
   // "auto": above 0, the fit runs only where the start's predicted share of higher orders
   // (rho >= 5 mm) exceeds this in some channel; otherwise it returns with `transport` "single"
   // and no estimate, and the caller fits single scattering.
