@@ -951,6 +951,8 @@ int main(int argc, char** argv) {
   auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
   add_full(seeds);
   seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
+  seeds->add_option("--vary", fo.vary, "Which noise changes per seed: both (default), photo (the fit's seed fixed), fit (one photograph)")
+      ->check(CLI::IsMember({"both", "photo", "fit"}));
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -239,25 +239,30 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   const Case cs = cases(one)[0];
   scene.medium = cs.medium;
   ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
-  std::vector<std::array<std::array<double, 6>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3
-  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,seconds\n";
+  std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
+  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds\n";
   char buf[400];
-  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds\n", cs.name.c_str(), o.pixels, o.pixels,
-              double(o.truth_photons), double(o.photons), o.seeds);
+  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s)\n", cs.name.c_str(), o.pixels,
+              o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str());
   for (int k = 0; k < o.seeds; ++k) {
-    const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(k), 5000 + uint64_t(k));
+    const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
+    const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
     fit::FullTransportOptions ft;
     ft.photons = o.photons;
-    ft.seed = 2000 + uint32_t(k);
+    ft.seed = 2000 + uint32_t(kf);
+    if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     const auto t0 = std::chrono::steady_clock::now();
-    const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fit::FitOptions{}, ft);
+    fit::FitOptions fo;
+    if (std::getenv("DILUTE_START_AT_TRUTH")) fo.start = cs.medium, fo.global_start = false;  // EXPERIMENT
+    const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fo, ft);
     const double secs = since(t0);
-    std::array<std::array<double, 6>, 3> row;
+    std::array<std::array<double, 9>, 3> row;
     for (int c = 0; c < 3; ++c) {
       const auto& ch = r.channels[c];
-      row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g};
-      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.1f\n", k, "RGB"[c], row[c][0], row[c][1], row[c][2], row[c][3],
-                    row[c][4], row[c][5], secs);
+      row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.sd_mc_extinction, ch.sd_mc_scattering,
+                ch.sd_mc_g};
+      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f\n", k, "RGB"[c], row[c][0], row[c][1],
+                    row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs);
       csv += buf;
     }
     runs.push_back(row);
@@ -265,21 +270,22 @@ int run_full_transport_seeds(const FullReportOptions& o) {
                 row[0][1], row[1][1], row[2][1], row[0][2], row[1][2], row[2][2], secs);
     std::fflush(stdout);
   }
-  std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,ratio,bias_in_sd\n";
+  std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,mean_reported_sd_mc,ratio,bias_in_sd\n";
   const char* pname[3] = {"sigma", "beta", "g"};
-  std::printf("%-8s %-6s %12s %12s %12s %12s %7s %9s\n", "channel", "param", "truth", "mean", "spread sd", "reported sd", "ratio",
-              "bias/sd");
+  std::printf("%-8s %-6s %12s %12s %12s %12s %12s %7s %9s\n", "channel", "param", "truth", "mean", "spread sd", "reported sd",
+              "(its MC part)", "ratio", "bias/sd");
   for (int c = 0; c < 3; ++c)
     for (int p = 0; p < 3; ++p) {
       const double truth = p == 0 ? cs.medium.extinction[c] : p == 1 ? cs.medium.scattering[c] : cs.medium.g[c];
-      double m = 0, v = 0, rep = 0;
-      for (const auto& r : runs) m += r[c][p] / runs.size(), rep += r[c][3 + p] * r[c][3 + p] / runs.size();
+      double m = 0, v = 0, rep = 0, rep_mc = 0;
+      for (const auto& r : runs)
+        m += r[c][p] / runs.size(), rep += r[c][3 + p] * r[c][3 + p] / runs.size(), rep_mc += r[c][6 + p] * r[c][6 + p] / runs.size();
       for (const auto& r : runs) v += (r[c][p] - m) * (r[c][p] - m) / (runs.size() - 1);
-      const double spread = std::sqrt(v), reported = std::sqrt(rep);
-      std::printf("%-8c %-6s %12.6g %12.6g %12.4g %12.4g %7.2f %+9.2f\n", "RGB"[c], pname[p], truth, m, spread, reported, spread / reported,
-                  (m - truth) / reported);
-      std::snprintf(buf, sizeof buf, "%c,%s,%.7g,%.7g,%.4g,%.4g,%.3f,%.3f\n", "RGB"[c], pname[p], truth, m, spread, reported,
-                    spread / reported, (m - truth) / reported);
+      const double spread = std::sqrt(v), reported = std::sqrt(rep), reported_mc = std::sqrt(rep_mc);
+      std::printf("%-8c %-6s %12.6g %12.6g %12.4g %12.4g %12.4g %7.2f %+9.2f\n", "RGB"[c], pname[p], truth, m, spread, reported,
+                  reported_mc, spread / reported, (m - truth) / reported);
+      std::snprintf(buf, sizeof buf, "%c,%s,%.7g,%.7g,%.4g,%.4g,%.4g,%.3f,%.3f\n", "RGB"[c], pname[p], truth, m, spread, reported,
+                    reported_mc, spread / reported, (m - truth) / reported);
       summary += buf;
     }
   if (!o.out_dir.empty()) {

@@ -16,6 +16,9 @@ struct FullReportOptions {
   uint64_t photons = uint64_t(1) << 21;        // the fit's, per medium and evaluation
   std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set
   int seeds = 20;                           // full-seeds
+  // full-seeds: which noise changes from seed to seed ("both"; "photo": the photograph only,
+  // the fit's Monte Carlo seed fixed; "fit": the fit's seed only, one photograph).
+  std::string vary = "both";
   bool self = false;     // photographs of the fit's own model (its seed), noisy: isolates the optimiser
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;

@@ -26,13 +26,17 @@ constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0
 // The Monte Carlo's central-difference step (log sigma, log beta, atanh g). The image is
 // strongly curved in sigma (e^{-sigma d}, sigma d ~ 5 at the far pixels), so one-sided
 // differences bend the Jacobian enough to spoil Gauss-Newton in the sigma-beta-g valley; with
-// common random numbers and tent bins a 2 % step differences the trend, not the noise.
-constexpr double kMcStep = 0.02;
-// In g wider: near g ~ 0.9 each photon's contribution changes on a scale of ~0.005 in g, so
-// the Monte Carlo wiggles in g; a secant over 0.1 in atanh g follows the trend, not the wiggles.
-constexpr double kMcStepG = 0.1;
-constexpr double kShareRho = 5;
-constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start  // mm: the validity map's measure of the higher orders' share
+// a reference medium (all seven media on the same paths, likelihood-ratio weights) the model is
+// analytic around it, and a 2 % step differences it, not its noise. The same step in atanh g.
+constexpr double kMcStep = 0.02, kMcStepG = 0.02;
+// The reference follows the iterate when it leaves it by more than this in log sigma or atanh
+// g: the likelihood ratios' variance grows with the distance (per flight ~ the distance
+// squared, compounded over the tens of flights of a high-albedo medium).
+constexpr double kRefMove = 0.03;
+constexpr int kMaxReferences = 5;
+constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
+constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
+constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 
 // Optimiser coordinates: log sigma, log beta, atanh g.
 struct Params {
@@ -50,7 +54,11 @@ Params clamp(Params p) {
   return p;
 }
 
-SweepMedium sweep_medium(double sigma, double beta, double g) { return {sigma, std::min(beta, sigma), g}; }
+// A medium sampled in itself, or (ref) in a reference medium with likelihood-ratio weights.
+SweepMedium sweep_medium(double sigma, double beta, double g) { return {sigma, std::min(beta, sigma), g, sigma, g}; }
+SweepMedium sweep_medium(double sigma, double beta, double g, const Params& ref) {
+  return {sigma, std::min(beta, sigma), g, ref.sigma(), ref.g()};
+}
 
 // The used pixels, their radial bins (log-spaced, the Monte Carlo's tent bins) and the log-log
 // interpolation between bin centres that spreads a radial profile over them.
@@ -118,7 +126,9 @@ double interp(double m0, double m1, double t, double& d0, double& d1) {
 }
 
 struct ChannelEval {
-  double cost = HUGE_VAL, ee = 0, share = 0, share_se = 0;
+  // cost: what the inner problem minimises (both halves); mean_cost: with the mean of the
+  // halves (the rms); cross_cost: sum w r_even r_odd, free of the model's Monte Carlo noise.
+  double cost = HUGE_VAL, mean_cost = HUGE_VAL, cross_cost = 0, ee = 0, share = 0, share_se = 0;
   // mc: the covariance of H^-1 sum_b g_b dm_b over the Monte Carlo's batches (dm_b: a batch's
   // deviation in bin b), i.e. how its noise, correlated across bins, moves the estimate.
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
@@ -127,6 +137,9 @@ struct ChannelEval {
 
 struct LmState {
   Params x, trial;
+  Params ref;  // the Monte Carlo's reference medium (sampling) for this state's outer iterations
+  bool has_ref = false;
+  int references = 0;
   ChannelEval at;
   double lambda = 1e-2;
   bool done = false;
@@ -134,15 +147,31 @@ struct LmState {
   std::string stopped;
 };
 
-// The higher orders linearised at x0 for one channel (FullModel::linearize).
+// The higher orders linearised at x0 for one channel (FullModel::linearize), from two
+// independent halves of the Monte Carlo's batches (even, odd): half h's value goes with the
+// other half's slope (see inner_eval).
 struct Linear {
   bool valid = false;
   Params x0;
   std::vector<double> m0, se;
   std::vector<std::vector<double>> batches;
-  std::vector<float> M0;
-  std::array<std::vector<float>, 3> dM;
+  std::array<std::vector<float>, 2> M0;
+  std::array<std::array<std::vector<float>, 3>, 2> dM;
 };
+
+// The mean over the used batches of one parity (all used batches if that parity has none).
+std::vector<double> half_mean(const std::vector<std::vector<double>>& batches, int parity, const std::vector<double>& all) {
+  std::vector<double> m(all.size(), 0.0);
+  int n = 0;
+  for (size_t k = 0; k < batches.size(); ++k)
+    if (int(k % 2) == parity && batches[k].size() == all.size()) {
+      for (size_t b = 0; b < all.size(); ++b) m[b] += batches[k][b];
+      ++n;
+    }
+  if (n == 0) return all;
+  for (double& v : m) v /= n;
+  return m;
+}
 
 class FullModel {
  public:
@@ -202,6 +231,7 @@ class FullModel {
     s.channel = ref_;
     s.tent = true;
     s.forced = true;
+    s.reference = true;
     return s;
   }
 
@@ -222,30 +252,37 @@ class FullModel {
 
   // The outer step: the Monte Carlo at x0 (and its six neighbours) per active channel, kept as
   // a per-pixel linear model M(p) = M0 + dM (p - p0) that inner_eval uses.
-  void linearize(const std::array<Params, 3>& x0, const std::array<bool, 3>& active, uint64_t photons) {
+  // All seven sampled in the channel's reference medium `ref` (MonteCarloSettings::reference):
+  // the model is then one smooth function of the medium near it, and its fixed point a
+  // stationary point of a smooth cost.
+  void linearize(const std::array<Params, 3>& x0, const std::array<Params, 3>& ref, const std::array<bool, 3>& active,
+                 uint64_t photons) {
     std::vector<SweepMedium> media;
     std::array<std::array<double, 2>, 3> beta_steps{};
     for (int c = 0; c < 3; ++c) {
       if (!active[c]) continue;
       const double s = x0[c].sigma(), b = x0[c].beta(), g = x0[c].g();
-      media.push_back(sweep_medium(s, b, g));
-      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x0[c].ls + h), b, g));
+      const Params& r = ref[c];
+      media.push_back(sweep_medium(s, b, g, r));
+      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x0[c].ls + h), b, g, r));
       beta_steps[c] = b * std::exp(kMcStep) <= s ? std::array<double, 2>{kMcStep, -kMcStep} : std::array<double, 2>{0.0, -kMcStep};
-      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x0[c].lb + h), g));
-      for (double h : {kMcStepG, -kMcStepG}) media.push_back(sweep_medium(s, b, std::tanh(x0[c].t + h)));
+      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x0[c].lb + h), g, r));
+      for (double h : {kMcStepG, -kMcStepG}) media.push_back(sweep_medium(s, b, std::tanh(x0[c].t + h), r));
     }
     const auto mc = simulate(media, photons);
     size_t next = 0;
     for (int c = 0; c < 3; ++c) {
       if (!active[c]) continue;
-      std::array<std::vector<double>, 7> m;
-      for (int k = 0; k < 7; ++k) {
-        m[k] = mc[next + k].radiance[1];
-        for (double& v : m[k]) v *= scale_[c];
-      }
+      std::array<std::array<std::vector<double>, 7>, 2> m;  // [half][medium][bin]
+      for (int k = 0; k < 7; ++k)
+        for (int h = 0; h < 2; ++h) {
+          m[h][k] = half_mean(mc[next + k].batch_multiple, h, mc[next + k].radiance[1]);
+          for (double& v : m[h][k]) v *= scale_[c];
+        }
       Linear& L = lin_[c];
       L.x0 = x0[c];
-      L.m0 = m[0];
+      L.m0 = mc[next].radiance[1];
+      for (double& v : L.m0) v *= scale_[c];
       L.se = mc[next].std_error[1];
       for (double& v : L.se) v *= scale_[c];
       L.batches = mc[next].batch_multiple;
@@ -253,18 +290,20 @@ class FullModel {
         for (double& v : bm) v *= scale_[c];
       next += 7;
       const size_t n = geo_.index.size();
-      L.M0.resize(n);
-      for (auto& d : L.dM) d.resize(n);
-      for (size_t i = 0; i < n; ++i) {
-        const int k0 = geo_.k0[i];
-        const double t = geo_.t[i];
-        double u0, u1;
-        auto at = [&](int k) { return interp(m[k][k0], m[k][k0 + 1], t, u0, u1); };
-        const double M = at(0);
-        L.M0[i] = M;
-        L.dM[0][i] = (at(1) - at(2)) / (2 * kMcStep);
-        L.dM[1][i] = ((beta_steps[c][0] == 0 ? M : at(3)) - at(4)) / (beta_steps[c][0] - beta_steps[c][1]);
-        L.dM[2][i] = (at(5) - at(6)) / (2 * kMcStepG);
+      for (int h = 0; h < 2; ++h) {
+        L.M0[h].resize(n);
+        for (auto& d : L.dM[h]) d.resize(n);
+        for (size_t i = 0; i < n; ++i) {
+          const int k0 = geo_.k0[i];
+          const double t = geo_.t[i];
+          double u0, u1;
+          auto at = [&](int k) { return interp(m[h][k][k0], m[h][k][k0 + 1], t, u0, u1); };
+          const double M = at(0);
+          L.M0[h][i] = M;
+          L.dM[h][0][i] = (at(1) - at(2)) / (2 * kMcStep);
+          L.dM[h][1][i] = ((beta_steps[c][0] == 0 ? M : at(3)) - at(4)) / (beta_steps[c][0] - beta_steps[c][1]);
+          L.dM[h][2][i] = (at(5) - at(6)) / (2 * kMcStepG);
+        }
       }
       L.valid = true;
     }
@@ -292,7 +331,7 @@ class FullModel {
       const Linear& L = lin_[c];
       const Eigen::Vector3d dp(x[c].ls - L.x0.ls, x[c].lb - L.x0.lb, x[c].t - L.x0.t);
       ChannelEval& e = out[c];
-      e.cost = 0;
+      e.cost = e.mean_cost = 0;
       const double beta = x[c].beta();
       const RgbImage& R0 = r0_;
       std::vector<Eigen::Vector3d> gb(mc_noise ? kBins : 0, Eigen::Vector3d::Zero());
@@ -301,23 +340,37 @@ class FullModel {
       for (size_t i = 0; i < geo_.index.size(); ++i) {
         const uint32_t p = geo_.index[i];
         const double w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
-        const double M = L.M0[i] + L.dM[0][i] * dp(0) + L.dM[1][i] * dp(1) + L.dM[2][i] * dp(2);
-        const double pred = beta * R0.channel[c][p] + M;
-        const double r = E - pred;
-        e.cost += w * r * r;
+        const Eigen::Vector3d Js(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_),
+                                 beta * R0.channel[c][p],
+                                 beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_));
+        // Half h's value with the other half's slope: at the fixed point the normal equations
+        // pair each half's noise with an independent Jacobian. With one Monte Carlo for both,
+        // the slope's noise correlates with the value's (common random numbers), and
+        // E[dM^T W eps] = (1/2) d Var(M) / d theta pulls the estimate towards media whose
+        // Monte Carlo is less noisy: a bias that more pixels do not shrink.
+        std::array<double, 2> r, Mh;
+        Eigen::Vector3d Jbar = Eigen::Vector3d::Zero();
+        for (int h = 0; h < 2; ++h) {
+          const auto& d = L.dM[1 - h];
+          Mh[h] = L.M0[h][i] + d[0][i] * dp(0) + d[1][i] * dp(1) + d[2][i] * dp(2);
+          r[h] = E - (beta * R0.channel[c][p] + Mh[h]);
+          const Eigen::Vector3d J = Js + Eigen::Vector3d(d[0][i], d[1][i], d[2][i]);
+          e.cost += 0.5 * w * r[h] * r[h];
+          e.H += 0.5 * w * J * J.transpose();
+          e.b += 0.5 * w * r[h] * J;
+          Jbar += 0.5 * J;
+        }
+        const double M = 0.5 * (Mh[0] + Mh[1]), pred = beta * R0.channel[c][p] + M, rm = E - pred;
+        e.mean_cost += w * rm * rm;
+        e.cross_cost += w * r[0] * r[1];  // the halves' noises independent: photon noise and misfit only
         e.ee += w * E * E;
         if (geo_.far[i]) far_m += M, far_all += pred, far_pixels[geo_.bin[i]] += M;
-        const Eigen::Vector3d J(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_) + L.dM[0][i],
-                                beta * R0.channel[c][p] + L.dM[1][i],
-                                beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_) + L.dM[2][i]);
-        e.H += w * J * J.transpose();
-        e.b += w * r * J;
         if (mc_noise) {
           const int k0 = geo_.k0[i];
           double d0, d1;
           interp(L.m0[k0], L.m0[k0 + 1], geo_.t[i], d0, d1);
-          gb[k0] += w * d0 * J;
-          gb[k0 + 1] += w * d1 * J;
+          gb[k0] += w * d0 * Jbar;
+          gb[k0 + 1] += w * d1 * Jbar;
         }
       }
       e.share = far_all > 0 ? far_m / far_all : 0;
@@ -375,7 +428,7 @@ class FullModel {
       first[c] = media.size();
       for (double s : sigmas[c])
         for (double g : gs[c])
-          for (double w : nodes) media.push_back({s, w * s, g});
+          for (double w : nodes) media.push_back(sweep_medium(s, w * s, g));
     }
     const auto mc = simulate(media, photons);
     // Single scattering per unit beta and intensity at the non-empty bins' radii.
@@ -569,10 +622,10 @@ std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& im
   FullModel fm(model, image, mask, o.weighting, ft);
   std::array<Params, 3> x;
   for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
-  fm.linearize(x, {true, true, true}, ft.photons);
+  fm.linearize(x, x, {true, true, true}, ft.photons);
   const auto e = fm.inner_eval(x, {true, true, true});
   std::array<double, 3> out;
-  for (int c = 0; c < 3; ++c) out[c] = e[c].ee > 0 ? 100 * std::sqrt(e[c].cost / e[c].ee) : 0;
+  for (int c = 0; c < 3; ++c) out[c] = e[c].ee > 0 ? 100 * std::sqrt(e[c].mean_cost / e[c].ee) : 0;
   return out;
 }
 
@@ -651,33 +704,66 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // few thousandths apart in g where g ~ 0.9) and a trust region on it stops in the first one;
   // the linearised model follows the trend across them. The step is bounded (0.3 in log sigma
   // and atanh g, 0.5 in log beta) since the linearisation holds near x only.
+  //
+  // The map x -> (inner solution at the linearisation at x) contracts slowly along the
+  // sigma-beta valley (measured on sea water: ~0.9 per outer iteration; 20 plain iterations
+  // stop 1-3 % short, and where they stop depends on the seed). It is deterministic (common
+  // random numbers), so Anderson acceleration (a multisecant step over the last kAnderson
+  // iterates, restarted when the photon count changes) finds its fixed point in a few steps.
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label) {
     std::array<bool, 3> converged{};
+    std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     for (int outer = 0; outer < kMaxOuter; ++outer) {
       std::array<bool, 3> live{};
       bool any = false;
       for (int c = 0; c < 3; ++c) live[c] = active[c] && !converged[c], any = any || live[c];
       if (!any) break;
-      std::array<Params, 3> x;
-      for (int c = 0; c < 3; ++c) x[c] = st[c].x;
-      fm.linearize(x, live, outer < 3 ? coarse : ft.photons);
+      std::array<Params, 3> x, ref;
+      for (int c = 0; c < 3; ++c) {
+        x[c] = st[c].x;
+        LmState& q = st[c];
+        // A new reference is another map (another noise realisation): its secants restart.
+        // After kMaxReferences the reference stays: where the model's noise moves the fixed point
+        // by more than kRefMove (milk-like media at few photons) a moving reference would
+        // random-walk; a fixed one leaves a smooth map with a fixed point, its larger variance
+        // reported by the batches.
+        if (live[c] && (!q.has_ref || (q.references < kMaxReferences &&
+                                       (std::abs(q.x.ls - q.ref.ls) > kRefMove || std::abs(q.x.t - q.ref.t) > kRefMove))))
+          q.ref = q.x, q.has_ref = true, ++q.references, hx[c].clear(), hf[c].clear();
+        ref[c] = q.ref;
+      }
+      fm.linearize(x, ref, live, outer < 3 ? coarse : ft.photons);
       run_lm(inner, st, live, ft.max_iterations, 1e-8, label + ", outer " + std::to_string(outer + 1), ft);
       for (int c = 0; c < 3; ++c) {
         if (!live[c]) continue;
         Params& y = st[c].x;
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
                    x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
-        const double step = std::max({std::abs(y.ls - x[c].ls), std::abs(y.lb - x[c].lb), std::abs(y.t - x[c].t)});
-        if (outer >= 3 && step < 2e-4) converged[c] = true, st[c].stopped = "outer step below tolerance";
-        else st[c].stopped = "outer iteration limit";
+        const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
+        if (outer >= 3 && f.cwiseAbs().maxCoeff() < 2e-4) {
+          converged[c] = true, st[c].stopped = "outer step below tolerance";
+          continue;
+        }
+        st[c].stopped = "outer iteration limit";
+        if (outer == 3) hx[c].clear(), hf[c].clear();  // the photon count changed: another map
+        hx[c].push_back(xv), hf[c].push_back(f);
+        if (int(hx[c].size()) > kAnderson + 1) hx[c].erase(hx[c].begin()), hf[c].erase(hf[c].begin());
+        const int m = int(hx[c].size()) - 1;
+        if (m < 1) continue;
+        Eigen::MatrixXd dX(3, m), dF(3, m);
+        for (int j = 0; j < m; ++j) dX.col(j) = hx[c][j + 1] - hx[c][j], dF.col(j) = hf[c][j + 1] - hf[c][j];
+        const Eigen::VectorXd gamma = dF.colPivHouseholderQr().solve(f);
+        const Eigen::Vector3d next = xv + f - (dX + dF) * gamma, d = next - xv;
+        if (!next.allFinite()) continue;  // keep the plain step y
+        y = clamp({xv(0) + std::clamp(d(0), -0.3, 0.3), xv(1) + std::clamp(d(1), -0.5, 0.5), xv(2) + std::clamp(d(2), -0.3, 0.3)});
       }
     }
   };
   // The real cost (the Monte Carlo at full photons at the point itself) of each channel's state.
   auto final_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active) {
-    std::array<Params, 3> x;
-    for (int c = 0; c < 3; ++c) x[c] = st[c].x;
-    fm.linearize(x, active, ft.photons);
+    std::array<Params, 3> x, ref;
+    for (int c = 0; c < 3; ++c) x[c] = st[c].x, ref[c] = st[c].has_ref ? st[c].ref : st[c].x;
+    fm.linearize(x, ref, active, ft.photons);
     const auto e = fm.inner_eval(x, active, true);
     for (int c = 0; c < 3; ++c)
       if (active[c]) st[c].at = e[c];
@@ -697,7 +783,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     final_eval(a, second);
     final_eval(b, second);
     for (int c = 0; c < 3; ++c)
-      if (second[c] && b[c].at.cost < a[c].at.cost) a[c] = b[c];
+      if (second[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
   }
   final_eval(a, all);
 
@@ -709,12 +795,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.g = s.x.g();
     r.iterations = s.iterations;
     r.stopped = s.stopped;
-    r.rms_error_percent = s.at.ee > 0 ? 100 * std::sqrt(std::max(s.at.cost, 0.0) / s.at.ee) : 0;
+    r.rms_error_percent = s.at.ee > 0 ? 100 * std::sqrt(std::max(s.at.mean_cost, 0.0) / s.at.ee) : 0;
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
-    // Photon noise: (J^T W J)^-1 chi^2 / (n - 3); the model's Monte Carlo noise propagated
-    // through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
+    // Photon noise: (J^T W J)^-1 chi^2 / (n - 3), chi^2 from the product of the halves'
+    // residuals (the model's own Monte Carlo noise cancels in it, so it is not counted twice);
+    // the model's Monte Carlo noise propagated through the normal equations from its batches:
+    // H^-1 Cov(sum_b g_b dm_b) H^-1.
     const Eigen::Matrix3d Hi = s.at.H.inverse();
-    const Eigen::Matrix3d data = Hi * (s.at.cost / std::max(double(result.pixels_used) - 3, 1.0));
+    const Eigen::Matrix3d data = Hi * (std::max(s.at.cross_cost, 0.0) / std::max(double(result.pixels_used) - 3, 1.0));
     const Eigen::Matrix3d mc = Hi * s.at.mc * Hi;
     const Eigen::Matrix3d cov = data + mc;
     const double jac[3] = {r.extinction, r.scattering, 1 - r.g * r.g};

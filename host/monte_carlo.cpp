@@ -45,6 +45,7 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
     throw Error(kExitUsage, "photons must be 1..2^31 (asked " + std::to_string(s.photons) + ")");
   if (s.batches < 2 || s.batches > 256) throw Error(kExitUsage, "Monte Carlo: batches must be 2..256");
   if (s.channel < 0 || s.channel > 2) throw Error(kExitInternal, "Monte Carlo: channel must be 0..2");
+  if (s.reference && !s.forced) throw Error(kExitInternal, "Monte Carlo: reference sampling needs forced collisions");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }
@@ -72,12 +73,14 @@ struct BatchSums {
   }
 };
 
-// sigma, albedo, g, 1 - g, 1 + g per point, as the shader reads them.
-std::vector<float> point_values(const std::vector<SweepMedium>& media) {
+// sigma, albedo, g, 1 - g, 1 + g per point, then the sampling medium's sigma, g, 1 - g, 1 + g
+// (the medium's own unless `reference`), as the shader reads them.
+std::vector<float> point_values(const std::vector<SweepMedium>& media, bool reference) {
   std::vector<float> v;
   for (const auto& m : media) {
     const double albedo = m.sigma > 0 ? m.beta / m.sigma : 0.0;
-    for (double x : {m.sigma, albedo, m.g, 1 - m.g, 1 + m.g}) v.push_back(float(x));
+    const double sr = reference ? m.sigma_ref : m.sigma, gr = reference ? m.g_ref : m.g;
+    for (double x : {m.sigma, albedo, m.g, 1 - m.g, 1 + m.g, sr, gr, 1 - gr, 1 + gr}) v.push_back(float(x));
   }
   return v;
 }
@@ -89,7 +92,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
                                     bool single_too, int batches, vk::Buffer& extra, uint64_t& done) {
   vk::Buffer params(ctx, (P.size() + 3) / 4 * 4 * sizeof(float));
   for (size_t i = 0; i < P.size(); ++i) params.as<float>()[i] = float(P[i]);
-  const std::vector<float> pv = point_values(media);
+  const std::vector<float> pv = point_values(media, s.reference);
   vk::Buffer points(ctx, pv.size() * sizeof(float));
   points.write(std::span<const float>(pv));
   const int npoints = int(media.size());
@@ -105,7 +108,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
-                     {7, !image && s.tent}, {8, s.forced}, {20, kWorkgroup}},
+                     {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);
@@ -237,6 +240,10 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
   for (const auto& m : media)
     if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
       throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 and |g| < 1");
+  if (s.reference)
+    for (const auto& m : media)
+      if (!(m.sigma_ref > 0 && m.sigma_ref <= 10 && std::abs(m.g_ref) < 1))
+        throw Error(kExitInternal, "Monte Carlo: a reference medium needs 0 < sigma_ref <= 10 mm^-1 and |g_ref| < 1");
   std::vector<double> P = scene_params(scene);
   // Tent: centres at u0 + k du, k < bins, the last hat ending at rho_max.
   const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;

@@ -30,6 +30,13 @@ struct MonteCarloSettings {
   // Forced collisions (shaders/monte_carlo.glsl): no escape or roulette switches a photon's path
   // on and off, so a common-random-numbers run is continuous in the medium. Same expectation.
   bool forced = false;
+  // With `forced`: each medium's photons fly and scatter as in its reference medium
+  // (SweepMedium::sigma_ref, g_ref) and carry the likelihood ratio of their path in the medium
+  // itself. Media that share a reference share their paths exactly, so the result is an
+  // analytic (smooth) function of sigma, albedo and g around it: no wiggles from paths that
+  // fork as g changes (what the full-transport fit needs at g ~ 0.9). Same expectation; the
+  // variance grows as the medium leaves its reference.
+  bool reference = false;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch
@@ -65,6 +72,7 @@ struct MonteCarloImage : MonteCarloEnergy {
 
 struct SweepMedium {
   double sigma = 0, beta = 0, g = 0;  // mm^-1, mm^-1, HG
+  double sigma_ref = 0, g_ref = 0;    // MonteCarloSettings::reference: the sampling medium (mm^-1, HG)
 };
 
 // Symmetric scene (point source, or a sphere whose emission is symmetric about z); the bins

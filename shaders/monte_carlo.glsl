@@ -42,6 +42,12 @@ layout(constant_id = 7) const bool TENT = false;
 // (what the full-transport fit differentiates). A photon ends below 1e-6 of its weight
 // (tallied as capped) instead of by roulette. The bulb still absorbs discontinuously.
 layout(constant_id = 8) const bool FORCED = false;
+// With FORCED: flights and turns are drawn in the point's reference medium (sigma_r, g_r) and
+// the weight takes the likelihood ratio of each (the medium's density over the reference's).
+// Points with one reference share their paths exactly, so the result is analytic in sigma,
+// albedo and g near it (with common random numbers alone a path forks as g changes: at
+// g ~ 0.9 the tally wiggles on a scale of ~0.005 in g).
+layout(constant_id = 9) const bool REFERENCE = false;
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -50,7 +56,8 @@ layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
 // without 64-bit atomics still runs the radial one).
 layout(std430, set = 0, binding = 2) buffer Pixels { int64_t pixels[]; };
 #endif
-// Per point (workgroup row y): sigma, albedo, g, 1 - g, 1 + g (all from float64 on the host).
+// Per point (workgroup row y): sigma, albedo, g, 1 - g, 1 + g, then the reference's sigma, g,
+// 1 - g, 1 + g (the point's own without REFERENCE; all from float64 on the host).
 layout(std430, set = 0, binding = 3) readonly buffer Points { float points[]; };
 
 uint pcg(uint v) {
@@ -68,9 +75,11 @@ float uniform01() {  // (0, 1]
 float par(int i) { return float(P(i)); }
 
 float sigma_ = 0.0, albedo_ = 0.0, g_ = 0.0, omg_ = 1.0, opg_ = 1.0;  // the medium simulated
+float sigr_ = 0.0, gr_ = 0.0, omgr_ = 1.0, opgr_ = 1.0;                // the one sampled
 void load_medium() {
-  int k = 5 * int(gl_GlobalInvocationID.y);
+  int k = 9 * int(gl_GlobalInvocationID.y);
   sigma_ = points[k], albedo_ = points[k + 1], g_ = points[k + 2], omg_ = points[k + 3], opg_ = points[k + 4];
+  sigr_ = points[k + 5], gr_ = points[k + 6], omgr_ = points[k + 7], opgr_ = points[k + 8];
 }
 
 // Distance from x along unit d to the box [0,W] x [0,H] x [0,D].
@@ -106,15 +115,20 @@ vec3 turn(vec3 d, float v) {
   return normalize(ct * d + st * (cos(phi) * e1 + sin(phi) * e2));
 }
 
-// HG sampling in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g with f = (1-g^2) / (1-g+2gu),
-// no cancellation as g -> 1 (the forward peak's angles stay resolved).
-vec3 scatter(vec3 d, float g) {
+// HG sampling (of the reference's g) in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g with
+// f = (1-g^2) / (1-g+2gu), no cancellation as g -> 1 (the forward peak's angles stay resolved).
+// REFERENCE: w takes HG(g, v) / HG(g_r, v), HG(g, v) ~ (1-g)(1+g) / ((1-g)^2 + 2 g v)^1.5.
+vec3 scatter(vec3 d, inout float w) {
   float u = uniform01(), v;
+  float g = gr_, omg = omgr_, opg = opgr_;
   if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
   else {
-    float omg = omg_, opg = opg_;
     float f = omg * opg / (omg + 2.0 * g * u);
     v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
+  }
+  if (REFERENCE) {
+    float q = (omg * omg + 2.0 * g * v) / (omg_ * omg_ + 2.0 * g_ * v);
+    w *= (omg_ * opg_) / (omg * opg) * q * sqrt(q);
   }
   return turn(d, v);
 }
@@ -179,15 +193,19 @@ void trace_photon(uint id) {
     if (FORCED) {
       float sw = sigma * wall;
       float p = sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw);  // collides before the wall
-      if (!(p > 0.0)) {
+      // REFERENCE: t from the reference's truncated exponential, the weight times the ratio
+      // sigma e^{-sigma t} / (sigma_r e^{-sigma_r t}) and the reference's chance pr of colliding.
+      float sr = REFERENCE ? sigr_ : sigma, swr = sr * wall;
+      float pr = REFERENCE ? (swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr)) : p;
+      if (!(pr > 0.0)) {
         escaped += w;
         return;
       }
       escaped += w * (1.0 - p);
-      w *= p;
-      float up = uniform01() * p;
-      t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sigma;
+      float up = uniform01() * pr;
+      t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sr;
       t = min(t, wall * 0.999999);
+      w *= REFERENCE ? pr * (sigma / sr) * exp(-(sigma - sr) * t) : p;
     } else {
       t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
     }
@@ -237,7 +255,7 @@ void trace_photon(uint id) {
       if (uniform01() > 0.1) return;
       w *= 10.0;
     }
-    d = scatter(d, g);
+    d = scatter(d, w);
   }
   capped += w;  // still alive at the bounce cap
 }

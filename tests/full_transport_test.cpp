@@ -121,6 +121,67 @@ TEST(FullTransport, ForcedCollisionsKeepTheHigherOrders) {
   }
 }
 
+TEST(FullTransport, ReferenceSamplingKeepsTheExpectationAndIsSmoothInG) {
+  // A medium sampled in a reference 3 % away in sigma and 0.03 in atanh g (likelihood-ratio
+  // weights) against the same medium sampled in itself, independent seeds: the same
+  // expectation. Then the smoothness the full-transport fit needs: g changed by 2e-3 moves the
+  // bins by a smooth, small amount when both share a reference, and by more where the paths
+  // fork (common random numbers alone, g ~ 0.9).
+  for (const SweepMedium m : {SweepMedium{0.033623, 0.002415, 0.842}, SweepMedium{0.01, 0.0099, 0.9}}) {
+    Scene s = testing::point_scene(m.sigma, m.beta, m.g, {150, 150, 125});
+    MonteCarloSettings set;
+    set.photons = 1 << 20;
+    set.bins = 16;
+    set.batches = 64;
+    set.rho_min_mm = 10;
+    set.rho_max_mm = 150;
+    set.tent = set.forced = true;
+    SweepMedium own = m;
+    own.sigma_ref = m.sigma, own.g_ref = m.g;
+    const MonteCarloProfile direct = run_monte_carlo_sweep(context(), s, {own}, set)[0];
+    SweepMedium shifted = m;
+    shifted.sigma_ref = m.sigma * 1.03, shifted.g_ref = std::tanh(std::atanh(m.g) + 0.03);
+    set.reference = true;
+    set.seed = 2;
+    const MonteCarloProfile weighted = run_monte_carlo_sweep(context(), s, {shifted}, set)[0];
+    double chi2 = 0, worst = 0;
+    for (int b = 0; b < set.bins; ++b) {
+      const double z = (weighted.radiance[1][b] - direct.radiance[1][b]) / std::hypot(weighted.std_error[1][b], direct.std_error[1][b]);
+      chi2 += z * z, worst = std::max(worst, std::abs(z));
+    }
+    std::printf("sigma %g albedo %.2f g %g: reference-sampled vs direct higher orders: chi2/bins %.2f, worst |z| %.2f\n", m.sigma,
+                m.beta / m.sigma, m.g, chi2 / set.bins, worst);
+    EXPECT_LT(chi2 / set.bins, 2.5);
+    EXPECT_LT(worst, 4.5);
+
+    // Smoothness: the second difference over g - h, g, g + h (largest relative, over the bins).
+    // For an analytic function it is ~ M'' h^2: a quarter when h halves; where the paths fork
+    // it is the noise's.
+    set.photons = 1 << 18;
+    auto change = [&](bool reference, double h) {
+      set.reference = reference;
+      std::vector<SweepMedium> media;
+      for (double dg : {-h, 0.0, h}) {
+        SweepMedium q = m;
+        q.g = m.g + dg;
+        q.sigma_ref = m.sigma, q.g_ref = m.g;
+        if (!reference) q.g_ref = q.g;
+        media.push_back(q);
+      }
+      const auto r = run_monte_carlo_sweep(context(), s, media, set);
+      double curvature = 0;
+      for (int b = 0; b < set.bins; ++b)
+        curvature = std::max(curvature, std::abs(r[2].radiance[1][b] - 2 * r[1].radiance[1][b] + r[0].radiance[1][b]) / r[1].radiance[1][b]);
+      return curvature;
+    };
+    const double forked = change(false, 2e-3), shared = change(true, 2e-3), shared2 = change(true, 4e-3);
+    std::printf("  second difference over g +- 2e-3: %.2e with common random numbers, %.2e with a shared reference (%.2e at "
+                "+- 4e-3)\n", forked, shared, shared2);
+    EXPECT_LT(shared, 0.1 * forked);
+    EXPECT_NEAR(shared2 / shared, 4, 1) << "a shared reference makes the Monte Carlo analytic in g: second differences ~ h^2";
+  }
+}
+
 Scene tank(int pixels, const Medium& m) {
   Scene s = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
   s.camera.pixels = {pixels, pixels};
@@ -129,9 +190,12 @@ Scene tank(int pixels, const Medium& m) {
   return s;
 }
 
-// Noise-free images of the full model (its own Monte Carlo, the fit's seed): the fit must land
-// on the medium (the optimiser, its Jacobian and the start; not the model's truth, which the
-// report checks against independent all-orders photographs).
+// Noise-free images of the full model (its own Monte Carlo, the fit's seed, each medium sampled
+// in itself): the fit samples in a reference medium near its iterate, i.e. on other paths, so
+// the image is another realisation of its Monte Carlo and the estimate must land within its
+// reported error (which is the Monte Carlo's, there being no photon noise), that error small
+// enough to mean something. The model's truth against independent all-orders photographs with
+// photon noise is the report's (docs/FULL_TRANSPORT.md).
 void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt) {
   Scene s = tank(40, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
@@ -152,10 +216,16 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     std::printf("channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), share %.2f, %d iterations (%s)\n", c,
                 ch.extinction, truth.extinction[c], ch.scattering, truth.scattering[c], ch.g, truth.g[c],
                 ch.higher_order_share.value_or(-1), ch.iterations, ch.stopped.c_str());
-    EXPECT_NEAR(ch.extinction / truth.extinction[c], 1, 0.005) << c;
-    EXPECT_NEAR(ch.scattering / truth.scattering[c], 1, 0.01) << c;
-    EXPECT_NEAR(ch.g, truth.g[c], 0.005) << c;
-    EXPECT_LT(ch.rms_error_percent, 0.1) << c;
+    std::printf("  sd: sigma %.3g beta %.3g g %.3g\n", ch.sd_extinction, ch.sd_scattering, ch.sd_g);
+    EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
+    EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
+    // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-14) sigma
+    // 1.0-3.2 %, beta 2.2-9 %, g 0.003-0.004 over the three channels.
+    EXPECT_LT(ch.sd_extinction, 0.05 * truth.extinction[c]) << c;
+    EXPECT_LT(ch.sd_scattering, 0.15 * truth.scattering[c]) << c;
+    EXPECT_LT(ch.sd_g, 0.01) << c;
+    EXPECT_EQ(ch.stopped, "outer step below tolerance") << c;
     ASSERT_TRUE(ch.higher_order_share.has_value());
     EXPECT_GT(ch.sd_mc_extinction, 0) << "the model's own Monte Carlo noise is part of the error";
     EXPECT_GE(ch.sd_extinction, ch.sd_mc_extinction);
@@ -170,12 +240,12 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
   recovers_its_own_model({{0.033623, 0.015, 0.008}, {0.002415, 0.006, 0.004}, {0.842, 0.7, 0.5}}, 0.3);
 }
 
-// Known failure (2026-12-13, 40 x 40, 2^18 photons): a milk-like medium (albedo 0.99, g 0.9,
-// ~70 % of the light in higher orders) ends at sigma -11 %, beta -11 %, g -0.015 even from a
-// start 5 % away, and a dilute forward scatterer (0.005, 0.002, g 0.9) at sigma +13 %: at
-// g ~ 0.9 each photon's contribution changes on a scale of ~0.005 in g, so the Monte Carlo's
-// cost wiggles in g and the iteration drifts (docs/FULL_TRANSPORT.md). Run with
-// --gtest_also_run_disabled_tests.
+// Known failure (2026-12-14, 40 x 40, 2^18 photons): a milk-like medium (albedo 0.99, g 0.9,
+// ~80 % of the light in higher orders) does not converge from a start 5 % away: with the
+// reference-sampled Monte Carlo the outer iteration wanders (sigma 0.0085 .. 0.014) and stops
+// at its limit at sigma +23 %, beta +8 %, g +0.02, reported errors 22 %, 15 %, 0.01: at this
+// photon count the model's noise moves the fixed point farther than the reference may follow
+// (docs/FULL_TRANSPORT.md). Run with --gtest_also_run_disabled_tests.
 TEST(FullTransport, DISABLED_ConvergesForAMilkLikeMediumFromANearbyStart) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
   Medium start = truth;
