@@ -89,9 +89,12 @@ PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mas
       rho.push_back(r);
       lo = std::min(lo, r);
     }
-  if (g.index.size() < 16)
-    throw InputError("the full-transport fit uses pixels within the largest disc on the tank's face around the source (" +
-                     std::to_string(room) + " mm); the mask leaves " + std::to_string(g.index.size()) + " there, at least 16 are needed");
+  if (g.index.size() < 16) {
+    char buf[300];
+    std::snprintf(buf, sizeof buf, "the full-transport fit uses pixels within the largest disc on the tank's face around the source "
+                  "(radius %.4g mm); the mask leaves %zu there, at least 16 are needed", room, g.index.size());
+    throw InputError(buf);
+  }
   g.rho_min = 0.999 * lo, g.rho_max = room;
   const double u0 = std::log(g.rho_min), du = (std::log(g.rho_max) - u0) / kBins;
   g.count.assign(kBins, 0);
