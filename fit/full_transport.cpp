@@ -818,8 +818,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
     }
     const std::string ch = kChannelName[c];
-    if (r.stopped == "iteration limit")
-      result.warnings.push_back("channel " + ch + ": the full-transport optimiser stopped at its iteration limit without converging");
+    // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate
+    // up to 8x the rms at the truth; docs/FULL_TRANSPORT.md).
+    if (r.stopped == "iteration limit" || r.stopped == "outer iteration limit")
+      result.warnings.push_back("channel " + ch + ": the full-transport iteration did not converge (" + r.stopped +
+                                "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
     if (r.scattering > r.extinction) {
@@ -829,8 +832,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       result.warnings.push_back(buf);
     }
   }
-  result.warnings.push_back("the full-transport fit is experimental: on images of its own model it does not yet converge "
-                            "reliably (docs/FULL_TRANSPORT.md); compare its rms with the single-scattering fit's");
+  result.warnings.push_back("the full-transport fit is experimental: milk-like media (albedo ~ 1, g ~ 0.9) and faint, strongly "
+                            "forward-scattering ones do not converge reliably at affordable photon counts (docs/FULL_TRANSPORT.md); "
+                            "check each channel's 'stopped' and compare its rms with the single-scattering fit's");
   result.evaluations = fm.evaluations();
   result.monte_carlo_photons = fm.photons_used();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
