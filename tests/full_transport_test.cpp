@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <numbers>
 #include <optional>
+#include <utility>
 
 #include "cpu_reference.h"
 #include "errors.h"
@@ -40,15 +41,31 @@ double hat_mean(const Scene& s, double u, double du) {
   return num / den;
 }
 
-TEST(FullTransport, TentBinsFirstOrderEqualsTheAnalyticSingleScattering) {
-  Scene s = testing::point_scene(0.01, 0.008, 0.9, {150, 150, 125});
+// The radial Monte Carlo as these tests compare it: 16 tent bins, 64 batches, 2^20 photons.
+MonteCarloSettings tent_settings(double rho_min_mm, double rho_max_mm) {
   MonteCarloSettings set;
   set.photons = 1 << 20;
   set.bins = 16;
   set.batches = 64;
-  set.rho_min_mm = 3;
-  set.rho_max_mm = 140;
+  set.rho_min_mm = rho_min_mm;
+  set.rho_max_mm = rho_max_mm;
   set.tent = true;
+  return set;
+}
+
+// Two estimates of the higher orders, bin by bin within their batch errors: chi2 / bins, worst |z|.
+std::pair<double, double> agreement(const MonteCarloProfile& a, const MonteCarloProfile& b) {
+  double chi2 = 0, worst = 0;
+  for (size_t k = 0; k < a.radiance[1].size(); ++k) {
+    const double z = (a.radiance[1][k] - b.radiance[1][k]) / std::hypot(a.std_error[1][k], b.std_error[1][k]);
+    chi2 += z * z, worst = std::max(worst, std::abs(z));
+  }
+  return {chi2 / a.radiance[1].size(), worst};
+}
+
+TEST(FullTransport, TentBinsFirstOrderEqualsTheAnalyticSingleScattering) {
+  Scene s = testing::point_scene(0.01, 0.008, 0.9, {150, 150, 125});
+  MonteCarloSettings set = tent_settings(3, 140);
   set.forced = true;  // as the full-transport fit runs it
   const MonteCarloProfile mc = run_monte_carlo(context(), s, set);
   ASSERT_EQ(mc.rho_edges_mm.size(), size_t(set.bins));  // the centres
@@ -97,26 +114,17 @@ TEST(FullTransport, ForcedCollisionsKeepTheHigherOrders) {
   // all orders >= 2: the same expectation, bin by bin within their batch errors.
   for (const SweepMedium m : {SweepMedium{0.033623, 0.002415, 0.842}, SweepMedium{0.01, 0.0099, 0.9}}) {
     Scene s = testing::point_scene(m.sigma, m.beta, m.g, {150, 150, 125});
-    MonteCarloSettings set;
-    set.photons = 1 << 20;  // at 2^23: mean differences +0.04 % and -0.6 %, chi2/bins 1.26 and 0.83
-    set.bins = 16;
-    set.batches = 64;
-    set.rho_min_mm = 10;
-    set.rho_max_mm = 150;
-    set.tent = true;
+    MonteCarloSettings set = tent_settings(10, 150);  // at 2^23: mean differences +0.04 % and -0.6 %, chi2/bins 1.26 and 0.83
     const MonteCarloProfile analog = run_monte_carlo(context(), s, set);
     set.forced = true;
     set.seed = 2;
     const MonteCarloProfile forced = run_monte_carlo(context(), s, set);
-    double chi2 = 0, worst = 0, mean = 0;
-    for (int b = 0; b < set.bins; ++b) {
-      const double d = forced.radiance[1][b] - analog.radiance[1][b];
-      const double z = d / std::hypot(forced.std_error[1][b], analog.std_error[1][b]);
-      chi2 += z * z, worst = std::max(worst, std::abs(z)), mean += d / analog.radiance[1][b] / set.bins;
-    }
+    const auto [chi2, worst] = agreement(forced, analog);
+    double mean = 0;
+    for (int b = 0; b < set.bins; ++b) mean += (forced.radiance[1][b] - analog.radiance[1][b]) / analog.radiance[1][b] / set.bins;
     std::printf("sigma %g albedo %.2f g %g: forced vs analog higher orders over %d bins: chi2/bins %.2f, worst |z| %.2f, mean "
-                "relative difference %+.4f\n", m.sigma, m.beta / m.sigma, m.g, set.bins, chi2 / set.bins, worst, mean);
-    EXPECT_LT(chi2 / set.bins, 2.5);
+                "relative difference %+.4f\n", m.sigma, m.beta / m.sigma, m.g, set.bins, chi2, worst, mean);
+    EXPECT_LT(chi2, 2.5);
     EXPECT_LT(worst, 4.5);
   }
 }
@@ -129,13 +137,8 @@ TEST(FullTransport, ReferenceSamplingKeepsTheExpectationAndIsSmoothInG) {
   // fork (common random numbers alone, g ~ 0.9).
   for (const SweepMedium m : {SweepMedium{0.033623, 0.002415, 0.842}, SweepMedium{0.01, 0.0099, 0.9}}) {
     Scene s = testing::point_scene(m.sigma, m.beta, m.g, {150, 150, 125});
-    MonteCarloSettings set;
-    set.photons = 1 << 20;
-    set.bins = 16;
-    set.batches = 64;
-    set.rho_min_mm = 10;
-    set.rho_max_mm = 150;
-    set.tent = set.forced = true;
+    MonteCarloSettings set = tent_settings(10, 150);
+    set.forced = true;
     SweepMedium own = m;
     own.sigma_ref = m.sigma, own.g_ref = m.g;
     const MonteCarloProfile direct = run_monte_carlo_sweep(context(), s, {own}, set)[0];
@@ -144,14 +147,10 @@ TEST(FullTransport, ReferenceSamplingKeepsTheExpectationAndIsSmoothInG) {
     set.reference = true;
     set.seed = 2;
     const MonteCarloProfile weighted = run_monte_carlo_sweep(context(), s, {shifted}, set)[0];
-    double chi2 = 0, worst = 0;
-    for (int b = 0; b < set.bins; ++b) {
-      const double z = (weighted.radiance[1][b] - direct.radiance[1][b]) / std::hypot(weighted.std_error[1][b], direct.std_error[1][b]);
-      chi2 += z * z, worst = std::max(worst, std::abs(z));
-    }
+    const auto [chi2, worst] = agreement(weighted, direct);
     std::printf("sigma %g albedo %.2f g %g: reference-sampled vs direct higher orders: chi2/bins %.2f, worst |z| %.2f\n", m.sigma,
-                m.beta / m.sigma, m.g, chi2 / set.bins, worst);
-    EXPECT_LT(chi2 / set.bins, 2.5);
+                m.beta / m.sigma, m.g, chi2, worst);
+    EXPECT_LT(chi2, 2.5);
     EXPECT_LT(worst, 4.5);
 
     // Smoothness: the second difference over g - h, g, g + h (largest relative, over the bins).
