@@ -238,9 +238,12 @@ class FullModel {
     return s;
   }
 
-  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons) {
+  // group: media per shared path (consecutive, sharing a reference; MonteCarloSettings::group).
+  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons, int group = 1) {
     photons_used_ += photons * media.size();
-    return run_monte_carlo_sweep(ctx_, scene_, media, mc_settings(photons));
+    MonteCarloSettings s = mc_settings(photons);
+    s.group = group;
+    return run_monte_carlo_sweep(ctx_, scene_, media, s);
   }
 
   // Single scattering per unit beta at (sigma_c, g_c), every pixel.
@@ -272,7 +275,7 @@ class FullModel {
       for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x0[c].lb + h), g, r));
       for (double h : {kMcStepG, -kMcStepG}) media.push_back(sweep_medium(s, b, std::tanh(x0[c].t + h), r));
     }
-    const auto mc = simulate(media, photons);
+    const auto mc = simulate(media, photons, 7);  // a channel's seven media along one path
     size_t next = 0;
     for (int c = 0; c < 3; ++c) {
       if (!active[c]) continue;

@@ -46,6 +46,8 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
   if (s.batches < 2 || s.batches > 256) throw Error(kExitUsage, "Monte Carlo: batches must be 2..256");
   if (s.channel < 0 || s.channel > 2) throw Error(kExitInternal, "Monte Carlo: channel must be 0..2");
   if (s.reference && !s.forced) throw Error(kExitInternal, "Monte Carlo: reference sampling needs forced collisions");
+  if (s.group < 1 || s.group > 8 || (s.group > 1 && !s.reference))
+    throw Error(kExitInternal, "Monte Carlo: a group of 2..8 media on one path needs reference sampling (1 otherwise)");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }
@@ -108,7 +110,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
-                     {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {20, kWorkgroup}},
+                     {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {10, image ? 1 : s.group}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);
@@ -123,7 +125,8 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
     const uint32_t invocations = uint32_t((n + kPerInvocation - 1) / kPerInvocation);
     Push push{int32_t(n), int32_t(first_block % uint64_t(batches)), int32_t(lo), int32_t(invocations), 0, 0, int32_t(s.seed),
               int32_t(hi)};
-    ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, uint32_t(npoints)); });
+    const uint32_t rows = uint32_t(npoints / (image ? 1 : s.group));  // a row per group of points
+    ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, rows); });
     auto t = tally.as<float>();
     for (int q = 0; q < npoints; ++q)
       for (uint32_t v = 0; v < invocations; ++v) {
@@ -244,6 +247,13 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     for (const auto& m : media)
       if (!(m.sigma_ref > 0 && m.sigma_ref <= 10 && std::abs(m.g_ref) < 1))
         throw Error(kExitInternal, "Monte Carlo: a reference medium needs 0 < sigma_ref <= 10 mm^-1 and |g_ref| < 1");
+  // Float32 in the shader: a group shares the reference as the shader reads it (its first's).
+  if (media.size() % size_t(s.group) != 0) throw Error(kExitInternal, "Monte Carlo sweep: media must fill whole groups");
+  for (size_t i = 0; i < media.size(); ++i) {
+    const SweepMedium& first = media[i / s.group * s.group];
+    if (float(media[i].sigma_ref) != float(first.sigma_ref) || float(media[i].g_ref) != float(first.g_ref))
+      throw Error(kExitInternal, "Monte Carlo sweep: the media of a group must share their reference");
+  }
   std::vector<double> P = scene_params(scene);
   // Tent: centres at u0 + k du, k < bins, the last hat ending at rho_max.
   const double u0 = std::log(s.rho_min_mm), du = (std::log(s.rho_max_mm) - u0) / s.bins;
@@ -253,9 +263,9 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
   // Chunks of points (a workgroup row each; the tally budget is shared by a dispatch's points).
   // Every point sees the same photon ids whatever its chunk, so the results do not depend on it.
   std::vector<MonteCarloProfile> out;
-  for (size_t first = 0; first < media.size(); first += size_t(s.points_per_dispatch)) {
-    const std::vector<SweepMedium> chunk(media.begin() + first,
-                                         media.begin() + std::min(media.size(), first + size_t(s.points_per_dispatch)));
+  const size_t per_chunk = std::max<size_t>(size_t(s.points_per_dispatch) / s.group, 1) * s.group;  // whole groups
+  for (size_t first = 0; first < media.size(); first += per_chunk) {
+    const std::vector<SweepMedium> chunk(media.begin() + first, media.begin() + std::min(media.size(), first + per_chunk));
     uint64_t done = 0;
     const std::vector<BatchSums> b = dispatch_all(ctx, scene, s, P, chunk, s.bins, false, true, s.batches, unused, done);
     for (const auto& sums : b) out.push_back(profile_from_sums(scene, s, sums, done, u0, du));

@@ -37,6 +37,11 @@ struct MonteCarloSettings {
   // fork as g changes (what the full-transport fit needs at g ~ 0.9). Same expectation; the
   // variance grows as the medium leaves its reference.
   bool reference = false;
+  // With `reference`: a sweep's media in consecutive groups of this many (each group sharing its
+  // reference) traced along one path in the shader: the path's geometry is computed once for
+  // the group, each medium's result bit for bit its own (the full-transport fit's seven media
+  // of a linearisation). 1..8.
+  int group = 1;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch

@@ -16,6 +16,7 @@
 // The media come from the Points buffer, one per row of workgroups: a sweep's points run in
 // one dispatch, all with the same photon ids (common random numbers: a point's result is bit
 // for bit that of its own run). Images take one point.
+#extension GL_EXT_control_flow_attributes : require
 layout(local_size_x_id = 20) in;
 #include "common.glsl"
 
@@ -48,6 +49,10 @@ layout(constant_id = 8) const bool FORCED = false;
 // albedo and g near it (with common random numbers alone a path forks as g changes: at
 // g ~ 0.9 the tally wiggles on a scale of ~0.005 in g).
 layout(constant_id = 9) const bool REFERENCE = false;
+// REFERENCE: GROUP points (sharing one reference) per workgroup row, traced along one path -
+// the path's geometry (flights, turns, exits, bins) once for all of them; the result of each is
+// bit for bit its own run's. 1 otherwise.
+layout(constant_id = 10) const int GROUP = 1;
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -74,11 +79,15 @@ float uniform01() {  // (0, 1]
 
 float par(int i) { return float(P(i)); }
 
-float sigma_ = 0.0, albedo_ = 0.0, g_ = 0.0, omg_ = 1.0, opg_ = 1.0;  // the medium simulated
-float sigr_ = 0.0, gr_ = 0.0, omgr_ = 1.0, opgr_ = 1.0;                // the one sampled
+// The media simulated (GROUP of them) and the one sampled.
+float sigma_[GROUP], albedo_[GROUP], g_[GROUP], omg_[GROUP], opg_[GROUP];
+float sigr_ = 0.0, gr_ = 0.0, omgr_ = 1.0, opgr_ = 1.0;
 void load_medium() {
-  int k = 9 * int(gl_GlobalInvocationID.y);
-  sigma_ = points[k], albedo_ = points[k + 1], g_ = points[k + 2], omg_ = points[k + 3], opg_ = points[k + 4];
+  [[unroll]] for (int m = 0; m < GROUP; ++m) {
+    int k = 9 * (int(gl_GlobalInvocationID.y) * GROUP + m);
+    sigma_[m] = points[k], albedo_[m] = points[k + 1], g_[m] = points[k + 2], omg_[m] = points[k + 3], opg_[m] = points[k + 4];
+  }
+  int k = 9 * int(gl_GlobalInvocationID.y) * GROUP;  // the group's reference: the host checks they share it
   sigr_ = points[k + 5], gr_ = points[k + 6], omgr_ = points[k + 7], opgr_ = points[k + 8];
 }
 
@@ -115,10 +124,11 @@ vec3 turn(vec3 d, float v) {
   return normalize(ct * d + st * (cos(phi) * e1 + sin(phi) * e2));
 }
 
-// HG sampling (of the reference's g) in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g with
-// f = (1-g^2) / (1-g+2gu), no cancellation as g -> 1 (the forward peak's angles stay resolved).
-// REFERENCE: w takes HG(g, v) / HG(g_r, v), HG(g, v) ~ (1-g)(1+g) / ((1-g)^2 + 2 g v)^1.5.
-vec3 scatter(vec3 d, inout float w) {
+// HG sampling (of the sampled medium's g) in the versine: 1 - cos = (f - (1-g)) (f + (1-g)) / 2g
+// with f = (1-g^2) / (1-g+2gu), no cancellation as g -> 1 (the forward peak's angles stay
+// resolved). REFERENCE: each weight takes HG(g, v) / HG(g_r, v), HG(g, v) ~ (1-g)(1+g) /
+// ((1-g)^2 + 2 g v)^1.5.
+vec3 scatter(vec3 d, inout float w[GROUP]) {
   float u = uniform01(), v;
   float g = gr_, omg = omgr_, opg = opgr_;
   if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
@@ -126,17 +136,18 @@ vec3 scatter(vec3 d, inout float w) {
     float f = omg * opg / (omg + 2.0 * g * u);
     v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
   }
-  if (REFERENCE) {
-    float q = (omg * omg + 2.0 * g * v) / (omg_ * omg_ + 2.0 * g_ * v);
-    w *= (omg_ * opg_) / (omg * opg) * q * sqrt(q);
-  }
+  if (REFERENCE)
+    [[unroll]] for (int m = 0; m < GROUP; ++m) {
+      float q = (omg * omg + 2.0 * g * v) / (omg_[m] * omg_[m] + 2.0 * g_[m] * v);
+      w[m] *= (omg_[m] * opg_[m]) / (omg * opg) * q * sqrt(q);
+    }
   return turn(d, v);
 }
 
-// HG per steradian towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
-float hg_to_camera(float g, vec3 d) {
-  float den = omg_ * omg_ + 2.0 * g * (1.0 + d.z);
-  return omg_ * opg_ * 0.07957747154594767 / (den * sqrt(den));
+// HG per steradian of medium m towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
+float hg_to_camera(int m, vec3 d) {
+  float den = omg_[m] * omg_[m] + 2.0 * g_[m] * (1.0 + d.z);
+  return omg_[m] * opg_[m] * 0.07957747154594767 / (den * sqrt(den));
 }
 
 // 1 + sum e_k mu^k at the bulb's surface normal n (the photon's weight, with the mean).
@@ -150,8 +161,8 @@ float emission_weight(vec3 n) {
   return sum / par(P_MC_EMISSION_MEAN);
 }
 
-float acc[2 * BINS];
-float escaped = 0.0, absorbed = 0.0, capped = 0.0, bulb = 0.0;
+float acc[2 * BINS * GROUP];  // [medium][order 0..1][bin]
+float escaped[GROUP], absorbed[GROUP], capped[GROUP], bulb[GROUP];
 int batch = 0;
 
 #ifdef PIXEL_TALLIES
@@ -172,52 +183,62 @@ void tally_pixel(vec3 x, int order, float value) {
 
 #endif
 
+// One photon's path, with the weight of each of the GROUP media along it (GROUP > 1 only with
+// REFERENCE, where the path is the reference's: every draw below is the same for all of them,
+// so each medium's tallies are bit for bit those of its own run). A medium whose photon has
+// ended carries weight 0: adding its zero tallies changes nothing.
 void trace_photon(uint id) {
   rng = pcg(id ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
-  const float sigma = sigma_, albedo = albedo_, g = g_;
   const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
   const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
   vec3 x = src, d = isotropic();
-  float w = 1.0;
+  float w0 = 1.0;
   if (SPHERE) {  // a point of the surface, uniform; its Lambertian (cosine) direction
     vec3 n = d;
     x = src + r * n;
-    w = emission_weight(n);
+    w0 = emission_weight(n);
     d = turn(n, 1.0 - sqrt(uniform01()));
   }
+  float w[GROUP];
+  [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w0;
   int order = 0;
   for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
     ++loop_count;
     float wall = exit_distance(x, d);
     float t;
     if (FORCED) {
-      float sw = sigma * wall;
-      float p = sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw);  // collides before the wall
-      // REFERENCE: t from the reference's truncated exponential, the weight times the ratio
-      // sigma e^{-sigma t} / (sigma_r e^{-sigma_r t}) and the reference's chance pr of colliding.
-      float sr = REFERENCE ? sigr_ : sigma, swr = sr * wall;
-      float pr = REFERENCE ? (swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr)) : p;
+      // The chance pr of colliding before the wall in the sampled medium (the reference with
+      // REFERENCE, else the medium itself); t from its truncated exponential. Each medium's
+      // weight: its own chance p of colliding (the rest tallied as escaped) and, with REFERENCE,
+      // the ratio sigma e^{-sigma t} / (sigma_r e^{-sigma_r t}) over pr / p.
+      float sr = REFERENCE ? sigr_ : sigma_[0], swr = sr * wall;
+      float pr = swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr);
       if (!(pr > 0.0)) {
-        escaped += w;
+        [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
         return;
       }
-      escaped += w * (1.0 - p);
+      [[unroll]] for (int m = 0; m < GROUP; ++m) {
+        float sw = sigma_[m] * wall;
+        float p = REFERENCE ? (sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw)) : pr;
+        escaped[m] += w[m] * (1.0 - p);
+      }
       float up = uniform01() * pr;
       t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sr;
       t = min(t, wall * 0.999999);
-      w *= REFERENCE ? pr * (sigma / sr) * exp(-(sigma - sr) * t) : p;
+      [[unroll]] for (int m = 0; m < GROUP; ++m)
+        if (w[m] != 0.0) w[m] *= REFERENCE ? pr * (sigma_[m] / sr) * exp(-(sigma_[m] - sr) * t) : pr;
     } else {
-      t = sigma > 0.0 ? -log(uniform01()) / sigma : 1e30;
+      t = sigma_[0] > 0.0 ? -log(uniform01()) / sigma_[0] : 1e30;
     }
     if (SPHERE) {
       float tb = bulb_distance(x, d, src, r);
       if (tb < wall && t >= tb) {
-        bulb += w;
+        [[unroll]] for (int m = 0; m < GROUP; ++m) bulb[m] += w[m];
         return;
       }
     }
     if (t >= wall) {
-      escaped += w;
+      [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
       return;
     }
     x += t * d;
@@ -225,39 +246,41 @@ void trace_photon(uint id) {
     float rho = length(x.xy - src.xy);
     bool hidden = SPHERE && rho < r && x.z > src.z;  // the bulb stands between U and the camera
     if (!hidden) {
-      float value = w * albedo * hg_to_camera(g, d) * exp(-sigma * x.z);
 #ifdef PIXEL_TALLIES
-      tally_pixel(x, order, value);
+      tally_pixel(x, order, w[0] * albedo_[0] * hg_to_camera(0, d) * exp(-sigma_[0] * x.z));  // GROUP 1
 #else
-      {
-        float b = (log(max(rho, 1e-30)) - u0) / du;
-        int o = (min(order, 2) - 1) * BINS;
+      float b = (log(max(rho, 1e-30)) - u0) / du;
+      float k = floor(b), tk = b - k;
+      [[unroll]] for (int m = 0; m < GROUP; ++m) {
+        float value = w[m] * albedo_[m] * hg_to_camera(m, d) * exp(-sigma_[m] * x.z);
+        int o = (2 * m + min(order, 2) - 1) * BINS;
         if (TENT) {
-          float k = floor(b), t = b - k;
-          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - t) * value;
-          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += t * value;
+          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - tk) * value;
+          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += tk * value;
         } else if (b >= 0.0 && b < float(BINS)) {
           acc[o + int(b)] += value;
         }
       }
 #endif
     }
-    absorbed += w * (1.0 - albedo);
-    w *= albedo;
+    bool alive = false;
+    [[unroll]] for (int m = 0; m < GROUP; ++m) {
+      absorbed[m] += w[m] * (1.0 - albedo_[m]);
+      w[m] *= albedo_[m];
+      // FORCED: no roulette (its kill switches a path off as the weight crosses the threshold):
+      // a photon ends below 1e-6 of its weight, a bias of that order.
+      if (FORCED && w[m] < 1e-6) capped[m] += w[m], w[m] = 0.0;
+      alive = alive || w[m] != 0.0;
+    }
     if (FORCED) {
-      // No roulette (its kill switches a path off as the weight crosses the threshold): a
-      // photon ends below 1e-6 of its weight, a bias of that order.
-      if (w < 1e-6) {
-        capped += w;
-        return;
-      }
-    } else if (w < 1e-3) {  // Russian roulette: survive with 1/10 at weight x 10 (unbiased)
+      if (!alive) return;
+    } else if (w[0] < 1e-3) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
       if (uniform01() > 0.1) return;
-      w *= 10.0;
+      w[0] *= 10.0;
     }
     d = scatter(d, w);
   }
-  capped += w;  // still alive at the bounce cap
+  [[unroll]] for (int m = 0; m < GROUP; ++m) capped[m] += w[m];  // still alive at the bounce cap
 }
 
 void main() {
@@ -267,19 +290,23 @@ void main() {
   if (int(gid) * PER_INVOCATION >= pc.width) return;
   batch = int((uint(pc.height) + gid) % uint(BATCHES));
   load_medium();
-  for (int k = 0; k < 2 * BINS; ++k) acc[k] = 0.0;
+  for (int k = 0; k < 2 * BINS * GROUP; ++k) acc[k] = 0.0;
+  [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] = absorbed[m] = capped[m] = bulb[m] = 0.0;
   for (int j = 0; j < PER_INVOCATION; ++j) {
     int local = int(gid) * PER_INVOCATION + j;
     if (local >= pc.width) break;
     trace_photon(uint(pc.row0) + uint(local));
   }
   const int stride = 2 * BINS + 4;
-  // Point y's slots follow point y-1's (pc.nbins: invocations per point).
-  int slot = int(gl_GlobalInvocationID.y) * pc.nbins + int(gid);
-  if (!IMAGE)
-    for (int k = 0; k < 2 * BINS; ++k) tally[slot * stride + k] = acc[k];
-  tally[slot * stride + 2 * BINS] = escaped;
-  tally[slot * stride + 2 * BINS + 1] = absorbed;
-  tally[slot * stride + 2 * BINS + 2] = capped;
-  tally[slot * stride + 2 * BINS + 3] = bulb;
+  // Point p's slots follow point p-1's (pc.nbins: invocations per point); row y holds points
+  // y GROUP .. y GROUP + GROUP - 1.
+  [[unroll]] for (int m = 0; m < GROUP; ++m) {
+    int slot = (int(gl_GlobalInvocationID.y) * GROUP + m) * pc.nbins + int(gid);
+    if (!IMAGE)
+      for (int k = 0; k < 2 * BINS; ++k) tally[slot * stride + k] = acc[2 * BINS * m + k];
+    tally[slot * stride + 2 * BINS] = escaped[m];
+    tally[slot * stride + 2 * BINS + 1] = absorbed[m];
+    tally[slot * stride + 2 * BINS + 2] = capped[m];
+    tally[slot * stride + 2 * BINS + 3] = bulb[m];
+  }
 }

@@ -10,6 +10,7 @@
 #include <numbers>
 
 #include "cpu_reference.h"
+#include "errors.h"
 #include "forward_model.h"
 #include "gauss_legendre.h"
 #include "monte_carlo.h"
@@ -224,6 +225,54 @@ TEST(MonteCarlo, ASweepsPointsInOneDispatchAreBitForBitTheirOwnRuns) {
     EXPECT_EQ(parts[i].radiance[1], batched[i].radiance[1]) << i;
     EXPECT_EQ(parts[i].multiple_fraction, batched[i].multiple_fraction) << i;
   }
+}
+
+TEST(MonteCarlo, MediaGroupedOnOnePathAreBitForBitTheirOwnRuns) {
+  // Reference sampling: a group of seven media sharing one reference traced along one path
+  // (MonteCarloSettings::group) against each traced alone. A milk-like group (albedo ~ 1, g ~ 0.9:
+  // thousands of bounces, near lavapipe's loop budget), a moderate one, both source kinds.
+  struct Case {
+    Scene scene;
+    SweepMedium ref;
+  };
+  const std::vector<Case> cases = {{centre_scene(0.02, 0.0199, 0.9), {0.02, 0.0199, 0.9, 0.02, 0.9}},  // ~2700 bounces
+                                   {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.01, 0.5}}};
+  for (const Case& c : cases) {
+    MonteCarloSettings set;
+    set.photons = 20000;
+    set.bins = 12;
+    set.tent = true;
+    set.forced = true;
+    set.reference = true;
+    std::vector<SweepMedium> media;
+    for (double f : {1.0, 1.02, 0.98}) media.push_back({c.ref.sigma * f, c.ref.beta * f, c.ref.g, c.ref.sigma_ref, c.ref.g_ref});
+    for (double f : {0.98, 0.96}) media.push_back({c.ref.sigma, c.ref.beta * f, c.ref.g, c.ref.sigma_ref, c.ref.g_ref});
+    for (double dg : {0.01, -0.01}) media.push_back({c.ref.sigma, c.ref.beta, c.ref.g + dg, c.ref.sigma_ref, c.ref.g_ref});
+    const auto alone = run_monte_carlo_sweep(context(), c.scene, media, set);
+    set.group = 7;
+    const auto grouped = run_monte_carlo_sweep(context(), c.scene, media, set);
+    ASSERT_EQ(grouped.size(), media.size());
+    for (size_t i = 0; i < media.size(); ++i) {
+      EXPECT_EQ(grouped[i].radiance[0], alone[i].radiance[0]) << i;
+      EXPECT_EQ(grouped[i].radiance[1], alone[i].radiance[1]) << i;
+      EXPECT_EQ(grouped[i].escaped, alone[i].escaped) << i;
+      EXPECT_EQ(grouped[i].absorbed, alone[i].absorbed) << i;
+      EXPECT_EQ(grouped[i].capped, alone[i].capped) << i;
+      EXPECT_EQ(grouped[i].bulb, alone[i].bulb) << i;
+    }
+    EXPECT_NE(grouped[1].radiance[1], grouped[2].radiance[1]);  // the media differ
+    EXPECT_GT(grouped[0].radiance[1][4], 0);
+  }
+  // A group must fill whole groups and share its reference.
+  MonteCarloSettings set;
+  set.photons = 1000;
+  set.forced = set.reference = true;
+  set.group = 2;
+  const Scene s = centre_scene(0.01, 0.005, 0.5);
+  EXPECT_THROW(run_monte_carlo_sweep(context(), s, {{0.01, 0.005, 0.5, 0.01, 0.5}}, set), Error);
+  EXPECT_THROW(run_monte_carlo_sweep(context(), s, {{0.01, 0.005, 0.5, 0.01, 0.5}, {0.01, 0.005, 0.5, 0.011, 0.5}}, set), Error);
+  set.reference = false;
+  EXPECT_THROW(run_monte_carlo_sweep(context(), s, {{0.01, 0.005, 0.5}, {0.01, 0.005, 0.5}}, set), Error);
 }
 
 TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
