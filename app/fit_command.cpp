@@ -127,9 +127,6 @@ int run_fit(const FitCommand& a) {
   const bool transport = a.transport != "single";
   if (transport && a.method != "lm")
     throw Error(kExitUsage, "--transport " + a.transport + " fits by Levenberg-Marquardt only (--method " + a.method + ")");
-  if (transport && (!a.residuals.empty() || !a.plot.empty()))
-    throw Error(kExitUsage, "--transport " + a.transport + ": --residuals and --plot show the single-scattering model only; "
-                            "not available with the full transport yet");
   for (const auto& out : {a.output, a.residuals, a.plot})
     if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
 
@@ -229,16 +226,31 @@ int run_fit(const FitCommand& a) {
     m.scattering[c] = result.channels[c].scattering;
     m.g[c] = result.channels[c].g_defined ? result.channels[c].g : 0.0;
   }
-  fm.release_measurement();
-  fm.set_medium(m, false);
-  RgbImage pred = fm.render(EvalPath::Auto);
+  RgbImage pred;
+  std::vector<uint8_t> shown = mask.mask;  // the pixels the fitted model predicts
+  std::string model_name = fit::method_name(opt.method);
+  if (result.transport == "full") {
+    // Single scattering plus a fresh Monte Carlo of the higher orders at the estimate (the
+    // fit's photons and seed), over the pixels the full fit used (its disc on the face).
+    fit::FullTransportOptions ft;
+    ft.photons = a.photons;
+    ft.seed = a.mc_seed;
+    pred = fit::full_transport_prediction(fm, mask.mask, ft, m);
+    for (size_t k = 0; k < shown.size(); ++k) shown[k] = shown[k] && std::isfinite(pred.channel[0][k]);
+    if (!a.plot.empty()) measured_profile = fit::radial_profile(scene, image, shown);
+    model_name += ", full transport";
+  } else {
+    fm.release_measurement();
+    fm.set_medium(m, false);
+    pred = fm.render(EvalPath::Auto);
+  }
   if (!a.plot.empty())
-    fit::write_profile_plot(a.plot, *measured_profile, fit::radial_profile(scene, pred, mask.mask),
-                            a.image + ": measured and fitted radial profiles (" + fit::method_name(opt.method) + ")");
+    fit::write_profile_plot(a.plot, *measured_profile, fit::radial_profile(scene, pred, shown),
+                            a.image + ": measured and fitted radial profiles (" + model_name + ")");
   if (a.residuals.empty()) return kExitOk;
   for (int c = 0; c < 3; ++c)
     for (size_t k = 0; k < pred.channel[c].size(); ++k)
-      pred.channel[c][k] = mask.mask[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;
+      pred.channel[c][k] = shown[k] ? image.channel[c][k] - pred.channel[c][k] : 0.0f;
   write_rgb_exr(a.residuals, pred);
   return kExitOk;
 }

@@ -601,8 +601,25 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
       "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
   ASSERT_EQ(run("render " + path("dense.json") + " -o " + path("dense.exr")).code, 0);
   const std::string fit = "fit " + path("dense.exr") + " --scene " + path("dense.json");
-  Result r = run(fit + " --transport full --photons 16384 -o " + path("full.json"));
+  Result r = run(fit + " --transport full --photons 16384 -o " + path("full.json") + " --plot " + path("full.png") +
+                 " --residuals " + path("full_res.exr"));
   ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(path("full.png")));
+  // The residuals of the full model: finite, zero outside its disc, well below the image where
+  // it is (a prediction of zeros would give 1; the image is single scattering only and the fit's
+  // Monte Carlo has few photons here, so the fit's rms is ~18 %).
+  const dilute::RgbImage img = dilute::read_rgb_exr(path("dense.exr")), res = dilute::read_rgb_exr(path("full_res.exr"));
+  double rr = 0, ee = 0;
+  size_t used = 0;
+  for (int c = 0; c < 3; ++c)
+    for (size_t k = 0; k < img.channel[c].size(); ++k) {
+      ASSERT_TRUE(std::isfinite(res.channel[c][k])) << k;
+      used += res.channel[c][k] != 0;
+      rr += double(res.channel[c][k]) * res.channel[c][k];
+      ee += res.channel[c][k] != 0 ? double(img.channel[c][k]) * img.channel[c][k] : 0.0;
+    }
+  EXPECT_GT(used, 3 * 200u);
+  EXPECT_LT(std::sqrt(rr / ee), 0.5);
   EXPECT_NE(r.out.find("transport full"), std::string::npos) << r.out;
   std::ifstream f(path("full.json"));
   const nlohmann::json j = nlohmann::json::parse(f);
@@ -613,7 +630,7 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
   }
   for (const std::string& bad : std::vector<std::string>{" --transport full --method paper", " --transport auto --method nelder-mead",
-                                " --transport full --plot " + path("p.png"), " --transport full --photons 100"}) {
+                                " --transport full --photons 100"}) {
     r = run(fit + bad + " -o " + path("bad.json"));
     EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
     EXPECT_FALSE(fs::exists(path("bad.json"))) << bad;

@@ -586,7 +586,6 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"other inputs", "a material that does not exist", {"material", "show", "no such thing"}, 4, "no material \"no such thing\"", {}},
       {"full transport", "a source on the side wall: no disc around it on the face", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full"}, 4, "img.exr: the full-transport fit uses pixels within the largest disc", {"DIR/out.json"}},
       {"full transport", "a method other than Levenberg-Marquardt", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--method", "paper"}, 2, "Levenberg-Marquardt only", {"DIR/out.json"}},
-      {"full transport", "--plot (single-scattering model only)", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--plot", "DIR/p.png"}, 2, "--residuals and --plot show the single-scattering model only", {"DIR/out.json", "DIR/p.png"}},
       {"full transport", "100 photons per evaluation", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--photons", "100"}, 2, "--photons", {"DIR/out.json"}},
       {"other inputs", "a PNG mask cut short", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--mask", "DIR/truncated.png"}, 4, "truncated.png: cannot read the PNG mask", {"DIR/out.json"}},
       {"command line", "unknown option", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--colour", "blue"}, 2, "--colour", out},
