@@ -1,7 +1,9 @@
 // Monte Carlo throughput: one benchmark per question (STYLE.md).
-//   BM_Linearisation/<medium>/group<N> - the full-transport fit's outer step: seven media around
-//     one reference (forced collisions, reference sampling, 64 tent bins), traced alone (group 1)
-//     or along one shared path (group 7; bit for bit the same result), photons/s per medium
+//   BM_Linearisation/<medium>/<way> - the full-transport fit's outer step at 2^17 photons (forced
+//     collisions, reference sampling, 64 tent bins): a medium and its derivatives in log sigma,
+//     log beta, atanh g, by central differences of seven media traced alone (group1) or along
+//     one shared path (group7; bit for bit the same), or by tangents along the medium's paths
+//     (the differences' limit). Compare the times: the same question answered.
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
@@ -14,6 +16,7 @@ namespace {
 
 using namespace dilute;
 
+// group 0: tangents.
 void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group) {
   Scene scene = bench::tank_scene(64, 64);
   scene.source.position_mm = {150, 150, 125};  // centred: the radial bins' symmetry
@@ -22,17 +25,21 @@ void BM_Linearisation(benchmark::State& state, double sigma, double albedo, doub
   s.bins = 64;
   s.rho_min_mm = 2, s.rho_max_mm = 150;
   s.tent = s.forced = s.reference = true;
-  s.group = group;
+  s.group = std::max(group, 1);
+  s.tangents = group == 0;
   // The fit's seven: the point, then +-2 % in sigma, beta and atanh g, one reference.
   std::vector<SweepMedium> media;
   auto add = [&](double sg, double b, double gg) { media.push_back({sg, std::min(b, sg), gg, sigma, g}); };
   add(sigma, albedo * sigma, g);
-  for (double h : {0.02, -0.02}) add(sigma * std::exp(h), albedo * sigma, g);
-  for (double h : {0.02, -0.02}) add(sigma, albedo * sigma * std::exp(h), g);
-  for (double h : {0.02, -0.02}) add(sigma, albedo * sigma, std::tanh(std::atanh(g) + h));
+  if (group > 0)
+    for (double h : {0.02, -0.02}) {
+      add(sigma * std::exp(h), albedo * sigma, g);
+      add(sigma, albedo * sigma * std::exp(h), g);
+      add(sigma, albedo * sigma, std::tanh(std::atanh(g) + h));
+    }
   run_monte_carlo_sweep(bench::context(), scene, media, s);  // warm-up: the pipeline compiles
   for (auto _ : state) benchmark::DoNotOptimize(run_monte_carlo_sweep(bench::context(), scene, media, s).data());
-  state.counters["photons/s"] =
+  state.counters["traced photons/s"] =
       benchmark::Counter(double(s.photons) * media.size() * state.iterations(), benchmark::Counter::kIsRate);
 }
 
@@ -41,7 +48,9 @@ void BM_Linearisation(benchmark::State& state, double sigma, double albedo, doub
 // Sea water (Table 1 dilution, G) and a milk-like medium (albedo ~ 1, g ~ 0.9: long paths).
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/group1, 0.0336, 0.0718, 0.842, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/group7, 0.0336, 0.0718, 0.842, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents, 0.0336, 0.0718, 0.842, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group1, 0.03, 0.999, 0.9, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group7, 0.03, 0.999, 0.9, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents, 0.03, 0.999, 0.9, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -23,12 +23,6 @@ constexpr int kBins = 64;  // the radial Monte Carlo's most bins
 // Beyond sigma ~ 0.2 mm^-1 a photon in a 300 mm tank bounces (sigma L)^2 ~ 10^3 times: the
 // Monte Carlo inside every iteration would take minutes; such media are not dilute.
 constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0.99
-// The Monte Carlo's central-difference step (log sigma, log beta, atanh g). The image is
-// strongly curved in sigma (e^{-sigma d}, sigma d ~ 5 at the far pixels), so one-sided
-// differences bend the Jacobian enough to spoil Gauss-Newton in the sigma-beta-g valley; with
-// a reference medium (all seven media on the same paths, likelihood-ratio weights) the model is
-// analytic around it, and a 2 % step differences it, not its noise. The same step in atanh g.
-constexpr double kMcStep = 0.02, kMcStepG = 0.02;
 // The reference follows the iterate when it leaves it by more than this in log sigma or atanh
 // g: the likelihood ratios' variance grows with the distance (per flight ~ the distance
 // squared, compounded over the tens of flights of a high-albedo medium).
@@ -238,11 +232,11 @@ class FullModel {
     return s;
   }
 
-  // group: media per shared path (consecutive, sharing a reference; MonteCarloSettings::group).
-  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons, int group = 1) {
+  // tangents: four profiles per medium (MonteCarloSettings::tangents).
+  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons, bool tangents = false) {
     photons_used_ += photons * media.size();
     MonteCarloSettings s = mc_settings(photons);
-    s.group = group;
+    s.tangents = tangents;
     return run_monte_carlo_sweep(ctx_, scene_, media, s);
   }
 
@@ -256,31 +250,24 @@ class FullModel {
       for (float& v : out.channel[c]) v = float(v / sigma[c]);
   }
 
-  // The outer step: the Monte Carlo at x0 (and its six neighbours) per active channel, kept as
-  // a per-pixel linear model M(p) = M0 + dM (p - p0) that inner_eval uses.
-  // All seven sampled in the channel's reference medium `ref` (MonteCarloSettings::reference):
-  // the model is then one smooth function of the medium near it, and its fixed point a
-  // stationary point of a smooth cost.
+  // The outer step: the Monte Carlo at x0 per active channel, with its derivatives in log sigma,
+  // log beta and atanh g along the same paths (MonteCarloSettings::tangents), sampled in the
+  // channel's reference medium `ref`: the model is one smooth (analytic) function of the medium
+  // near it, its fixed point a stationary point of a smooth cost. Kept as a per-pixel linear
+  // model M(p) = M0 + dM (p - p0) that inner_eval uses. (Tangents, not differences: the limit
+  // of central differences of media sharing the reference - the same variance, no step error -
+  // at a third of the seven media's cost; bench/monte_carlo_bench.)
   void linearize(const std::array<Params, 3>& x0, const std::array<Params, 3>& ref, const std::array<bool, 3>& active,
                  uint64_t photons) {
     std::vector<SweepMedium> media;
-    std::array<std::array<double, 2>, 3> beta_steps{};
-    for (int c = 0; c < 3; ++c) {
-      if (!active[c]) continue;
-      const double s = x0[c].sigma(), b = x0[c].beta(), g = x0[c].g();
-      const Params& r = ref[c];
-      media.push_back(sweep_medium(s, b, g, r));
-      for (double h : {kMcStep, -kMcStep}) media.push_back(sweep_medium(std::exp(x0[c].ls + h), b, g, r));
-      beta_steps[c] = b * std::exp(kMcStep) <= s ? std::array<double, 2>{kMcStep, -kMcStep} : std::array<double, 2>{0.0, -kMcStep};
-      for (double h : beta_steps[c]) media.push_back(sweep_medium(s, std::exp(x0[c].lb + h), g, r));
-      for (double h : {kMcStepG, -kMcStepG}) media.push_back(sweep_medium(s, b, std::tanh(x0[c].t + h), r));
-    }
-    const auto mc = simulate(media, photons, 7);  // a channel's seven media along one path
+    for (int c = 0; c < 3; ++c)
+      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), ref[c]));
+    const auto mc = simulate(media, photons, true);
     size_t next = 0;
     for (int c = 0; c < 3; ++c) {
       if (!active[c]) continue;
-      std::array<std::array<std::vector<double>, 7>, 2> m;  // [half][medium][bin]
-      for (int k = 0; k < 7; ++k)
+      std::array<std::array<std::vector<double>, 4>, 2> m;  // [half][value, d/d log sigma, d/d log beta, d/d atanh g][bin]
+      for (int k = 0; k < 4; ++k)
         for (int h = 0; h < 2; ++h) {
           m[h][k] = half_mean(mc[next + k].batch_multiple, h, mc[next + k].radiance[1]);
           for (double& v : m[h][k]) v *= scale_[c];
@@ -294,21 +281,16 @@ class FullModel {
       L.batches = mc[next].batch_multiple;
       for (auto& bm : L.batches)
         for (double& v : bm) v *= scale_[c];
-      next += 7;
+      next += 4;
       const size_t n = geo_.index.size();
       for (int h = 0; h < 2; ++h) {
         L.M0[h].resize(n);
         for (auto& d : L.dM[h]) d.resize(n);
         for (size_t i = 0; i < n; ++i) {
           const int k0 = geo_.k0[i];
-          const double t = geo_.t[i];
-          double u0, u1;
-          auto at = [&](int k) { return interp(m[h][k][k0], m[h][k][k0 + 1], t, u0, u1); };
-          const double M = at(0);
-          L.M0[h][i] = M;
-          L.dM[h][0][i] = (at(1) - at(2)) / (2 * kMcStep);
-          L.dM[h][1][i] = ((beta_steps[c][0] == 0 ? M : at(3)) - at(4)) / (beta_steps[c][0] - beta_steps[c][1]);
-          L.dM[h][2][i] = (at(5) - at(6)) / (2 * kMcStepG);
+          double d0, d1;  // the interpolation's derivatives in its two bins
+          L.M0[h][i] = interp(m[h][0][k0], m[h][0][k0 + 1], geo_.t[i], d0, d1);
+          for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * m[h][1 + j][k0] + d1 * m[h][1 + j][k0 + 1];
         }
       }
       L.valid = true;

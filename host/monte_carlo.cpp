@@ -48,6 +48,8 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
   if (s.reference && !s.forced) throw Error(kExitInternal, "Monte Carlo: reference sampling needs forced collisions");
   if (s.group < 1 || s.group > 8 || (s.group > 1 && !s.reference))
     throw Error(kExitInternal, "Monte Carlo: a group of 2..8 media on one path needs reference sampling (1 otherwise)");
+  if (s.tangents && (!s.reference || s.group != 1))
+    throw Error(kExitInternal, "Monte Carlo: tangents need reference sampling and one medium per path");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }
@@ -97,7 +99,11 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const std::vector<float> pv = point_values(media, s.reference);
   vk::Buffer points(ctx, pv.size() * sizeof(float));
   points.write(std::span<const float>(pv));
-  const int npoints = int(media.size());
+  // Outputs: a tally set per medium, or (tangents) four per medium; rows: a workgroup row per
+  // group of media.
+  const int sets = image ? 1 : s.tangents ? 4 : s.group;
+  const uint32_t rows = uint32_t(media.size() / (image ? 1 : s.group));
+  const int npoints = int(rows) * sets;
   const int stride = 2 * bins + kScalars;
   // Photons per point and dispatch: whole blocks of kPerInvocation photons (the last may be
   // short), so a block - and the float sum in it - is the same however the work is split;
@@ -110,7 +116,8 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   const bool sphere = scene.source.kind == Source::Kind::Sphere;
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
-                     {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {10, image ? 1 : s.group}, {20, kWorkgroup}},
+                     {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {10, image ? 1 : s.group},
+                     {11, !image && s.tangents}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);
@@ -125,7 +132,6 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
     const uint32_t invocations = uint32_t((n + kPerInvocation - 1) / kPerInvocation);
     Push push{int32_t(n), int32_t(first_block % uint64_t(batches)), int32_t(lo), int32_t(invocations), 0, 0, int32_t(s.seed),
               int32_t(hi)};
-    const uint32_t rows = uint32_t(npoints / (image ? 1 : s.group));  // a row per group of points
     ctx.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, (invocations + kWorkgroup - 1) / kWorkgroup, rows); });
     auto t = tally.as<float>();
     for (int q = 0; q < npoints; ++q)
@@ -271,7 +277,7 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     for (const auto& sums : b) out.push_back(profile_from_sums(scene, s, sums, done, u0, du));
     if (s.stop && s.stop->load()) break;
   }
-  out.resize(media.size());  // stopped: the points not reached are empty (photons 0)
+  out.resize(media.size() * (s.tangents ? 4 : 1));  // stopped: the points not reached are empty (photons 0)
   const double seconds = since(t0);
   for (auto& p : out) p.seconds = seconds;
   return out;

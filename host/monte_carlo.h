@@ -42,6 +42,11 @@ struct MonteCarloSettings {
   // the group, each medium's result bit for bit its own (the full-transport fit's seven media
   // of a linearisation). 1..8.
   int group = 1;
+  // With `reference` (group 1): a sweep returns four profiles per medium - the medium's, then
+  // the derivatives of its radiance (and batches) in log sigma, log beta and atanh g, tallied
+  // along its paths (the score of each path: the limit of differencing media that share the
+  // reference, its variance, none of its step error or cost). Their energy fields are 0.
+  bool tangents = false;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch
@@ -87,6 +92,7 @@ MonteCarloProfile run_monte_carlo(vk::Context& ctx, const Scene& scene, const Mo
 // Many media in one dispatch (a sweep's points; the scene's own medium and settings.channel
 // ignored, the source's intensity in settings.channel used): the same photon ids for each, so
 // each result is bit for bit that of run_monte_carlo for that medium.
+// With settings.tangents four profiles per medium (MonteCarloSettings::tangents).
 std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Scene& scene, const std::vector<SweepMedium>& media,
                                                      const MonteCarloSettings& settings);
 

@@ -53,6 +53,12 @@ layout(constant_id = 9) const bool REFERENCE = false;
 // the path's geometry (flights, turns, exits, bins) once for all of them; the result of each is
 // bit for bit its own run's. 1 otherwise.
 layout(constant_id = 10) const int GROUP = 1;
+// REFERENCE (GROUP 1): besides the medium's tallies, their derivatives in log sigma, log beta
+// and atanh g along the same paths - the limit of differencing media that share the reference
+// (the same variance), without their cost or the step's error. Each tally's derivative is the
+// tally times the path's score, the sum of d log(factor) over its flights, collisions and turns.
+layout(constant_id = 11) const bool TANGENTS = false;
+const int SETS = TANGENTS ? 4 : GROUP;  // tally sets per workgroup row: media, or value + 3 tangents
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -128,6 +134,13 @@ vec3 turn(vec3 d, float v) {
 // with f = (1-g^2) / (1-g+2gu), no cancellation as g -> 1 (the forward peak's angles stay
 // resolved). REFERENCE: each weight takes HG(g, v) / HG(g_r, v), HG(g, v) ~ (1-g)(1+g) /
 // ((1-g)^2 + 2 g v)^1.5.
+vec3 score_ = vec3(0.0);  // TANGENTS: d log(weight) / d(log sigma, log beta, atanh g) so far
+
+// d log HG(g, v) / d atanh g of medium m at versine v: -2g + 3 (1-g^2) ((1-g) - v) / ((1-g)^2 + 2gv).
+float dlog_hg(int m, float v) {
+  return -2.0 * g_[m] + 3.0 * omg_[m] * opg_[m] * (omg_[m] - v) / (omg_[m] * omg_[m] + 2.0 * g_[m] * v);
+}
+
 vec3 scatter(vec3 d, inout float w[GROUP]) {
   float u = uniform01(), v;
   float g = gr_, omg = omgr_, opg = opgr_;
@@ -141,6 +154,7 @@ vec3 scatter(vec3 d, inout float w[GROUP]) {
       float q = (omg * omg + 2.0 * g * v) / (omg_[m] * omg_[m] + 2.0 * g_[m] * v);
       w[m] *= (omg_[m] * opg_[m]) / (omg * opg) * q * sqrt(q);
     }
+  if (TANGENTS) score_.z += dlog_hg(0, v);
   return turn(d, v);
 }
 
@@ -161,7 +175,7 @@ float emission_weight(vec3 n) {
   return sum / par(P_MC_EMISSION_MEAN);
 }
 
-float acc[2 * BINS * GROUP];  // [medium][order 0..1][bin]
+float acc[2 * BINS * SETS];  // [medium or tangent][order 0..1][bin]
 float escaped[GROUP], absorbed[GROUP], capped[GROUP], bulb[GROUP];
 int batch = 0;
 
@@ -201,6 +215,7 @@ void trace_photon(uint id) {
   }
   float w[GROUP];
   [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w0;
+  score_ = vec3(0.0);
   int order = 0;
   for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
     ++loop_count;
@@ -227,6 +242,7 @@ void trace_photon(uint id) {
       t = min(t, wall * 0.999999);
       [[unroll]] for (int m = 0; m < GROUP; ++m)
         if (w[m] != 0.0) w[m] *= REFERENCE ? pr * (sigma_[m] / sr) * exp(-(sigma_[m] - sr) * t) : pr;
+      if (TANGENTS) score_.x += 1.0 - sigma_[0] * t;  // d log(sigma e^{-sigma t}) / d log sigma
     } else {
       t = sigma_[0] > 0.0 ? -log(uniform01()) / sigma_[0] : 1e30;
     }
@@ -251,14 +267,20 @@ void trace_photon(uint id) {
 #else
       float b = (log(max(rho, 1e-30)) - u0) / du;
       float k = floor(b), tk = b - k;
-      [[unroll]] for (int m = 0; m < GROUP; ++m) {
-        float value = w[m] * albedo_[m] * hg_to_camera(m, d) * exp(-sigma_[m] * x.z);
+      float value[8];  // SETS <= 8 (the host refuses larger groups)
+      [[unroll]] for (int m = 0; m < GROUP; ++m) value[m] = w[m] * albedo_[m] * hg_to_camera(m, d) * exp(-sigma_[m] * x.z);
+      if (TANGENTS) {  // the value's own factors: albedo (beta / sigma), the camera's phase, e^{-sigma z}
+        value[1] = value[0] * (score_.x - 1.0 - sigma_[0] * x.z);
+        value[2] = value[0] * (score_.y + 1.0);
+        value[3] = value[0] * (score_.z + dlog_hg(0, 1.0 + d.z));
+      }
+      [[unroll]] for (int m = 0; m < SETS; ++m) {
         int o = (2 * m + min(order, 2) - 1) * BINS;
         if (TENT) {
-          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - tk) * value;
-          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += tk * value;
+          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - tk) * value[m];
+          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += tk * value[m];
         } else if (b >= 0.0 && b < float(BINS)) {
-          acc[o + int(b)] += value;
+          acc[o + int(b)] += value[m];
         }
       }
 #endif
@@ -272,6 +294,7 @@ void trace_photon(uint id) {
       if (FORCED && w[m] < 1e-6) capped[m] += w[m], w[m] = 0.0;
       alive = alive || w[m] != 0.0;
     }
+    if (TANGENTS) score_ += vec3(-1.0, 1.0, 0.0);  // the albedo beta / sigma
     if (FORCED) {
       if (!alive) return;
     } else if (w[0] < 1e-3) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
@@ -290,7 +313,7 @@ void main() {
   if (int(gid) * PER_INVOCATION >= pc.width) return;
   batch = int((uint(pc.height) + gid) % uint(BATCHES));
   load_medium();
-  for (int k = 0; k < 2 * BINS * GROUP; ++k) acc[k] = 0.0;
+  for (int k = 0; k < 2 * BINS * SETS; ++k) acc[k] = 0.0;
   [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] = absorbed[m] = capped[m] = bulb[m] = 0.0;
   for (int j = 0; j < PER_INVOCATION; ++j) {
     int local = int(gid) * PER_INVOCATION + j;
@@ -298,15 +321,17 @@ void main() {
     trace_photon(uint(pc.row0) + uint(local));
   }
   const int stride = 2 * BINS + 4;
-  // Point p's slots follow point p-1's (pc.nbins: invocations per point); row y holds points
-  // y GROUP .. y GROUP + GROUP - 1.
-  [[unroll]] for (int m = 0; m < GROUP; ++m) {
-    int slot = (int(gl_GlobalInvocationID.y) * GROUP + m) * pc.nbins + int(gid);
+  // Output p's slots follow output p-1's (pc.nbins: invocations per output); row y holds
+  // outputs y SETS .. y SETS + SETS - 1 (its media, or its medium and the three tangents, whose
+  // energy scalars are 0).
+  [[unroll]] for (int m = 0; m < SETS; ++m) {
+    int slot = (int(gl_GlobalInvocationID.y) * SETS + m) * pc.nbins + int(gid);
     if (!IMAGE)
       for (int k = 0; k < 2 * BINS; ++k) tally[slot * stride + k] = acc[2 * BINS * m + k];
-    tally[slot * stride + 2 * BINS] = escaped[m];
-    tally[slot * stride + 2 * BINS + 1] = absorbed[m];
-    tally[slot * stride + 2 * BINS + 2] = capped[m];
-    tally[slot * stride + 2 * BINS + 3] = bulb[m];
+    bool own = m < GROUP;
+    tally[slot * stride + 2 * BINS] = own ? escaped[min(m, GROUP - 1)] : 0.0;
+    tally[slot * stride + 2 * BINS + 1] = own ? absorbed[min(m, GROUP - 1)] : 0.0;
+    tally[slot * stride + 2 * BINS + 2] = own ? capped[min(m, GROUP - 1)] : 0.0;
+    tally[slot * stride + 2 * BINS + 3] = own ? bulb[min(m, GROUP - 1)] : 0.0;
   }
 }

@@ -275,6 +275,66 @@ TEST(MonteCarlo, MediaGroupedOnOnePathAreBitForBitTheirOwnRuns) {
   EXPECT_THROW(run_monte_carlo_sweep(context(), s, {{0.01, 0.005, 0.5}, {0.01, 0.005, 0.5}}, set), Error);
 }
 
+TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
+  // MonteCarloSettings::tangents against central differences of media sharing the reference
+  // (the same paths, so the difference quotient is a deterministic function of the step and
+  // converges to the tangent as h^2). The reference is off the medium (likelihood ratios in
+  // play); a milk-like medium (hundreds of flights per path) and a moderate one.
+  struct Case {
+    Scene scene;
+    SweepMedium m;
+  };
+  const std::vector<Case> cases = {{centre_scene(0.02, 0.0196, 0.9), {0.02, 0.0196, 0.9, 0.0203, 0.905}},
+                                   {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.0098, 0.49}}};
+  for (const Case& c : cases) {
+    MonteCarloSettings set;
+    set.photons = 20000;
+    set.bins = 12;
+    set.tent = set.forced = set.reference = true;
+    const auto own = run_monte_carlo_sweep(context(), c.scene, {c.m}, set)[0];
+    set.tangents = true;
+    const auto tan = run_monte_carlo_sweep(context(), c.scene, {c.m}, set);
+    ASSERT_EQ(tan.size(), 4u);
+    EXPECT_EQ(tan[0].radiance[1], own.radiance[1]);  // the medium's own tallies unchanged
+    EXPECT_EQ(tan[0].escaped, own.escaped);
+    set.tangents = false;
+    // Central differences in log sigma (beta held), log beta, atanh g.
+    auto quotient = [&](int p, double h) {
+      std::vector<SweepMedium> media;
+      for (double s : {h, -h}) {
+        SweepMedium q = c.m;
+        if (p == 0) q.sigma *= std::exp(s);
+        if (p == 1) q.beta *= std::exp(s);
+        if (p == 2) q.g = std::tanh(std::atanh(q.g) + s);
+        media.push_back(q);
+      }
+      const auto r = run_monte_carlo_sweep(context(), c.scene, media, set);
+      std::array<std::vector<double>, 2> dq;
+      for (int o = 0; o < 2; ++o)
+        for (int b = 0; b < set.bins; ++b) dq[o].push_back((r[0].radiance[o][b] - r[1].radiance[o][b]) / (2 * h));
+      return dq;
+    };
+    // The quotient's error ~ h^2 M'''/6: a quarter at half the step.
+    for (int p = 0; p < 3; ++p) {
+      const double h = 0.01;
+      const auto d1 = quotient(p, h), d2 = quotient(p, h / 2);
+      for (int o = 0; o < 2; ++o) {
+        double top = 0;
+        for (double v : tan[1 + p].radiance[o]) top = std::max(top, std::abs(v));
+        double e1 = 0, e2 = 0;
+        for (int b = 0; b < set.bins; ++b) {
+          e1 = std::max(e1, std::abs(d1[o][b] - tan[1 + p].radiance[o][b]) / top);
+          e2 = std::max(e2, std::abs(d2[o][b] - tan[1 + p].radiance[o][b]) / top);
+        }
+        std::printf("parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e\n", p, o + 1, h, e1,
+                    h / 2, e2);
+        EXPECT_LT(e1, 2e-3) << p << " " << o;
+        if (e1 > 1e-5) EXPECT_LT(e2, 0.5 * e1) << p << " " << o;  // converging (~ a quarter); else rounding-level already
+      }
+    }
+  }
+}
+
 TEST(MonteCarlo, EnergyLeavesThroughTheWallsOrIsAbsorbed) {
   // kappa = 0: everything emitted leaves through the walls.
   {
