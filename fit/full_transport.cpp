@@ -42,8 +42,11 @@ struct Params {
 
 Params clamp(Params p) {
   p.ls = std::clamp(p.ls, std::log(kSigmaLo), std::log(kSigmaHi));
-  // beta may exceed sigma only by noise; far below it, the scattering is invisible anyway.
-  p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls + std::log(1.2));
+  // beta <= sigma: the Monte Carlo cannot continue past albedo 1 (in a thick tank its orders
+  // diverge), and a model whose single scattering grows with beta while its higher orders stay
+  // at albedo 1 sent milk-like fits wandering to beta 1.6 sigma (the outer iteration limit).
+  // Far below sigma the scattering is invisible anyway.
+  p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls);
   p.t = std::clamp(p.t, -kAtanhMax, kAtanhMax);
   return p;
 }
@@ -810,12 +813,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    if (r.scattering > r.extinction) {
-      char buf[200];
-      std::snprintf(buf, sizeof buf, "channel %s: scattering exceeds extinction by %.3g (%.1f standard errors)", ch.c_str(),
-                    r.scattering - r.extinction, (r.scattering - r.extinction) / std::max(r.sd_scattering, 1e-300));
-      result.warnings.push_back(buf);
-    }
+    if (s.x.lb >= s.x.ls - 1e-9)
+      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the estimate of "
+                                "scattering is the bound's, its error an approximation");
   }
   result.warnings.push_back("the full-transport fit is experimental: milk-like media (albedo ~ 1, g ~ 0.9) and faint, strongly "
                             "forward-scattering ones do not converge reliably at affordable photon counts (docs/FULL_TRANSPORT.md); "

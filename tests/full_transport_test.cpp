@@ -195,11 +195,14 @@ Scene tank(int pixels, const Medium& m) {
 // reported error (which is the Monte Carlo's, there being no photon noise), that error small
 // enough to mean something. The model's truth against independent all-orders photographs with
 // photon noise is the report's (docs/FULL_TRANSPORT.md).
-void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt) {
+// sd_limits: the reported sd must be below these fractions of sigma and beta (the errors must
+// mean something).
+void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
+                            uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.05, 0.15}) {
   Scene s = tank(40, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fit::FullTransportOptions ft;
-  ft.photons = 1 << 18;
+  ft.photons = photons;
   ft.start_photons = 1 << 14;
   ft.seed = 3;
   if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
@@ -221,8 +224,8 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
     // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-14) sigma
     // 1.0-3.2 %, beta 2.2-9 %, g 0.003-0.004 over the three channels.
-    EXPECT_LT(ch.sd_extinction, 0.05 * truth.extinction[c]) << c;
-    EXPECT_LT(ch.sd_scattering, 0.15 * truth.scattering[c]) << c;
+    EXPECT_LT(ch.sd_extinction, sd_limits[0] * truth.extinction[c]) << c;
+    EXPECT_LT(ch.sd_scattering, sd_limits[1] * truth.scattering[c]) << c;
     EXPECT_LT(ch.sd_g, 0.01) << c;
     EXPECT_EQ(ch.stopped, "outer step below tolerance") << c;
     ASSERT_TRUE(ch.higher_order_share.has_value());
@@ -239,17 +242,17 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
   recovers_its_own_model({{0.033623, 0.015, 0.008}, {0.002415, 0.006, 0.004}, {0.842, 0.7, 0.5}}, 0.3);
 }
 
-// Known failure (2026-12-14, 40 x 40, 2^18 photons): a milk-like medium (albedo 0.99, g 0.9,
-// ~80 % of the light in higher orders) does not converge from a start 5 % away: with the
-// reference-sampled Monte Carlo the outer iteration wanders (sigma 0.0085 .. 0.014) and stops
-// at its limit at sigma +23 %, beta +8 %, g +0.02, reported errors 22 %, 15 %, 0.01: at this
-// photon count the model's noise moves the fixed point farther than the reference may follow
-// (docs/FULL_TRANSPORT.md). Run with --gtest_also_run_disabled_tests.
-TEST(FullTransport, DISABLED_ConvergesForAMilkLikeMediumFromANearbyStart) {
+// A milk-like medium (albedo 0.99, g 0.9, ~75 % of the light in higher orders) from a start 5 %
+// away. It used not to converge (the iterate wandered to beta 1.6 sigma, where the model's
+// higher orders stay at albedo 1 while its single scattering grows); with the bound beta <=
+// sigma it does, at the bound (2026-12-14, 40 x 40, 2^20 photons: sigma -8.8 %, beta -7.9 %, g
+// -0.007, reported sd 5.4 %, 3.6 %, 0.005). Its Monte Carlo noise is the milks' problem: the sd
+// limit here is 8 % (sigma), not 5 %.
+TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
   Medium start = truth;
   for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
-  recovers_its_own_model(truth, 0.5, start);
+  recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
 }
 
 TEST(FullTransport, RefusesWhatItCannotFit) {
