@@ -304,12 +304,18 @@ class FullModel {
   // the higher orders from the last linearize(). Smooth and deterministic, so Levenberg-Marquardt
   // descends it without the Monte Carlo's roughness stalling it; with `mc_noise` also how the
   // Monte Carlo's batches move the estimate.
-  std::array<ChannelEval, 3> inner_eval(const std::array<Params, 3>& x, const std::array<bool, 3>& active, bool mc_noise = false) {
+  // Without `jacobian` the cost alone (one render, not five): a Levenberg-Marquardt trial needs
+  // its slopes only once accepted, and the render at x is kept for that second call.
+  std::array<ChannelEval, 3> inner_eval(const std::array<Params, 3>& x, const std::array<bool, 3>& active, bool mc_noise = false,
+                                        bool jacobian = true) {
     ++evaluations_;
     std::array<double, 3> sig, gg;
     for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
-    render_unit(sig, gg, r0_);
-    for (int k = 0; k < 2; ++k) {
+    if (!(r0_valid_ && sig == r0_sigma_ && gg == r0_g_)) {
+      render_unit(sig, gg, r0_);
+      r0_valid_ = true, r0_sigma_ = sig, r0_g_ = gg;
+    }
+    for (int k = 0; k < 2 && jacobian; ++k) {
       const double h = k ? -h_single_ : h_single_;
       std::array<double, 3> s1 = sig, g1 = gg;
       for (int c = 0; c < 3; ++c) s1[c] = std::exp(x[c].ls + h), g1[c] = std::tanh(x[c].t + h);
@@ -331,9 +337,10 @@ class FullModel {
       for (size_t i = 0; i < geo_.index.size(); ++i) {
         const uint32_t p = geo_.index[i];
         const double w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
-        const Eigen::Vector3d Js(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_),
-                                 beta * R0.channel[c][p],
-                                 beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_));
+        const Eigen::Vector3d Js = jacobian ? Eigen::Vector3d(beta * (rs_[0].channel[c][p] - rs_[1].channel[c][p]) / (2 * h_single_),
+                                                              beta * R0.channel[c][p],
+                                                              beta * (rt_[0].channel[c][p] - rt_[1].channel[c][p]) / (2 * h_single_))
+                                            : Eigen::Vector3d::Zero();
         // Half h's value with the other half's slope: at the fixed point the normal equations
         // pair each half's noise with an independent Jacobian. With one Monte Carlo for both,
         // the slope's noise correlates with the value's (common random numbers), and
@@ -379,6 +386,7 @@ class FullModel {
     std::array<double, 3> sig, gg;
     for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
     render_unit(sig, gg, r0_);
+    r0_valid_ = false;  // the inner problem's render: not of this medium's state
     std::vector<SweepMedium> media;
     for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(x[c].sigma(), x[c].beta(), x[c].g()));
     const auto mc = simulate(media, photons);
@@ -543,6 +551,8 @@ class FullModel {
   std::array<std::vector<float>, 3> data_;
   std::array<std::vector<double>, 3> profile_, bin_weight_;
   RgbImage r0_, rs_[2], rt_[2];
+  bool r0_valid_ = false;  // r0_ holds the unit render at r0_sigma_, r0_g_
+  std::array<double, 3> r0_sigma_{}, r0_g_{};
   std::array<Linear, 3> lin_;
   uint64_t photons_used_ = 0;
   int evaluations_ = 0;
@@ -558,14 +568,15 @@ void propose(LmState& s) {
 }
 
 // Levenberg-Marquardt on the channels in `active`, in lockstep (one Monte Carlo dispatch for
-// all of them per step), at `photons` per medium.
-using Eval = std::function<std::array<ChannelEval, 3>(const std::array<Params, 3>&, const std::array<bool, 3>&)>;
+// all of them per step), at `photons` per medium. Eval(x, active, jacobian): without jacobian
+// the cost alone (a trial's; its slopes are asked for, at the same x, once it is accepted).
+using Eval = std::function<std::array<ChannelEval, 3>(const std::array<Params, 3>&, const std::array<bool, 3>&, bool)>;
 
 void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> active, int max_iterations, double tolerance,
             const std::string& stage, const FullTransportOptions& ft) {
   std::array<Params, 3> at;
   for (int c = 0; c < 3; ++c) at[c] = st[c].x;
-  auto e = eval(at, active);
+  auto e = eval(at, active, true);
   for (int c = 0; c < 3; ++c)
     if (active[c]) st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
   for (int it = 0; it < max_iterations; ++it) {
@@ -577,7 +588,9 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
       any = any || live[c];
     }
     if (!any) break;
-    e = eval(at, live);
+    e = eval(at, live, false);
+    std::array<bool, 3> slopes{};  // accepted and going on: their Jacobian at the new x
+    bool any_slopes = false;
     for (int c = 0; c < 3; ++c) {
       if (!live[c]) continue;
       LmState& s = st[c];
@@ -589,11 +602,17 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
         s.lambda = std::max(s.lambda / 10, 1e-9);
         if (step < tolerance) s.done = true, s.stopped = "step below tolerance";
         else if (gain < 1e-9) s.done = true, s.stopped = "cost settled";
+        if (!s.done) slopes[c] = any_slopes = true;
       } else {
         s.lambda *= 10;
         if (s.lambda > 1e8 || step < tolerance) s.done = true, s.stopped = "no further decrease";
+        if (!s.done) propose(s);  // from x, whose Jacobian it has
       }
-      if (!s.done) propose(s);
+    }
+    if (any_slopes) {
+      const auto ej = eval(at, slopes, true);
+      for (int c = 0; c < 3; ++c)
+        if (slopes[c]) st[c].at = ej[c], propose(st[c]);
     }
     if (ft.progress) {
       char buf[200];
@@ -690,7 +709,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // least 2^16, for the first three; then all), the inner problem solved exactly by
   // Levenberg-Marquardt on the renders, until the outer step is below 2e-4 at full photons.
   const uint64_t coarse = std::max(ft.photons / 8, std::min<uint64_t>(ft.photons, uint64_t(1) << 16));
-  const Eval inner = [&](const std::array<Params, 3>& x, const std::array<bool, 3>& act) { return fm.inner_eval(x, act); };
+  const Eval inner = [&](const std::array<Params, 3>& x, const std::array<bool, 3>& act, bool jacobian) {
+    return fm.inner_eval(x, act, false, jacobian);
+  };
   // A fixed-point iteration, not a descent on the real cost: that cost wiggles (false minima a
   // few thousandths apart in g where g ~ 0.9) and a trust region on it stops in the first one;
   // the linearised model follows the trend across them. The step is bounded (0.3 in log sigma
