@@ -562,6 +562,17 @@ void propose(LmState& s) {
   Eigen::Matrix3d M = s.at.H;
   for (int i = 0; i < 3; ++i) M(i, i) += s.lambda * std::max(s.at.H(i, i), 1e-300);
   Eigen::Vector3d d = M.ldlt().solve(s.at.b);
+  // At the bound beta = sigma with the step leading out of it: the step within the bound
+  // (log beta moving with log sigma), so that the iteration stops only where the bound's own
+  // gradient vanishes. Projecting the free step onto the bound instead stalled milk fits at a
+  // fixed point that was no minimum (rms at the estimate 4.7 % against 2.4 % at the truth).
+  if (s.x.lb >= s.x.ls - 1e-12 && d(1) > d(0)) {
+    Eigen::Matrix<double, 3, 2> T;
+    T << 1, 0, 1, 0, 0, 1;
+    Eigen::Matrix2d R = T.transpose() * s.at.H * T;
+    for (int i = 0; i < 2; ++i) R(i, i) += s.lambda * std::max(R(i, i), 1e-300);
+    d = T * R.ldlt().solve(T.transpose() * s.at.b);
+  }
   if (!d.allFinite()) d.setZero();
   for (int i = 0; i < 3; ++i) d(i) = std::clamp(d(i), -1.0, 1.0);
   s.trial = clamp({s.x.ls + d(0), s.x.lb + d(1), s.x.t + d(2)});
