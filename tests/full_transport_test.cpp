@@ -243,11 +243,11 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
 }
 
 // A milk-like medium (albedo 0.99, g 0.9, ~75 % of the light in higher orders) from a start 5 %
-// away. It used not to converge (the iterate wandered to beta 1.6 sigma, where the model's
-// higher orders stay at albedo 1 while its single scattering grows); with the bound beta <=
-// sigma it does, at the bound (2026-12-14, 40 x 40, 2^20 photons: sigma -8.8 %, beta -7.9 %, g
-// -0.007, reported sd 5.4 %, 3.6 %, 0.005). Its Monte Carlo noise is the milks' problem: the sd
-// limit here is 8 % (sigma), not 5 %.
+// away. It used not to converge: the iterate wandered to beta 1.6 sigma, where the model's
+// higher orders stay at albedo 1 while its single scattering grows. With the bound beta <= sigma
+// (and steps along it, not projected onto it) it does (2026-12-14, 40 x 40, 2^20 photons: sigma
+// +4.2 %, beta +4.6 %, g +0.005; reported sd 5.1 %, 4.1 %, 0.006). The milks' Monte Carlo noise
+// is their problem: the sd limit here is 8 % (sigma), not 5 %.
 TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
   Medium start = truth;
