@@ -253,7 +253,6 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     const auto t0 = std::chrono::steady_clock::now();
     fit::FitOptions fo;
-    if (std::getenv("DILUTE_START_AT_TRUTH")) fo.start = cs.medium, fo.global_start = false;  // EXPERIMENT
     const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fo, ft);
     const double secs = since(t0);
     std::array<std::array<double, 9>, 3> row;

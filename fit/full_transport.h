@@ -2,9 +2,10 @@
 // light that scattered more than once is not negligible. The model of each pixel is the
 // analytic single scattering (the GPU forward model, per pixel) plus all higher orders from
 // the radial Monte Carlo (shaders/monte_carlo.glsl) run at the current estimate inside the
-// optimiser, with one seed for every iterate (common random numbers: the model is a smooth,
-// deterministic function of the parameters, and finite differences of it are usable
-// Jacobians). Why this method and what it costs: docs/FULL_TRANSPORT.md.
+// optimiser, with one seed for every iterate and its paths drawn in a reference medium near
+// the iterate (the model is then a smooth, deterministic function of the parameters), and
+// differentiated along those paths (the Monte Carlo's tangents). Why this method and what it
+// costs: docs/FULL_TRANSPORT.md.
 #pragma once
 #include <array>
 #include <cstdint>

@@ -25,7 +25,7 @@ struct MonteCarloSettings {
   double rho_min_mm = 1, rho_max_mm = 140;
   // Tent bins: bin k is the hat-weighted mean around rho_min e^{k du}, du = log(rho_max /
   // rho_min) / bins (its hat spans the neighbouring centres; the last hat ends at rho_max), a
-  // tally continuous in the collision's position (the full-transport fit's finite differences).
+  // tally continuous in the collision's position (the full-transport fit differentiates it).
   bool tent = false;
   // Forced collisions (shaders/monte_carlo.glsl): no escape or roulette switches a photon's path
   // on and off, so a common-random-numbers run is continuous in the medium. Same expectation.
@@ -39,8 +39,8 @@ struct MonteCarloSettings {
   bool reference = false;
   // With `reference`: a sweep's media in consecutive groups of this many (each group sharing its
   // reference) traced along one path in the shader: the path's geometry is computed once for
-  // the group, each medium's result bit for bit its own (the full-transport fit's seven media
-  // of a linearisation). 1..8.
+  // the group, each medium's result bit for bit its own (e.g. the seven media of central
+  // differences around a point; tangents are cheaper: docs/MONTE_CARLO.md). 1..8.
   int group = 1;
   // With `reference` (group 1): a sweep returns four profiles per medium - the medium's, then
   // the derivatives of its radiance (and batches) in log sigma, log beta and atanh g, tallied
