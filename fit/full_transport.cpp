@@ -104,9 +104,13 @@ PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mas
     g.bin.push_back(b);
     ++g.count[b];
     g.rho[b] += r;
+    // Beyond the last centre (the outermost bin's width: 7 % of the disc's area at 64^2) along
+    // the last pair's log-log line, up to t = 2 at rho_max: held at the last centre's value, the
+    // model had too much light near the wall and the fit raised sigma to darken it (+1 … +5 %
+    // in media with few higher orders, where sigma is weakly determined).
     const int k = std::clamp(int(std::floor(f)), 0, kBins - 2);
     g.k0.push_back(k);
-    g.t.push_back(float(std::clamp(f - k, 0.0, 1.0)));
+    g.t.push_back(float(std::clamp(f - k, 0.0, 2.0)));
     g.far.push_back(r >= kShareRho);
   }
   for (int b = 0; b < kBins; ++b)
@@ -114,13 +118,15 @@ PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mas
   return g;
 }
 
-// Log-log interpolation between two bin values (linear where one is empty).
+// Log-log interpolation between two bin values, or beyond the second (t > 1) extrapolation
+// (linear where one is empty, and then none).
 double interp(double m0, double m1, double t, double& d0, double& d1) {
   if (m0 > 0 && m1 > 0) {
     const double v = std::exp((1 - t) * std::log(m0) + t * std::log(m1));
     d0 = (1 - t) * v / m0, d1 = t * v / m1;
     return v;
   }
+  t = std::min(t, 1.0);  // linear: no extrapolation (it could go negative)
   d0 = 1 - t, d1 = t;
   return (1 - t) * m0 + t * m1;
 }
