@@ -223,7 +223,7 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
     EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
     // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-14) sigma
-    // 1.0-3.2 %, beta 2.2-9 %, g 0.003-0.004 over the three channels.
+    // 2.1-3.2 %, beta 2.4-8.2 %, g 0.003-0.004 over the three channels.
     EXPECT_LT(ch.sd_extinction, sd_limits[0] * truth.extinction[c]) << c;
     EXPECT_LT(ch.sd_scattering, sd_limits[1] * truth.scattering[c]) << c;
     EXPECT_LT(ch.sd_g, 0.01) << c;
@@ -246,7 +246,7 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
 // away. It used not to converge: the iterate wandered to beta 1.6 sigma, where the model's
 // higher orders stay at albedo 1 while its single scattering grows. With the bound beta <= sigma
 // (and steps along it, not projected onto it) it does (2026-12-14, 40 x 40, 2^20 photons: sigma
-// +4.2 %, beta +4.6 %, g +0.005; reported sd 5.1 %, 4.1 %, 0.006). The milks' Monte Carlo noise
+// +4.2 %, beta +1.8 %, g -0.003; reported sd 4.9 %, 3.7 %, 0.005). The milks' Monte Carlo noise
 // is their problem: the sd limit here is 8 % (sigma), not 5 %.
 TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
