@@ -62,15 +62,17 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
           px = std::numeric_limits<float>::quiet_NaN();
           continue;
         }
-        // Log-log between the two bin centres around rho, and beyond the first and last centres
-        // (the outer half bin holds 8.5 % of the disc's area) along the end pair's line: held
-        // constant there, the photograph had too much light near the wall (2026-12-14). Held
-        // only where an end bin is empty.
+        // Log-log between the two bin centres around rho, and beyond the last centre (the outer
+        // half bin holds 8.5 % of the disc's area) along the end pair's line: held constant
+        // there, the photograph had too much light near the wall (2026-12-14). Held where an end
+        // bin is empty.
         const double u = std::log(std::max(rho, 1e-9));
         const size_t n = lr.size();
         const size_t k0 = std::min<size_t>(size_t(std::max<std::ptrdiff_t>(std::upper_bound(lr.begin(), lr.end(), u) - lr.begin() - 1, 0)), n - 2);
-        double t = (u - lr[k0]) / (lr[k0 + 1] - lr[k0]);
-        if (!(mc.radiance[1][k0] > 0 && mc.radiance[1][k0 + 1] > 0)) t = std::clamp(t, 0.0, 1.0);
+        // Inside the first centre (the near-source pixels no fit uses) held, as before; beyond
+        // the last at most the outer half bin (t <= 1.5).
+        double t = std::clamp((u - lr[k0]) / (lr[k0 + 1] - lr[k0]), 0.0, 1.5);
+        if (!(mc.radiance[1][k0] > 0 && mc.radiance[1][k0 + 1] > 0)) t = std::min(t, 1.0);
         px = float(std::exp(lv[k0] + t * (lv[k0 + 1] - lv[k0])));
       }
   }

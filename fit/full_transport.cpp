@@ -619,7 +619,7 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
         s.lambda = std::max(s.lambda / 10, 1e-9);
         if (step < tolerance) s.done = true, s.stopped = "step below tolerance";
         else if (gain < 1e-9) s.done = true, s.stopped = "cost settled";
-        if (!s.done) slopes[c] = any_slopes = true;
+        if (!s.done) slopes[c] = any_slopes = true;  // (done: `at` keeps no Jacobian; final_eval makes one)
       } else {
         s.lambda *= 10;
         if (s.lambda > 1e8 || step < tolerance) s.done = true, s.stopped = "no further decrease";

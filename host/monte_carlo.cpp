@@ -253,11 +253,13 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     for (const auto& m : media)
       if (!(m.sigma_ref > 0 && m.sigma_ref <= 10 && std::abs(m.g_ref) < 1))
         throw Error(kExitInternal, "Monte Carlo: a reference medium needs 0 < sigma_ref <= 10 mm^-1 and |g_ref| < 1");
-  // Float32 in the shader: a group shares the reference as the shader reads it (its first's).
+  // Float32 in the shader: a group shares the reference as the shader reads it (its first's
+  // sigma_r, g_r, 1 - g_r, 1 + g_r).
   if (media.size() % size_t(s.group) != 0) throw Error(kExitInternal, "Monte Carlo sweep: media must fill whole groups");
   for (size_t i = 0; i < media.size(); ++i) {
     const SweepMedium& first = media[i / s.group * s.group];
-    if (float(media[i].sigma_ref) != float(first.sigma_ref) || float(media[i].g_ref) != float(first.g_ref))
+    if (float(media[i].sigma_ref) != float(first.sigma_ref) || float(media[i].g_ref) != float(first.g_ref) ||
+        float(1 - media[i].g_ref) != float(1 - first.g_ref) || float(1 + media[i].g_ref) != float(1 + first.g_ref))
       throw Error(kExitInternal, "Monte Carlo sweep: the media of a group must share their reference");
   }
   std::vector<double> P = scene_params(scene);
