@@ -329,7 +329,9 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         std::printf("parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e\n", p, o + 1, h, e1,
                     h / 2, e2);
         EXPECT_LT(e1, 2e-3) << p << " " << o;
-        if (e1 > 1e-5) EXPECT_LT(e2, 0.5 * e1) << p << " " << o;  // converging (~ a quarter); else rounding-level already
+        if (e1 > 1e-5) {  // converging (~ a quarter); below, already at rounding level
+          EXPECT_LT(e2, 0.5 * e1) << p << " " << o;
+        }
       }
     }
   }
