@@ -8,6 +8,7 @@
 #include "forward_model.h"
 #include "monte_carlo.h"
 #include "noise.h"
+#include "radial_interpolation.h"
 
 namespace dilute::bench {
 
@@ -25,10 +26,10 @@ void expose(RgbImage& img, uint64_t seed) {
 }
 
 // All orders per pixel: the analytic single scattering (float64) plus the Monte Carlo's
-// multiple scattering from its radial profile (64 log bins, interpolated log-log at the pixel
-// centres). Per-pixel tallies would be firefly-dominated at these photon counts (a collision
-// next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the radial
-// profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
+// multiple scattering from its radial profile (64 log bins, spread over the pixel centres by
+// radial_interpolation.h). Per-pixel tallies would be firefly-dominated at these photon counts
+// (a collision next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the
+// radial profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
 // (where the walls break the symmetry) are NaN: the fit's mask leaves them out.
 RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed) {
   scene.medium = m;
@@ -36,23 +37,28 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
   const double room = scene.face_disc_radius_mm();
   MonteCarloSettings set;
   set.photons = photons;
-  set.seed = seed;
   set.bins = 64;
   set.rho_min_mm = 0.5;
   set.rho_max_mm = room;
+  // Forced collisions (same expectation, tests/full_transport_test.cpp checks them against the
+  // analog estimator): in a thin medium most analog photons leave the tank unscattered, and at
+  // 2^24 of them the higher orders of "outside 1" (sigma L 0.15) carried a 7 % Monte Carlo error
+  // in total (~50 % per bin), 0.4 % forced, for twice the time. That noise is the benchmark's,
+  // not a photograph's, and it had moved the fits by up to 4 reported sd (2026-12-14).
+  set.forced = true;
   const auto& cam = scene.camera;
   RgbImage img;
   img.width = cam.pixels[0], img.height = cam.pixels[1];
   for (int c = 0; c < 3; ++c) {
     img.channel[c].assign(size_t(img.width) * img.height, 0.0f);
     set.channel = c;
+    set.seed = seed + 7919u * uint32_t(c);  // channels of a grey medium are independent draws
     if (!(m.scattering[c] > 0)) continue;
     const MonteCarloProfile mc = run_monte_carlo(ctx, scene, set);
-    std::vector<double> lr, lv;
-    for (int b = 0; b < set.bins; ++b) {
-      lr.push_back(0.5 * (std::log(mc.rho_edges_mm[b]) + std::log(mc.rho_edges_mm[b + 1])));
-      lv.push_back(std::log(std::max(mc.radiance[1][b], 1e-300)));
-    }
+    // Annulus bins: centres at the log-midpoints of their edges.
+    const double e0 = std::log(mc.rho_edges_mm[0]), e1 = std::log(mc.rho_edges_mm[1]);
+    const LogRadialGrid grid{0.5 * (e0 + e1), e1 - e0, set.bins, std::log(room)};
+    const auto& v = mc.radiance[1];
     for (int j = 0; j < cam.pixels[1]; ++j)
       for (int i = 0; i < cam.pixels[0]; ++i) {
         const double rho = std::hypot(cam.origin_mm[0] + (i + 0.5) * cam.mm_per_pixel - sp[0],
@@ -62,18 +68,9 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
           px = std::numeric_limits<float>::quiet_NaN();
           continue;
         }
-        // Log-log between the two bin centres around rho, and beyond the last centre (the outer
-        // half bin holds 8.5 % of the disc's area) along the end pair's line: held constant
-        // there, the photograph had too much light near the wall (2026-12-14). Held where an end
-        // bin is empty.
-        const double u = std::log(std::max(rho, 1e-9));
-        const size_t n = lr.size();
-        const size_t k0 = std::min<size_t>(size_t(std::max<std::ptrdiff_t>(std::upper_bound(lr.begin(), lr.end(), u) - lr.begin() - 1, 0)), n - 2);
-        // Inside the first centre (the near-source pixels no fit uses) held, as before; beyond
-        // the last at most the outer half bin (t <= 1.5).
-        double t = std::clamp((u - lr[k0]) / (lr[k0 + 1] - lr[k0]), 0.0, 1.5);
-        if (!(mc.radiance[1][k0] > 0 && mc.radiance[1][k0 + 1] > 0)) t = std::min(t, 1.0);
-        px = float(std::exp(lv[k0] + t * (lv[k0 + 1] - lv[k0])));
+        // The near-source pixels inside the first centre (no fit uses them) held.
+        const RadialPosition at = locate(grid, rho);
+        px = float(interpolate_log_log(v[at.k0], v[at.k0 + 1], at.t));
       }
   }
   return img;

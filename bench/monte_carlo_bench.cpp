@@ -4,6 +4,9 @@
 //     log beta, atanh g, by central differences of seven media traced alone (group1) or along
 //     one shared path (group7; bit for bit the same), or by tangents along the medium's paths
 //     (the differences' limit). Compare the times: the same question answered.
+//   BM_StartGrid/<way> - the full-transport fit's coarse start grid (13 sigmas x 10 g x 8 albedo
+//     nodes, 2^14 photons each): every medium traced alone (group1), or each (sigma, g)'s eight
+//     albedos along one path (group8, what the fit runs; bit for bit the same).
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
@@ -43,7 +46,31 @@ void BM_Linearisation(benchmark::State& state, double sigma, double albedo, doub
       benchmark::Counter(double(s.photons) * media.size() * state.iterations(), benchmark::Counter::kIsRate);
 }
 
+void BM_StartGrid(benchmark::State& state, int group) {
+  Scene scene = bench::tank_scene(64, 64);
+  scene.source.position_mm = {150, 150, 125};
+  MonteCarloSettings s;
+  s.photons = 1 << 14;
+  s.bins = 64;
+  s.rho_min_mm = 2, s.rho_max_mm = 150;
+  s.tent = s.forced = s.reference = true;
+  s.group = group;
+  std::vector<SweepMedium> media;
+  for (int i = 0; i < 13; ++i)
+    for (int j = 0; j < 10; ++j)
+      for (double w : {0.05, 0.15, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0}) {
+        const double sigma = 1e-4 * std::pow(1e3, i / 12.0), g = -0.8 + 1.75 * j / 9.0;
+        media.push_back({sigma, w * sigma, g, sigma, g});
+      }
+  run_monte_carlo_sweep(bench::context(), scene, media, s);
+  for (auto _ : state) benchmark::DoNotOptimize(run_monte_carlo_sweep(bench::context(), scene, media, s).data());
+  state.counters["media/s"] = benchmark::Counter(double(media.size()) * state.iterations(), benchmark::Counter::kIsRate);
+}
+
 }  // namespace
+
+BENCHMARK_CAPTURE(BM_StartGrid, group1, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_StartGrid, group8, 8)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Sea water (Table 1 dilution, G) and a milk-like medium (albedo ~ 1, g ~ 0.9: long paths).
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/group1, 0.0336, 0.0718, 0.842, 1)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -13,6 +13,7 @@
 
 #include "errors.h"
 #include "monte_carlo.h"
+#include "radial_interpolation.h"
 
 namespace dilute::fit {
 
@@ -96,6 +97,7 @@ PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mas
   const double u0 = std::log(g.rho_min), du = (std::log(g.rho_max) - u0) / kBins;
   g.count.assign(kBins, 0);
   g.rho.assign(kBins, 0.0);
+  const LogRadialGrid grid{u0, du, kBins, std::log(g.rho_max)};
   for (double r : rho) {
     // Tent bins (MonteCarloSettings::tent): centre k at u0 + k du; a pixel's data bin is its
     // nearest centre, its model the log-log interpolation between the two around it.
@@ -104,31 +106,16 @@ PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mas
     g.bin.push_back(b);
     ++g.count[b];
     g.rho[b] += r;
-    // Beyond the last centre (the outermost bin's width: 7 % of the disc's area at 64^2) along
-    // the last pair's log-log line, up to t = 2 at rho_max: held at the last centre's value, the
-    // model had too much light near the wall and the fit raised sigma to darken it (+1 … +5 %
-    // in media with few higher orders, where sigma is weakly determined).
-    const int k = std::clamp(int(std::floor(f)), 0, kBins - 2);
-    g.k0.push_back(k);
-    g.t.push_back(float(std::clamp(f - k, 0.0, 2.0)));
+    // Beyond the last centre (the outermost bin's width, 7 % of the disc's area at 64^2)
+    // extrapolated up to rho_max (t = 2): held there, the fit raised sigma to darken the wall.
+    const RadialPosition at = locate(grid, r);
+    g.k0.push_back(at.k0);
+    g.t.push_back(float(at.t));
     g.far.push_back(r >= kShareRho);
   }
   for (int b = 0; b < kBins; ++b)
     if (g.count[b]) g.rho[b] /= g.count[b];
   return g;
-}
-
-// Log-log interpolation between two bin values, or beyond the second (t > 1) extrapolation
-// (linear where one is empty, and then none).
-double interp(double m0, double m1, double t, double& d0, double& d1) {
-  if (m0 > 0 && m1 > 0) {
-    const double v = std::exp((1 - t) * std::log(m0) + t * std::log(m1));
-    d0 = (1 - t) * v / m0, d1 = t * v / m1;
-    return v;
-  }
-  t = std::min(t, 1.0);  // linear: no extrapolation (it could go negative)
-  d0 = 1 - t, d1 = t;
-  return (1 - t) * m0 + t * m1;
 }
 
 struct ChannelEval {
@@ -298,7 +285,7 @@ class FullModel {
         for (size_t i = 0; i < n; ++i) {
           const int k0 = geo_.k0[i];
           double d0, d1;  // the interpolation's derivatives in its two bins
-          L.M0[h][i] = interp(m[h][0][k0], m[h][0][k0 + 1], geo_.t[i], d0, d1);
+          L.M0[h][i] = interpolate_log_log(m[h][0][k0], m[h][0][k0 + 1], geo_.t[i], &d0, &d1);
           for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * m[h][1 + j][k0] + d1 * m[h][1 + j][k0 + 1];
         }
       }
@@ -372,7 +359,7 @@ class FullModel {
         if (mc_noise) {
           const int k0 = geo_.k0[i];
           double d0, d1;
-          interp(L.m0[k0], L.m0[k0 + 1], geo_.t[i], d0, d1);
+          interpolate_log_log(L.m0[k0], L.m0[k0 + 1], geo_.t[i], &d0, &d1);
           gb[k0] += w * d0 * Jbar;
           gb[k0 + 1] += w * d1 * Jbar;
         }
@@ -400,7 +387,7 @@ class FullModel {
       for (size_t i = 0; i < geo_.index.size(); ++i) {
         double d0, d1;
         const int k0 = geo_.k0[i];
-        const double M = scale_[c] * interp(mc[c].radiance[1][k0], mc[c].radiance[1][k0 + 1], geo_.t[i], d0, d1);
+        const double M = scale_[c] * interpolate_log_log(mc[c].radiance[1][k0], mc[c].radiance[1][k0 + 1], geo_.t[i], &d0, &d1);
         out.channel[c][geo_.index[i]] = float(x[c].beta() * r0_.channel[c][geo_.index[i]] + M);
       }
   }
@@ -435,6 +422,9 @@ class FullModel {
         for (double g : gs[c])
           for (double w : nodes) media.push_back(sweep_medium(s, w * s, g));
     }
+    // Each medium traced alone: tracing a (sigma, g)'s eight albedos along one path
+    // (MonteCarloSettings::group, bit for bit the same) is 2x slower (bench/monte_carlo_bench
+    // BM_StartGrid): the group walks until its albedo-1 member's weight is spent.
     const auto mc = simulate(media, photons);
     // Single scattering per unit beta and intensity at the non-empty bins' radii.
     std::vector<int> bins;
@@ -476,9 +466,9 @@ class FullModel {
           double cost = 0, far_m = 0, far_all = 0;
           for (size_t k = 0; k < bins.size(); ++k) {
             const int b = bins[k];
-            double mv, d0, d1;
+            double mv;
             if (w <= nodes[0]) mv = mc[base].radiance[1][b] * (w / nodes[0]) * (w / nodes[0]);
-            else mv = interp(mc[base + j].radiance[1][b], mc[base + j + 1].radiance[1][b], t, d0, d1);
+            else mv = interpolate_log_log(mc[base + j].radiance[1][b], mc[base + j + 1].radiance[1][b], t);
             mv *= scale_[c];
             const double pred = w * s * scene_.source.intensity[c] * unit[q][k] + mv;
             const double r = profile_[c][b] - pred;

@@ -8,6 +8,7 @@ add_library(dilute_host
   material_catalogue.cpp
   noise.cpp
   points_csv.cpp
+  radial_interpolation.cpp
   scene.cpp
   shader_library.cpp
   vulkan_buffer.cpp

@@ -468,8 +468,12 @@ TEST_F(Cli, RenderAddsMultipleScatteringWithItsStandardErrorAndAutoSaysWhatRan) 
     Result r = run(std::string("render ") + path(std::string(n) + ".json") + " -o " + path(std::string(n) + ".exr") +
                    " --photons 262144 --precision fp64");
     ASSERT_EQ(r.code, 0) << n << ": " << r.err;
-    if (std::string(n) == "thin") EXPECT_NE(r.err.find("ran single only (multiple skipped)"), std::string::npos) << r.err;
-    if (std::string(n) == "dense") EXPECT_NE(r.err.find("ran single + multiple"), std::string::npos) << r.err;
+    if (std::string(n) == "thin") {
+      EXPECT_NE(r.err.find("ran single only (multiple skipped)"), std::string::npos) << r.err;
+    }
+    if (std::string(n) == "dense") {
+      EXPECT_NE(r.err.find("ran single + multiple"), std::string::npos) << r.err;
+    }
   }
   const std::vector<std::string> rgb = {"B", "G", "R"}, with_se = {"B", "G", "R", "se.B", "se.G", "se.R"};
   EXPECT_EQ(exr_channels(path("single.exr")), rgb);

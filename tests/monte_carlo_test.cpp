@@ -8,12 +8,14 @@
 #include <cstdio>
 #include <cstdlib>
 #include <numbers>
+#include <vector>
 
 #include "cpu_reference.h"
 #include "errors.h"
 #include "forward_model.h"
 #include "gauss_legendre.h"
 #include "monte_carlo.h"
+#include "radial_interpolation.h"
 #include "test_support.h"
 
 namespace dilute {
@@ -279,13 +281,28 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
   // MonteCarloSettings::tangents against central differences of media sharing the reference
   // (the same paths, so the difference quotient is a deterministic function of the step and
   // converges to the tangent as h^2). The reference is off the medium (likelihood ratios in
-  // play); a milk-like medium (hundreds of flights per path) and a moderate one.
+  // play); a milk-like medium (hundreds of flights per path) and a moderate one, and the hard
+  // ends the fit can reach: g 0.99 in a nearly empty tank (sigma L 0.03), sigma at the fit's
+  // upper bound (0.2 mm^-1, sigma L 60), and beta far below sigma (albedo 0.02: paths end at
+  // the forced estimator's weight floor within a few orders).
+  // Each case's step h keeps the quotient above the float32 tallies' rounding (a thin medium's
+  // derivative in sigma is ~3 % of its value) and its Richardson extrapolation removes the h^2
+  // term (sigma L 60: the quotient's own error is ~1 % at h 0.01). `rough`: below it the
+  // quotient need not converge. In the thin tank a path's weight falls ~70x per flight (the
+  // chance of colliding before the wall, times the albedo) and reaches the forced estimator's
+  // floor (1e-6) after 3-4 collisions: whether an order-4 tally happens switches as sigma moves,
+  // ~5e-4 of the tangent in the higher orders (not in order 1, which no floor cuts).
   struct Case {
     Scene scene;
     SweepMedium m;
+    double h, rough;
   };
-  const std::vector<Case> cases = {{centre_scene(0.02, 0.0196, 0.9), {0.02, 0.0196, 0.9, 0.0203, 0.905}},
-                                   {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.0098, 0.49}}};
+  const std::vector<Case> cases = {
+      {centre_scene(0.02, 0.0196, 0.9), {0.02, 0.0196, 0.9, 0.0203, 0.905}, 0.01, 1e-5},
+      {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.0098, 0.49}, 0.01, 1e-5},
+      {centre_scene(1e-4, 5e-5, 0.99), {1e-4, 5e-5, 0.99, 1.02e-4, 0.991}, 0.08, 1e-3},
+      {centre_scene(0.2, 0.06, 0.8), {0.2, 0.06, 0.8, 0.202, 0.802}, 0.01, 1e-5},
+      {centre_scene(0.01, 2e-4, 0.7), {0.01, 2e-4, 0.7, 0.0101, 0.705}, 0.01, 1e-5}};
   for (const Case& c : cases) {
     MonteCarloSettings set;
     set.photons = 20000;
@@ -314,23 +331,29 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         for (int b = 0; b < set.bins; ++b) dq[o].push_back((r[0].radiance[o][b] - r[1].radiance[o][b]) / (2 * h));
       return dq;
     };
-    // The quotient's error ~ h^2 M'''/6: a quarter at half the step.
+    // The quotient's error ~ h^2 M'''/6: a quarter at half the step, and the extrapolation
+    // (4 q(h/2) - q(h)) / 3 closer still.
     for (int p = 0; p < 3; ++p) {
-      const double h = 0.01;
+      const double h = c.h;
       const auto d1 = quotient(p, h), d2 = quotient(p, h / 2);
       for (int o = 0; o < 2; ++o) {
         double top = 0;
-        for (double v : tan[1 + p].radiance[o]) top = std::max(top, std::abs(v));
-        double e1 = 0, e2 = 0;
-        for (int b = 0; b < set.bins; ++b) {
-          e1 = std::max(e1, std::abs(d1[o][b] - tan[1 + p].radiance[o][b]) / top);
-          e2 = std::max(e2, std::abs(d2[o][b] - tan[1 + p].radiance[o][b]) / top);
+        for (double v : tan[1 + p].radiance[o]) {
+          ASSERT_TRUE(std::isfinite(v));
+          top = std::max(top, std::abs(v));
         }
-        std::printf("parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e\n", p, o + 1, h, e1,
-                    h / 2, e2);
-        EXPECT_LT(e1, 2e-3) << p << " " << o;
-        if (e1 > 1e-5) {  // converging (~ a quarter); below, already at rounding level
-          EXPECT_LT(e2, 0.5 * e1) << p << " " << o;
+        double e1 = 0, e2 = 0, er = 0;
+        for (int b = 0; b < set.bins; ++b) {
+          const double t = tan[1 + p].radiance[o][b];
+          e1 = std::max(e1, std::abs(d1[o][b] - t) / top);
+          e2 = std::max(e2, std::abs(d2[o][b] - t) / top);
+          er = std::max(er, std::abs((4 * d2[o][b] - d1[o][b]) / 3 - t) / top);
+        }
+        std::printf("sigma %g g %g parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e, "
+                    "extrapolated %.2e\n", c.m.sigma, c.m.g, p, o + 1, h, e1, h / 2, e2, er);
+        EXPECT_LT(er, 1e-3) << c.m.sigma << " " << p << " " << o;
+        if (e1 > c.rough) {  // converging (~ a quarter); below, already at rounding level
+          EXPECT_LT(e2, 0.5 * e1) << c.m.sigma << " " << p << " " << o;
         }
       }
     }
@@ -419,6 +442,39 @@ TEST(MonteCarlo, SameSeedSameOutputBitForBitWhateverTheSplit) {
   c.seed = 2;
   auto rd = run_monte_carlo(context(), s, c);
   EXPECT_NE(ra.radiance[1], rd.radiance[1]);
+}
+
+// A profile's spread over pixels (radial_interpolation.h): a power law in rho is log-log linear,
+// so it is reproduced exactly between centres and along the last pair up to the outer edge,
+// held inside the first centre and not extrapolated past the edge.
+TEST(RadialInterpolation, PowerLawsExactHeldInsideStoppedAtTheEdge) {
+  const int n = 8;
+  const double u0 = std::log(2.0), du = 0.4;
+  const LogRadialGrid grid{u0, du, n, u0 + (n - 1) * du + 0.5 * du};  // annulus-like: half a bin beyond the last centre
+  std::vector<double> m(n);
+  auto law = [](double rho) { return 3.0 * std::pow(rho, -1.7); };
+  for (int k = 0; k < n; ++k) m[k] = law(std::exp(u0 + k * du));
+  for (double u = u0; u <= grid.u_edge; u += 0.013) {
+    const RadialPosition at = locate(grid, std::exp(u));
+    ASSERT_GE(at.k0, 0);
+    ASSERT_LE(at.k0, n - 2);
+    EXPECT_NEAR(interpolate_log_log(m[at.k0], m[at.k0 + 1], at.t) / law(std::exp(u)), 1.0, 1e-12) << u;
+  }
+  const RadialPosition inside = locate(grid, 1.0), past = locate(grid, 1e3);
+  EXPECT_EQ(inside.k0, 0);
+  EXPECT_EQ(inside.t, 0.0);
+  EXPECT_EQ(past.k0, n - 2);
+  EXPECT_NEAR(past.t, 1.5, 1e-12);
+  // Derivatives in the two bin values, against central differences.
+  double d0 = 0, d1 = 0;
+  const double t = 0.3, a = 2.0, b = 0.5, h = 1e-6;
+  interpolate_log_log(a, b, t, &d0, &d1);
+  EXPECT_NEAR(d0, (interpolate_log_log(a + h, b, t) - interpolate_log_log(a - h, b, t)) / (2 * h), 1e-7);
+  EXPECT_NEAR(d1, (interpolate_log_log(a, b + h, t) - interpolate_log_log(a, b - h, t)) / (2 * h), 1e-7);
+  // An empty bin: linear, never extrapolated (it could go negative), never NaN.
+  EXPECT_DOUBLE_EQ(interpolate_log_log(0.0, 2.0, 0.25), 0.5);
+  EXPECT_DOUBLE_EQ(interpolate_log_log(2.0, 0.0, 1.5), 0.0);
+  EXPECT_DOUBLE_EQ(interpolate_log_log(0.0, 0.0, 0.5), 0.0);
 }
 
 }  // namespace
