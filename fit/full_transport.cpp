@@ -122,8 +122,9 @@ struct ChannelEval {
   // cost: what the inner problem minimises (both halves); mean_cost: with the mean of the
   // halves (the rms); cross_cost: sum w r_even r_odd, free of the model's Monte Carlo noise.
   double cost = HUGE_VAL, mean_cost = HUGE_VAL, cross_cost = 0, ee = 0, share = 0, share_se = 0;
-  // mc: the covariance of H^-1 sum_b g_b dm_b over the Monte Carlo's batches (dm_b: a batch's
-  // deviation in bin b), i.e. how its noise, correlated across bins, moves the estimate.
+  // mc: the covariance of sum_b g_b dm_b over the Monte Carlo's batches (dm_b: a batch's
+  // deviation in bin b); H^-1 mc H^-1 is how its noise, correlated across bins, moves the
+  // estimate.
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
 };
@@ -820,9 +821,20 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // residuals (the model's own Monte Carlo noise cancels in it, so it is not counted twice);
     // the model's Monte Carlo noise propagated through the normal equations from its batches:
     // H^-1 Cov(sum_b g_b dm_b) H^-1.
-    const Eigen::Matrix3d Hi = s.at.H.inverse();
-    const Eigen::Matrix3d data = Hi * (std::max(s.at.cross_cost, 0.0) / std::max(double(result.pixels_used) - 3, 1.0));
-    const Eigen::Matrix3d mc = Hi * s.at.mc * Hi;
+    // At the bound beta = sigma the estimate is the bound's problem's (log beta = log sigma, and
+    // atanh g): its covariance, with T mapping those two onto the three. The free problem's
+    // there counted a direction the estimate cannot move in ("outside 2", albedo 1: sd of sigma
+    // 4 % where the data fix the shared sigma = beta to ~1.5 %).
+    const bool at_bound = s.x.lb >= s.x.ls - 1e-9;
+    Eigen::Matrix<double, 3, Eigen::Dynamic> T = Eigen::Matrix3d::Identity();
+    if (at_bound) {
+      T.resize(3, 2);
+      T << 1, 0, 1, 0, 0, 1;
+    }
+    const Eigen::MatrixXd Hr = T.transpose() * s.at.H * T, Hri = Hr.inverse();
+    const double dof = std::max(double(result.pixels_used) - double(T.cols()), 1.0);
+    const Eigen::Matrix3d data = T * Hri * T.transpose() * (std::max(s.at.cross_cost, 0.0) / dof);
+    const Eigen::Matrix3d mc = T * (Hri * (T.transpose() * s.at.mc * T) * Hri) * T.transpose();
     const Eigen::Matrix3d cov = data + mc;
     const double jac[3] = {r.extinction, r.scattering, 1 - r.g * r.g};
     if (cov.allFinite()) {
@@ -841,13 +853,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    if (s.x.lb >= s.x.ls - 1e-9)
-      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the estimate of "
-                                "scattering is the bound's, its error an approximation");
+    if (at_bound)
+      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the estimate and its "
+                                "error are the bound's (extinction and scattering moving together)");
   }
-  result.warnings.push_back("the full-transport fit is experimental: milk-like media (albedo ~ 1, g ~ 0.9) and faint, strongly "
-                            "forward-scattering ones do not converge reliably at affordable photon counts (docs/FULL_TRANSPORT.md); "
-                            "check each channel's 'stopped' and compare its rms with the single-scattering fit's");
+  result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at --photons "
+                            "(uncertainty.monte_carlo); on the benchmark's all-orders photographs 41 of 45 channels were within "
+                            "2 reported sd and g's error was under-reported ~1.4x (docs/FULL_TRANSPORT.md)");
   result.evaluations = fm.evaluations();
   result.monte_carlo_photons = fm.photons_used();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
