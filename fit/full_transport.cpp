@@ -824,7 +824,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // At the bound beta = sigma the estimate is the bound's problem's (log beta = log sigma, and
     // atanh g): its covariance, with T mapping those two onto the three. The free problem's
     // there counted a direction the estimate cannot move in ("outside 2", albedo 1: sd of sigma
-    // 4 % where the data fix the shared sigma = beta to ~1.5 %).
+    // 4 % where the data fix the shared sigma = beta to 0.023 %).
     const bool at_bound = s.x.lb >= s.x.ls - 1e-9;
     Eigen::Matrix<double, 3, Eigen::Dynamic> T = Eigen::Matrix3d::Identity();
     if (at_bound) {
@@ -858,8 +858,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "error are the bound's (extinction and scattering moving together)");
   }
   result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at --photons "
-                            "(uncertainty.monte_carlo); on the benchmark's all-orders photographs 41 of 45 channels were within "
-                            "2 reported sd and g's error was under-reported ~1.4x (docs/FULL_TRANSPORT.md)");
+                            "(uncertainty.monte_carlo); against the actual errors on all-orders photographs (g's too small): "
+                            "docs/FULL_TRANSPORT.md");
   result.evaluations = fm.evaluations();
   result.monte_carlo_photons = fm.photons_used();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

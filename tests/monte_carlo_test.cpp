@@ -288,10 +288,12 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
   // Each case's step h keeps the quotient above the float32 tallies' rounding (a thin medium's
   // derivative in sigma is ~3 % of its value) and its Richardson extrapolation removes the h^2
   // term (sigma L 60: the quotient's own error is ~1 % at h 0.01). `rough`: below it the
-  // quotient need not converge. In the thin tank a path's weight falls ~70x per flight (the
-  // chance of colliding before the wall, times the albedo) and reaches the forced estimator's
-  // floor (1e-6) after 3-4 collisions: whether an order-4 tally happens switches as sigma moves,
-  // ~5e-4 of the tangent in the higher orders (not in order 1, which no floor cuts).
+  // higher orders' quotient in sigma need not converge. In the thin tank a path's weight falls
+  // ~70x per flight (the chance of colliding before the wall, times the albedo) and reaches the
+  // forced estimator's floor (1e-6) after 3-4 collisions: whether an order-4 tally happens
+  // switches as sigma moves, ~5e-4 of that tangent, which is only ~3 % of the tallies there (not
+  // in order 1, which no floor cuts; in beta and g the tangents are of the tallies' size). At
+  // albedo 0.02 the floor comes as early, but the sigma tangent is of the tallies' size too.
   struct Case {
     Scene scene;
     SweepMedium m;
@@ -352,7 +354,8 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         std::printf("sigma %g g %g parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e, "
                     "extrapolated %.2e\n", c.m.sigma, c.m.g, p, o + 1, h, e1, h / 2, e2, er);
         EXPECT_LT(er, 1e-3) << c.m.sigma << " " << p << " " << o;
-        if (e1 > c.rough) {  // converging (~ a quarter); below, already at rounding level
+        const double floor = (p == 0 && o == 1) ? c.rough : 1e-5;
+        if (e1 > floor) {  // converging (~ a quarter); below, already at rounding level
           EXPECT_LT(e2, 0.5 * e1) << c.m.sigma << " " << p << " " << o;
         }
       }
@@ -465,6 +468,14 @@ TEST(RadialInterpolation, PowerLawsExactHeldInsideStoppedAtTheEdge) {
   EXPECT_EQ(inside.t, 0.0);
   EXPECT_EQ(past.k0, n - 2);
   EXPECT_NEAR(past.t, 1.5, 1e-12);
+  // Tent-like (the fit's): the edge a whole bin beyond the last centre, t up to 2.
+  const LogRadialGrid tent{u0, du, n, u0 + n * du};
+  const double u_end = u0 + n * du;
+  const RadialPosition at_edge = locate(tent, std::exp(u_end - 1e-12)), beyond = locate(tent, 1e3);
+  EXPECT_EQ(at_edge.k0, n - 2);
+  EXPECT_NEAR(at_edge.t, 2.0, 1e-9);
+  EXPECT_NEAR(beyond.t, 2.0, 1e-12);
+  EXPECT_NEAR(interpolate_log_log(m[n - 2], m[n - 1], at_edge.t) / law(std::exp(u_end)), 1.0, 1e-9);
   // Derivatives in the two bin values, against central differences.
   double d0 = 0, d1 = 0;
   const double t = 0.3, a = 2.0, b = 0.5, h = 1e-6;
