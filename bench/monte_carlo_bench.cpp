@@ -4,9 +4,9 @@
 //     log beta, atanh g, by central differences of seven media traced alone (group1) or along
 //     one shared path (group7; bit for bit the same), or by tangents along the medium's paths
 //     (the differences' limit). Compare the times: the same question answered.
-//   BM_StartGrid/<way> - the full-transport fit's coarse start grid (13 sigmas x 10 g x 8 albedo
-//     nodes, 2^14 photons each): every medium traced alone (group1, what the fit runs), or each
-//     (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
+//   BM_StartGrid/<way> - a grid shaped as the full-transport fit's coarse start (13 sigmas x
+//     10 g x 8 albedo nodes, 2^14 photons each): every medium traced alone (group1, what the fit
+//     runs), or each (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
