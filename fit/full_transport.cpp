@@ -52,6 +52,16 @@ Params clamp(Params p) {
   return p;
 }
 
+// At the bound beta = sigma (clamp sets log beta = log sigma exactly), and the bound's own
+// coordinates (log sigma = log beta, atanh g) mapped onto the three: the LM step there and the
+// estimate's covariance both work in them.
+bool at_albedo_bound(const Params& p) { return p.lb >= p.ls - 1e-12; }
+Eigen::Matrix<double, 3, 2> albedo_bound_map() {
+  Eigen::Matrix<double, 3, 2> T;
+  T << 1, 0, 1, 0, 0, 1;
+  return T;
+}
+
 // A medium sampled in itself, or (ref) in a reference medium with likelihood-ratio weights.
 SweepMedium sweep_medium(double sigma, double beta, double g) { return {sigma, std::min(beta, sigma), g, sigma, g}; }
 SweepMedium sweep_medium(double sigma, double beta, double g, const Params& ref) {
@@ -563,9 +573,8 @@ void propose(LmState& s) {
   // (log beta moving with log sigma), so that the iteration stops only where the bound's own
   // gradient vanishes. Projecting the free step onto the bound instead stalled milk fits at a
   // fixed point that was no minimum (rms at the estimate 4.7 % against 2.4 % at the truth).
-  if (s.x.lb >= s.x.ls - 1e-12 && d(1) > d(0)) {
-    Eigen::Matrix<double, 3, 2> T;
-    T << 1, 0, 1, 0, 0, 1;
+  if (at_albedo_bound(s.x) && d(1) > d(0)) {
+    const Eigen::Matrix<double, 3, 2> T = albedo_bound_map();
     Eigen::Matrix2d R = T.transpose() * s.at.H * T;
     for (int i = 0; i < 2; ++i) R(i, i) += s.lambda * std::max(R(i, i), 1e-300);
     d = T * R.ldlt().solve(T.transpose() * s.at.b);
@@ -825,12 +834,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // atanh g): its covariance, with T mapping those two onto the three. The free problem's
     // there counted a direction the estimate cannot move in ("outside 2", albedo 1: sd of sigma
     // 4 % where the data fix the shared sigma = beta to 0.023 %).
-    const bool at_bound = s.x.lb >= s.x.ls - 1e-9;
+    const bool at_bound = at_albedo_bound(s.x);
     Eigen::Matrix<double, 3, Eigen::Dynamic> T = Eigen::Matrix3d::Identity();
-    if (at_bound) {
-      T.resize(3, 2);
-      T << 1, 0, 1, 0, 0, 1;
-    }
+    if (at_bound) T = albedo_bound_map();
     const Eigen::MatrixXd Hr = T.transpose() * s.at.H * T, Hri = Hr.inverse();
     const double dof = std::max(double(result.pixels_used) - double(T.cols()), 1.0);
     const Eigen::Matrix3d data = T * Hri * T.transpose() * (std::max(s.at.cross_cost, 0.0) / dof);
