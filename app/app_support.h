@@ -1,5 +1,9 @@
 // Small helpers the command implementations share.
 #pragma once
+#include <CLI/CLI.hpp>
+
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <initializer_list>
 #include <string>
@@ -8,6 +12,17 @@
 #include "forward_model.h"
 
 namespace dilute::cmd {
+
+// Every floating-point option takes this: CLI11's Range lets NaN through (each comparison is
+// false), and an unchecked NaN or inf reached a fit that ran for minutes, or a silent default.
+inline const CLI::Validator kFinite(
+    [](std::string& s) -> std::string {
+      char* end = nullptr;
+      const double v = std::strtod(s.c_str(), &end);
+      if (end == s.c_str() || !std::isfinite(v)) return "Value " + s + " is not a finite number";
+      return "";
+    },
+    "FINITE");
 
 // Refuses an output path that is one of the inputs (inputs are never overwritten).
 inline void check_not_input(const std::string& out, std::initializer_list<std::string> inputs) {

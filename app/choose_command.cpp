@@ -112,7 +112,7 @@ CLI::App* add_choose_command(CLI::App& app, ChooseCommand& a) {
   c->add_option("--scene", a.scene, "Scene JSON: tank, sphere source, camera")->required();
   c->add_option("--water", a.water, "Pure-water photograph of the same set-up (EXR)")->required();
   c->add_option("images", a.images, "VOLUME=IMAGE.exr for each concentration (volume of medium in the tank, ml)")->required();
-  c->add_option("--tolerance", a.tolerance, "Departure from the line that ends the linear range (default 0.05)");
+  c->add_option("--tolerance", a.tolerance, "Departure from the line that ends the linear range (default 0.05)")->check(kFinite);
   c->add_option("-o,--output", a.output, "JSON: sigma-hat per volume, the linear range, the recommendation");
   c->add_option("--plot", a.plot, "sigma-hat against volume (PNG)");
   c->add_option("--device", a.device, "Vulkan device index (for the Monte Carlo estimate; see `dilute devices`)");

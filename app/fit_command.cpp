@@ -79,7 +79,8 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
       ->check(CLI::IsMember({"uniform", "poisson", "relative"}));
   f->add_option("--mask", a.mask, "Mask image (EXR or PNG): nonzero pixels (PNG: alpha, else grey) are used");
   f->add_option("--exclude-mm", a.exclude_mm,
-                "Ignore pixels within this distance of the source's centre, mm (default: bulb radius + 3 pixels)");
+                "Ignore pixels within this distance of the source's centre, mm (default: bulb radius + 3 pixels)")
+                    ->check(kFinite);
   f->add_option("--water", a.water,
                 "Pure-water image of the same set-up: the bulb's radiance gives I0 and sigma-hat (sphere source)");
   f->add_option("--residuals", a.residuals, "Write the residual image (data - fit) to this EXR");
@@ -97,10 +98,17 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
       ->check(CLI::IsMember({"single", "full", "auto"}));
   f->add_option("--photons", a.photons, "Full transport: Monte Carlo photons per medium and evaluation (default 2^21)")
       ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
+  f->add_option("--target-error", a.target_error_percent,
+                "Full transport: refit each channel at more photons (up to --max-photons) until the model's Monte Carlo part "
+                "of its standard error is below this, percent of sigma and beta (of g: this / 100)")
+      ->check(CLI::Range(1e-3, 100.0))->check(kFinite);
+  f->add_option("--max-photons", a.max_photons,
+                "Full transport, --target-error: the most photons per medium and evaluation (default 2^25)")
+      ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
   f->add_option("--mc-seed", a.mc_seed, "Full transport: the Monte Carlo's seed (the same for every iterate)");
   f->add_option("--transport-tolerance", a.transport_tolerance,
                 "Auto: the share of the light at rho >= 5 mm that single scattering may miss (default 0.05)")
-      ->check(CLI::Range(1e-6, 1.0));
+      ->check(CLI::Range(1e-6, 1.0))->check(kFinite);
   f->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
   f->callback([f, &a] { a.precision_given = f->count("--precision") > 0; });
   return f;
@@ -189,6 +197,8 @@ int run_fit(const FitCommand& a) {
       ft.photons = a.photons;
       ft.seed = a.mc_seed;
       ft.auto_tolerance = a.transport == "auto" ? a.transport_tolerance : -1;
+      ft.target_error_percent = a.target_error_percent;
+      ft.max_photons = std::max(a.max_photons, a.photons);
       if (isatty(STDERR_FILENO))
         ft.progress = [](const std::string& line) { std::fprintf(stderr, "\r\033[K%s", line.c_str()); };
       result = fit::fit_full_transport(fm, image, mask.mask, opt, ft);
@@ -234,6 +244,7 @@ int run_fit(const FitCommand& a) {
     // fit's photons and seed), over the pixels the full fit used (its disc on the face).
     fit::FullTransportOptions ft;
     ft.photons = a.photons;
+    for (const auto& ch : result.channels) ft.photons = std::max(ft.photons, ch.photons_per_evaluation);
     ft.seed = a.mc_seed;
     pred = fit::full_transport_prediction(fm, mask.mask, ft, m);
     for (size_t k = 0; k < shown.size(); ++k) shown[k] = shown[k] && std::isfinite(pred.channel[0][k]);

@@ -16,6 +16,8 @@ struct FitCommand {
   std::string transport = "single";  // single | full | auto (issue 8)
   uint64_t photons = uint64_t(1) << 21;  // full transport: per medium and evaluation
   uint32_t mc_seed = 1;
+  double target_error_percent = -1;            // full transport: refit at more photons until met
+  uint64_t max_photons = uint64_t(1) << 25;
   double transport_tolerance = 0.05;  // auto: share of higher orders single scattering may miss
   double exclude_mm = -1;  // < 0: default (the bulb's radius, if any, + 3 pixels)
   int device = -1;

@@ -79,7 +79,7 @@ int main(int argc, char** argv) {
                      "Photons per channel for the \"multiple\" effect (default 2^22); writes its standard error as se.R, se.G, se.B");
   render->add_option("--multiple-tolerance", multiple.tolerance,
                      "\"effects\": \"auto\": simulate multiple scattering where it is more than this share of the energy at "
-                     "rho >= 5 mm (default 0.05)");
+                     "rho >= 5 mm (default 0.05)")->check(cmd::kFinite);
 
   // Accuracy knobs (docs/PERFORMANCE.md); unset ones keep the precision's defaults.
   std::optional<int> q_nodes, q_bins;
@@ -120,11 +120,15 @@ int main(int argc, char** argv) {
 
   for (auto* sub : {model, render}) {
     sub->add_option("--panel-nodes", q_nodes, "Gauss-Legendre nodes per panel (1..32)")->group("Accuracy");
-    sub->add_option("--panel-step", q_step, "Panel size in grading units (smaller: more accurate)")->group("Accuracy");
-    sub->add_option("--cutoff", q_cutoff, "Stop after this many e-folds of attenuation")->group("Accuracy");
-    sub->add_option("--legendre-density", q_legendre, "Panels per Legendre oscillation scale")->group("Accuracy");
-    sub->add_option("--footprint-tol", q_footprint, "Pixel footprint averaging tolerance")->group("Accuracy");
-    sub->add_option("--far-tol", q_far, "Sphere: far-field switch tolerance (0: always the cap)")->group("Accuracy");
+    sub->add_option("--panel-step", q_step, "Panel size in grading units (smaller: more accurate)")->group("Accuracy")
+        ->check(cmd::kFinite);
+    sub->add_option("--cutoff", q_cutoff, "Stop after this many e-folds of attenuation")->group("Accuracy")->check(cmd::kFinite);
+    sub->add_option("--legendre-density", q_legendre, "Panels per Legendre oscillation scale")->group("Accuracy")
+        ->check(cmd::kFinite);
+    sub->add_option("--footprint-tol", q_footprint, "Pixel footprint averaging tolerance")->group("Accuracy")
+        ->check(cmd::kFinite);
+    sub->add_option("--far-tol", q_far, "Sphere: far-field switch tolerance (0: always the cap)")->group("Accuracy")
+        ->check(cmd::kFinite);
     sub->add_option("--radial-bins", q_bins, "Radial profile length (radial path)")->group("Accuracy");
     sub->add_option("--precision", precision, "Shader arithmetic (default fp32)")->check(CLI::IsMember({"fp32", "fp64"}));
     sub->add_option("--quality", quality, "fast (fp32), balanced (fp64), exact: presets from the accuracy-vs-time front; "

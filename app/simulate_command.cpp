@@ -23,8 +23,9 @@ CLI::App* add_simulate_command(CLI::App& app, SimulateCommand& a) {
   s->add_option("--photons", a.photons, "Photons per channel (default 2^22; at most 2^31)");
   s->add_option("--seed", a.seed, "Seed: same seed, same output, bit for bit");
   s->add_option("--bins", a.bins, "Log-spaced radial bins (1..64)");
-  s->add_option("--rho-min-mm", a.rho_min_mm, "Inner edge of the first bin, mm");
-  s->add_option("--rho-max-mm", a.rho_max_mm, "Outer edge of the last bin, mm (the annuli must lie on the tank's face)");
+  s->add_option("--rho-min-mm", a.rho_min_mm, "Inner edge of the first bin, mm")->check(kFinite);
+  s->add_option("--rho-max-mm", a.rho_max_mm, "Outer edge of the last bin, mm (the annuli must lie on the tank's face)")
+      ->check(kFinite);
   s->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
   return s;
 }

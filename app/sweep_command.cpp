@@ -179,7 +179,7 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   v->add_option("--g", a.g, "g values, comma separated");
   v->add_option("--photons", a.photons, "Photons per point (default 2^20)");
   v->add_option("--seed", a.seed, "Seed (same seed, same output)");
-  v->add_option("--exclude-mm", a.exclude_mm, "Count pixels at rho >= this only (default 5 mm, as the paper's)");
+  v->add_option("--exclude-mm", a.exclude_mm, "Count pixels at rho >= this only (default 5 mm, as the paper's)")->check(kFinite);
   v->add_option("-o,--output", a.output, "CSV: extinction,absorption,g,energy_difference,std_error")->required();
   v->add_option("--plot", a.plot, "Map with the 5 % contour (PNG)");
   v->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
@@ -189,7 +189,7 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   acc->add_option("--scene", a.scene, "Scene JSON: tank, source, camera (its medium is replaced)")->required();
   acc->add_option("--extinction", a.extinction, "sigma grid A:B:N, mm^-1");
   acc->add_option("--g", a.g, "g grid A:B:N (or one value)");
-  acc->add_option("--albedo", a.albedo, "beta / sigma of every point (default 0.9)");
+  acc->add_option("--albedo", a.albedo, "beta / sigma of every point (default 0.9)")->check(kFinite);
   acc->add_option("--noise", a.noise, "gaussian:STD or poisson:GAIN (default poisson:1e9)");
   acc->add_option("--seeds", a.seeds, "Noise seeds (and random starts) per point (default 4)");
   acc->add_option("--method", a.method, "lm, nelder-mead or paper")->check(CLI::IsMember({"lm", "nelder-mead", "paper"}));

@@ -152,7 +152,7 @@ int run_full_transport(const FullReportOptions& o) {
   std::string csv =
       "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
       "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
-      "full_rms_percent,full_seconds,full_evaluations,full_photons,within\n";
+      "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons\n";
   std::vector<std::array<double, 4>> pts;
   std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation\n", o.pixels, o.pixels,
               double(o.truth_photons), double(o.photons));
@@ -178,6 +178,7 @@ int run_full_transport(const FullReportOptions& o) {
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
     ft.photons = o.photons;
+    ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     t0 = std::chrono::steady_clock::now();
     const fit::FitResult full = fit::fit_full_transport(fm, ph.image, ph.mask, opt, ft);
@@ -200,11 +201,12 @@ int run_full_transport(const FullReportOptions& o) {
                   list[i].name.c_str(), "RGB"[c], 100 * share, 100 * es[0], 100 * es[1], es[2], 100 * ef[0], 100 * sd[0], 100 * ef[1],
                   100 * sd[1], ef[2], sd[2], ok ? "ok" : "MISS", t_single, t_full);
       std::snprintf(buf, sizeof buf,
-                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d\n",
+                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d,%llu\n",
                     list[i].name.c_str(), "RGB"[c], share, truth.extinction[c], truth.scattering[c], truth.g[c], es[0], es[1], es[2],
                     t_single, f.extinction, f.scattering, f.g, ef[0], ef[1], ef[2], sd[0], sd[1], sd[2],
                     f.sd_mc_extinction / truth.extinction[c], f.sd_mc_scattering / truth.scattering[c], f.sd_mc_g,
-                    f.rms_error_percent, t_full, full.evaluations, double(full.monte_carlo_photons), int(ok));
+                    f.rms_error_percent, t_full, full.evaluations, double(full.monte_carlo_photons), int(ok),
+                    (unsigned long long)f.photons_per_evaluation);
       csv += buf;
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
@@ -240,7 +242,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   scene.medium = cs.medium;
   ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
   std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
-  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds\n";
+  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons\n";
   char buf[400];
   std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s)\n", cs.name.c_str(), o.pixels,
               o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str());
@@ -250,6 +252,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     fit::FullTransportOptions ft;
     ft.photons = o.photons;
     ft.seed = 2000 + uint32_t(kf);
+    ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     const auto t0 = std::chrono::steady_clock::now();
     fit::FitOptions fo;
@@ -260,8 +263,9 @@ int run_full_transport_seeds(const FullReportOptions& o) {
       const auto& ch = r.channels[c];
       row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.sd_mc_extinction, ch.sd_mc_scattering,
                 ch.sd_mc_g};
-      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f\n", k, "RGB"[c], row[c][0], row[c][1],
-                    row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs);
+      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f,%llu\n", k, "RGB"[c], row[c][0],
+                    row[c][1], row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs,
+                    (unsigned long long)ch.photons_per_evaluation);
       csv += buf;
     }
     runs.push_back(row);

@@ -14,6 +14,8 @@ struct FullReportOptions {
   int pixels = 128;                         // camera pixels per side over the 300 mm face
   uint64_t truth_photons = uint64_t(1) << 23;  // the photographs' Monte Carlo, per channel
   uint64_t photons = uint64_t(1) << 21;        // the fit's, per medium and evaluation
+  double target_error_percent = -1;            // the fit's --target-error (off below 0)
+  uint64_t max_photons = uint64_t(1) << 25;     // and its --max-photons
   std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set
   int seeds = 20;                           // full-seeds
   // full-seeds: which noise changes from seed to seed ("both"; "photo": the photograph only,

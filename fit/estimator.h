@@ -34,6 +34,7 @@ struct ChannelResult {
   std::optional<double> higher_order_share, higher_order_share_se;
   // Full transport: the part of the sd above that the model's own Monte Carlo noise adds.
   double sd_mc_extinction = 0, sd_mc_scattering = 0, sd_mc_g = 0;
+  uint64_t photons_per_evaluation = 0;  // full transport: the Monte Carlo's at the estimate, per medium
 };
 
 struct FitResult {

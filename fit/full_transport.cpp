@@ -53,8 +53,8 @@ Params clamp(Params p) {
 }
 
 // At the bound beta = sigma (clamp sets log beta = log sigma exactly), and the bound's own
-// coordinates (log sigma = log beta, atanh g) mapped onto the three: the LM step there and the
-// estimate's covariance both work in them.
+// coordinates (log sigma = log beta, atanh g) mapped onto the three: the LM step there works in
+// them.
 bool at_albedo_bound(const Params& p) { return p.lb >= p.ls - 1e-12; }
 Eigen::Matrix<double, 3, 2> albedo_bound_map() {
   Eigen::Matrix<double, 3, 2> T;
@@ -565,6 +565,23 @@ class FullModel {
   int evaluations_ = 0;
 };
 
+// The estimate's covariance in (log sigma, log beta, atanh g), in two parts. Photon noise:
+// (J^T W J)^-1 chi^2 / (n - 3), chi^2 from the product of the halves' residuals (the model's
+// own Monte Carlo noise cancels in it, so it is not counted twice). The model's Monte Carlo
+// noise propagated through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
+// At the bound beta = sigma too: the free problem's. The bound's own (log beta = log sigma
+// moving together) is the estimate's spread only where the truth is on the bound; a truth
+// just below it is pulled onto it, by up to the free error across it (soy milk G, albedo
+// 0.997: sigma -0.35 % at a bound's error of 0.05 %, docs/FULL_TRANSPORT.md).
+struct EstimateCovariance {
+  Eigen::Matrix3d data, mc;
+};
+EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
+  const Eigen::Matrix3d Hi = s.at.H.inverse();
+  const double dof = std::max(double(pixels) - 3.0, 1.0);
+  return {Hi * (std::max(s.at.cross_cost, 0.0) / dof), Hi * s.at.mc * Hi};
+}
+
 void propose(LmState& s) {
   Eigen::Matrix3d M = s.at.H;
   for (int i = 0; i < 3; ++i) M(i, i) += s.lambda * std::max(s.at.H(i, i), 1e-300);
@@ -739,7 +756,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // stop 1-3 % short, and where they stop depends on the seed). It is deterministic (common
   // random numbers), so Anderson acceleration (a multisecant step over the last kAnderson
   // iterates, restarted when the photon count changes) finds its fixed point in a few steps.
-  auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label) {
+  // photons: the final stage's; the first `coarse_outers` run at `coarse` (none when refining
+  // an estimate at more photons: it is already near).
+  auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
+                   int coarse_outers) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     for (int outer = 0; outer < kMaxOuter; ++outer) {
@@ -761,7 +781,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
           q.ref = q.x, q.has_ref = true, ++q.references, hx[c].clear(), hf[c].clear();
         ref[c] = q.ref;
       }
-      fm.linearize(x, ref, live, outer < 3 ? coarse : ft.photons);
+      fm.linearize(x, ref, live, outer < coarse_outers ? coarse : photons);
       run_lm(inner, st, live, ft.max_iterations, 1e-8, label + ", outer " + std::to_string(outer + 1), ft);
       for (int c = 0; c < 3; ++c) {
         if (!live[c]) continue;
@@ -769,12 +789,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
                    x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
-        if (outer >= 3 && f.cwiseAbs().maxCoeff() < 2e-4) {
+        if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
           converged[c] = true, st[c].stopped = "outer step below tolerance";
           continue;
         }
         st[c].stopped = "outer iteration limit";
-        if (outer == 3) hx[c].clear(), hf[c].clear();  // the photon count changed: another map
+        if (outer == coarse_outers) hx[c].clear(), hf[c].clear();  // the photon count changed: another map
         hx[c].push_back(xv), hf[c].push_back(f);
         if (int(hx[c].size()) > kAnderson + 1) hx[c].erase(hx[c].begin()), hf[c].erase(hf[c].begin());
         const int m = int(hx[c].size()) - 1;
@@ -789,10 +809,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     }
   };
   // The real cost (the Monte Carlo at full photons at the point itself) of each channel's state.
-  auto final_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active) {
+  auto final_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, uint64_t photons) {
     std::array<Params, 3> x, ref;
     for (int c = 0; c < 3; ++c) x[c] = st[c].x, ref[c] = st[c].has_ref ? st[c].ref : st[c].x;
-    fm.linearize(x, ref, active, ft.photons);
+    fm.linearize(x, ref, active, photons);
     const auto e = fm.inner_eval(x, active, true);
     for (int c = 0; c < 3; ++c)
       if (active[c]) st[c].at = e[c];
@@ -806,15 +826,49 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     second[c] = start.cost[c][1] < 2 * start.cost[c][0];
     any_second = any_second || second[c];
   }
-  solve(a, all, "best start");
+  solve(a, all, "best start", ft.photons, 3);
   if (any_second) {
-    solve(b, second, "other sign of g");
-    final_eval(a, second);
-    final_eval(b, second);
+    solve(b, second, "other sign of g", ft.photons, 3);
+    final_eval(a, second, ft.photons);
+    final_eval(b, second, ft.photons);
     for (int c = 0; c < 3; ++c)
       if (second[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
   }
-  final_eval(a, all);
+  final_eval(a, all, ft.photons);
+  std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
+  // --target-error: each channel whose Monte Carlo error is above the target, refitted from its
+  // estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
+  // own scatter, as a power of 2).
+  bool target_missed = false;
+  if (ft.target_error_percent > 0) {
+    for (;;) {
+      std::array<bool, 3> more{};
+      bool any = false;
+      uint64_t next = 0;
+      for (int c = 0; c < 3; ++c) {
+        const Eigen::Matrix3d mc = estimate_covariance(a[c], result.pixels_used).mc;
+        const double g = a[c].x.g();
+        const double worst = std::max({std::sqrt(std::max(mc(0, 0), 0.0)), std::sqrt(std::max(mc(1, 1), 0.0)),
+                                       (1 - g * g) * std::sqrt(std::max(mc(2, 2), 0.0))}) / (ft.target_error_percent / 100);
+        if (!(worst > 1)) continue;  // met (or no estimate of it)
+        if (photons[c] >= ft.max_photons) {
+          target_missed = true;
+          continue;
+        }
+        uint64_t n = photons[c] * 4;
+        while (double(n) < 1.2 * worst * worst * double(photons[c]) && n < ft.max_photons) n *= 2;
+        more[c] = any = true, next = std::max(next, std::min(n, ft.max_photons));
+      }
+      if (!any) break;
+      // One photon count for the channels refitted together (one Monte Carlo dispatch).
+      for (int c = 0; c < 3; ++c)
+        if (more[c]) photons[c] = next;
+      if (ft.progress) ft.progress("full transport: --target-error " + std::to_string(ft.target_error_percent) + " %: refitting at " +
+                                   std::to_string(next) + " photons");
+      solve(a, more, "target error", next, 0);
+      final_eval(a, more, next);
+    }
+  }
 
   for (int c = 0; c < 3; ++c) {
     ChannelResult& r = result.channels[c];
@@ -826,22 +880,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.stopped = s.stopped;
     r.rms_error_percent = s.at.ee > 0 ? 100 * std::sqrt(std::max(s.at.mean_cost, 0.0) / s.at.ee) : 0;
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
-    // Photon noise: (J^T W J)^-1 chi^2 / (n - 3), chi^2 from the product of the halves'
-    // residuals (the model's own Monte Carlo noise cancels in it, so it is not counted twice);
-    // the model's Monte Carlo noise propagated through the normal equations from its batches:
-    // H^-1 Cov(sum_b g_b dm_b) H^-1.
-    // At the bound beta = sigma the estimate is the bound's problem's (log beta = log sigma, and
-    // atanh g): its covariance, with T mapping those two onto the three. The free problem's
-    // there counted a direction the estimate cannot move in ("outside 2", albedo 1: sd of sigma
-    // 4 % where the data fix the shared sigma = beta to 0.023 %).
     const bool at_bound = at_albedo_bound(s.x);
-    Eigen::Matrix<double, 3, Eigen::Dynamic> T = Eigen::Matrix3d::Identity();
-    if (at_bound) T = albedo_bound_map();
-    const Eigen::MatrixXd Hr = T.transpose() * s.at.H * T, Hri = Hr.inverse();
-    const double dof = std::max(double(result.pixels_used) - double(T.cols()), 1.0);
-    const Eigen::Matrix3d data = T * Hri * T.transpose() * (std::max(s.at.cross_cost, 0.0) / dof);
-    const Eigen::Matrix3d mc = T * (Hri * (T.transpose() * s.at.mc * T) * Hri) * T.transpose();
-    const Eigen::Matrix3d cov = data + mc;
+    const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);
+    const Eigen::Matrix3d& mc = ec.mc;
+    const Eigen::Matrix3d cov = ec.data + ec.mc;
+    r.photons_per_evaluation = photons[c];
     const double jac[3] = {r.extinction, r.scattering, 1 - r.g * r.g};
     if (cov.allFinite()) {
       r.sd_extinction = jac[0] * std::sqrt(std::max(cov(0, 0), 0.0));
@@ -860,8 +903,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
     if (at_bound)
-      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the estimate and its "
-                                "error are the bound's (extinction and scattering moving together)");
+      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
+                                "error is one-sided (it is at least the scattering; the data allow it above by about its error)");
+  }
+  if (target_missed) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf, "full transport: --target-error %g %% not reached in every channel at --max-photons %.3g "
+                  "(uncertainty.monte_carlo says how far)", ft.target_error_percent, double(ft.max_photons));
+    result.warnings.push_back(buf);
   }
   result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at --photons "
                             "(uncertainty.monte_carlo); against the actual errors on all-orders photographs (g's too small): "

@@ -26,6 +26,13 @@ struct FullTransportOptions {
   // (rho >= 5 mm) exceeds this in some channel; otherwise it returns with `transport` "single"
   // and no estimate, and the caller fits single scattering.
   double auto_tolerance = -1;
+  // Above 0: after the fit at `photons`, a channel whose Monte Carlo part of the standard error
+  // of sigma or beta exceeds this (percent; of g: this / 100) is refitted from its estimate at
+  // more photons (the factor its error asks for, rounded up to a power of 2, at least 4), until
+  // it is met or `max_photons` is reached (a warning then). The photon noise's part is the
+  // data's: more photons in the model do not reduce it.
+  double target_error_percent = -1;
+  uint64_t max_photons = uint64_t(1) << 25;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

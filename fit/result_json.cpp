@@ -16,7 +16,7 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
     u["g"] = ch.g_defined ? json(ch.sd_g) : json(nullptr);
     if (r.transport == "full")  // the part of the above that the model's own Monte Carlo adds
       u["monte_carlo"] = {{"extinction", ch.sd_mc_extinction}, {"scattering", ch.sd_mc_scattering}, {"g", ch.sd_mc_g}};
-    channels.push_back({{"name", names[c]},
+    json one = {{"name", names[c]},
                         {"extinction", ch.extinction},
                         {"scattering", ch.scattering},
                         {"absorption", std::max(ch.extinction - ch.scattering, 0.0)},
@@ -26,7 +26,9 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
                         {"iterations", ch.iterations},
                         {"stopped", ch.stopped},
                         {"uncertainty", u},
-                        {"higher_order_share", ch.higher_order_share ? json(*ch.higher_order_share) : json(nullptr)}});
+                        {"higher_order_share", ch.higher_order_share ? json(*ch.higher_order_share) : json(nullptr)}};
+    if (r.transport == "full") one["monte_carlo_photons_per_evaluation"] = ch.photons_per_evaluation;
+    channels.push_back(one);
   }
   json j = {{"channels", channels},
             {"units", "mm^-1 (extinction, scattering, absorption); g dimensionless"},

@@ -315,6 +315,11 @@ TEST_F(Cli, WaterCalibrationGivesAbsoluteScatteringAndSigmaHat) {
       {path("medium.exr") + " --scene " + path("guess.json") + " --water " + path("dark.exr"), 4, "dark.exr: bulb pixel"},
       {path("medium.exr") + " --scene " + path("guess.json") + " --start water", 2, "--start water needs --water"},
       {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm 3", 2, "is inside the bulb"},
+      // CLI11's ranges let NaN through; every floating-point option refuses it (and inf).
+      {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm nan", 2, "--exclude-mm: Value nan is not a finite"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --transport full --target-error nan", 2, "is not a finite"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --transport auto --transport-tolerance nan", 2, "is not a finite"},
+      {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm 1e999", 2, "is not a finite"},
   };
   for (auto& c : cases) {
     Result e = run("fit " + c.args + " -o " + path("out.json"));
@@ -632,9 +637,11 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
+    EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 16384) << "no --target-error: the photons stay";
   }
   for (const std::string& bad : std::vector<std::string>{" --transport full --method paper", " --transport auto --method nelder-mead",
-                                " --transport full --photons 100"}) {
+                                " --transport full --photons 100", " --transport full --target-error 0",
+                                " --transport full --target-error 1 --max-photons 10"}) {
     r = run(fit + bad + " -o " + path("bad.json"));
     EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
     EXPECT_FALSE(fs::exists(path("bad.json"))) << bad;

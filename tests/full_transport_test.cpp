@@ -231,6 +231,7 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     ASSERT_TRUE(ch.higher_order_share.has_value());
     EXPECT_GT(ch.sd_mc_extinction, 0) << "the model's own Monte Carlo noise is part of the error";
     EXPECT_GE(ch.sd_extinction, ch.sd_mc_extinction);
+    EXPECT_EQ(ch.photons_per_evaluation, photons) << c;
   }
   EXPECT_GT(*r.channels[1].higher_order_share, min_share);
   EXPECT_GT(r.monte_carlo_photons, 0u);
@@ -240,6 +241,53 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
   // From the grid's start. Sea water at its Table 1 dilution (mostly absorbing: a fifth of the
   // light in higher orders), a juice-like medium (about half) and a moderate scatterer.
   recovers_its_own_model({{0.033623, 0.015, 0.008}, {0.002415, 0.006, 0.004}, {0.842, 0.7, 0.5}}, 0.3);
+}
+
+// --target-error: each channel refitted at the photons its Monte Carlo error asks for until the
+// target is met, or stopped at --max-photons with a warning; the estimates stay within their
+// (now smaller) errors. From 2^14 photons (sd of sigma 4-9 %, of beta up to ~30 %), a start near
+// the truth (the grid is the tests' above), an image of 2^20 photons (its own noise is in no
+// reported error, so it must have many more than the fit).
+TEST(FullTransport, RaisesItsPhotonsUntilTheTargetErrorIsMet) {
+  const Medium truth{{0.015, 0.01, 0.008}, {0.009, 0.006, 0.004}, {0.7, 0.6, 0.5}};
+  Scene s = tank(32, truth);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.seed = 3;
+  ft.photons = 1 << 21;
+  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
+  const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
+  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  ft.photons = 1 << 16;
+  ft.target_error_percent = 3;
+  ft.max_photons = 1 << 18;
+  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  fit::FitOptions opt;
+  opt.global_start = false, opt.start = truth;
+  for (int c = 0; c < 3; ++c) opt.start->extinction[c] *= 1.05, opt.start->scattering[c] *= 0.9, opt.start->g[c] -= 0.03;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  bool raised = false, capped = false;
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    std::printf("channel %d: %llu photons, sigma %.6g (true %.6g) +- %.2g (mc %.2g), beta %.6g (%.6g) +- %.2g (mc %.2g), "
+                "g %.4f (%.4f) +- %.2g (mc %.2g), %s\n", c, (unsigned long long)ch.photons_per_evaluation, ch.extinction,
+                truth.extinction[c], ch.sd_extinction, ch.sd_mc_extinction, ch.scattering, truth.scattering[c], ch.sd_scattering,
+                ch.sd_mc_scattering, ch.g, truth.g[c], ch.sd_g, ch.sd_mc_g, ch.stopped.c_str());
+    const double t = ft.target_error_percent / 100;
+    const bool met = ch.sd_mc_extinction <= t * ch.extinction && ch.sd_mc_scattering <= t * ch.scattering && ch.sd_mc_g <= t;
+    EXPECT_TRUE(met || ch.photons_per_evaluation == ft.max_photons) << c;
+    capped = capped || !met;
+    raised = raised || ch.photons_per_evaluation > ft.photons;
+    EXPECT_GT(ch.sd_mc_extinction, 0) << c;
+    EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
+    EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
+    EXPECT_EQ(ch.stopped, "outer step below tolerance") << c;
+  }
+  EXPECT_TRUE(raised) << "2^16 photons cannot meet 3 %";
+  bool warned = false;
+  for (const auto& w : r.warnings) warned = warned || w.find("--target-error") != std::string::npos;
+  EXPECT_EQ(warned, capped) << "a warning exactly when some channel stopped at --max-photons";
 }
 
 // A milk-like medium (albedo 0.99, g 0.9, ~75 % of the light in higher orders) from a start 5 %
