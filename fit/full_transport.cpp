@@ -863,8 +863,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       // One photon count for the channels refitted together (one Monte Carlo dispatch).
       for (int c = 0; c < 3; ++c)
         if (more[c]) photons[c] = next;
-      if (ft.progress) ft.progress("full transport: --target-error " + std::to_string(ft.target_error_percent) + " %: refitting at " +
-                                   std::to_string(next) + " photons");
+      if (ft.progress) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "full transport: --target-error %g %%: refitting at %.3g photons", ft.target_error_percent,
+                      double(next));
+        ft.progress(buf);
+      }
       solve(a, more, "target error", next, 0);
       final_eval(a, more, next);
     }
