@@ -241,7 +241,7 @@ int run_fit(const FitCommand& a) {
   std::string model_name = fit::method_name(opt.method);
   if (result.transport == "full") {
     // Single scattering plus a fresh Monte Carlo of the higher orders at the estimate (the
-    // fit's photons and seed), over the pixels the full fit used (its disc on the face).
+    // fit's seed; the most photons any channel ended at), over the pixels the full fit used.
     fit::FullTransportOptions ft;
     ft.photons = a.photons;
     for (const auto& ch : result.channels) ft.photons = std::max(ft.photons, ch.photons_per_evaluation);

@@ -106,8 +106,8 @@ int main(int argc, char** argv) {
   auto* mat_mix = material->add_subcommand("mix", "Undiluted media mixed by volume parts, then diluted (paper Eq. 9-10)");
   mat_mix->add_option("parts", mix_parts, "NAME:PARTS ...")->required();
   for (auto* sub : {mat_show, mat_mix}) {
-    sub->add_option("--volume-ml", mat_volume, "Volume V in the 23-litre tank (fraction V / 23 l)");
-    sub->add_option("--fraction", mat_fraction, "Volume fraction of the undiluted medium");
+    sub->add_option("--volume-ml", mat_volume, "Volume V in the 23-litre tank (fraction V / 23 l)")->check(cmd::kFinite);
+    sub->add_option("--fraction", mat_fraction, "Volume fraction of the undiluted medium")->check(cmd::kFinite);
     sub->add_option("--format", mat_format, "json, pbrt (pbrt-v4) or mitsuba (Mitsuba 3)")->check(CLI::IsMember({"json", "pbrt", "mitsuba"}));
     sub->add_option("--unit", mat_unit, "Scene length unit for pbrt/mitsuba scale: mm, cm or m")->check(CLI::IsMember({"mm", "cm", "m"}));
   }
@@ -115,7 +115,7 @@ int main(int argc, char** argv) {
   auto* mat_save = material->add_subcommand("save", "Add a fit result (RESULT.json) to your catalogue");
   mat_save->add_option("result", save_result, "RESULT.json from dilute fit")->required();
   mat_save->add_option("--name", mat_name, "Name to use it by")->required();
-  mat_save->add_option("--volume-ml", mat_volume, "Volume of medium in the 23-litre tank when photographed");
+  mat_save->add_option("--volume-ml", mat_volume, "Volume of medium in the 23-litre tank when photographed")->check(cmd::kFinite);
   mat_save->add_option("--catalogue", save_catalogue, "Catalogue file (default $DILUTE_MATERIALS or ~/.config/dilute/materials.json)");
 
   for (auto* sub : {model, render}) {

@@ -940,11 +940,13 @@ int main(int argc, char** argv) {
     f->add_flag("--quick", fo.quick, "One medium, 64^2, fewer photons");
     f->add_option("--pixels", fo.pixels, "Camera pixels per side over the 300 mm face (default 128)")->check(CLI::Range(32, 4096));
     f->add_option("--truth-photons", fo.truth_photons, "The photographs' Monte Carlo photons per channel (default 2^23)");
-    f->add_option("--photons", fo.photons, "The fit's Monte Carlo photons per medium and evaluation (default 2^21)");
+    f->add_option("--photons", fo.photons, "The fit's Monte Carlo photons per medium and evaluation (default 2^21)")
+        ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
     f->add_option("--target-error", fo.target_error_percent,
                   "The fit's --target-error: refit at more photons until the Monte Carlo part of the error is below this (percent)")
         ->check(CLI::Range(1e-3, 100.0));
-    f->add_option("--max-photons", fo.max_photons, "The fit's --max-photons with --target-error (default 2^25)");
+    f->add_option("--max-photons", fo.max_photons, "The fit's --max-photons with --target-error (default 2^25)")
+        ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
     f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");
@@ -966,6 +968,7 @@ int main(int argc, char** argv) {
   }
   try {
     if (full->parsed() || seeds->parsed()) {
+      if (std::isnan(fo.target_error_percent)) throw Error(kExitUsage, "--target-error: not a number");
       if (fo.quick) fo.pixels = std::min(fo.pixels, 64), fo.truth_photons = std::min<uint64_t>(fo.truth_photons, 1 << 20),
                     fo.photons = std::min<uint64_t>(fo.photons, 1 << 18);
       return full->parsed() ? bench::run_full_transport(fo) : bench::run_full_transport_seeds(fo);

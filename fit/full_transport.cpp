@@ -32,6 +32,7 @@ constexpr int kMaxReferences = 5;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
+constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
 
 // Optimiser coordinates: log sigma, log beta, atanh g.
 struct Params {
@@ -699,6 +700,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     throw Error(kExitUsage, std::string("the full-transport fit runs Levenberg-Marquardt only (asked ") + method_name(o.method) + ")");
   if (ft.photons < 4096 || ft.start_photons < 256)
     throw Error(kExitUsage, "the full-transport fit needs at least 4096 photons per medium (and 256 for the start)");
+  if (ft.photons > kMaxPhotons || (ft.target_error_percent > 0 && ft.max_photons > kMaxPhotons))
+    throw Error(kExitUsage, "the full-transport fit takes at most 2^31 photons per medium and evaluation");
   FitResult result;
   result.method = o.method;
   result.weighting = o.weighting;
@@ -848,14 +851,16 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       for (int c = 0; c < 3; ++c) {
         const Eigen::Matrix3d mc = estimate_covariance(a[c], result.pixels_used).mc;
         const double g = a[c].x.g();
-        const double worst = std::max({std::sqrt(std::max(mc(0, 0), 0.0)), std::sqrt(std::max(mc(1, 1), 0.0)),
-                                       (1 - g * g) * std::sqrt(std::max(mc(2, 2), 0.0))}) / (ft.target_error_percent / 100);
-        if (!(worst > 1)) continue;  // met (or no estimate of it)
-        if (photons[c] >= ft.max_photons) {
+        const double sd[3] = {std::sqrt(mc(0, 0)), std::sqrt(mc(1, 1)), (1 - g * g) * std::sqrt(mc(2, 2))};
+        double worst = 0;
+        for (double v : sd) worst = std::isfinite(v) ? std::max(worst, v) : HUGE_VAL;  // no estimate of it: not met
+        worst /= ft.target_error_percent / 100;
+        if (worst <= 1) continue;
+        if (photons[c] >= ft.max_photons || !std::isfinite(worst)) {
           target_missed = true;
           continue;
         }
-        uint64_t n = photons[c] * 4;
+        uint64_t n = photons[c] * 4;  // photons <= max <= 2^31: no overflow
         while (double(n) < 1.2 * worst * worst * double(photons[c]) && n < ft.max_photons) n *= 2;
         more[c] = any = true, next = std::max(next, std::min(n, ft.max_photons));
       }
@@ -916,8 +921,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                   "(uncertainty.monte_carlo says how far)", ft.target_error_percent, double(ft.max_photons));
     result.warnings.push_back(buf);
   }
-  result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at --photons "
-                            "(uncertainty.monte_carlo); against the actual errors on all-orders photographs (g's too small): "
+  result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at each "
+                            "channel's monte_carlo_photons_per_evaluation (uncertainty.monte_carlo); against the actual errors on all-orders photographs (g's too small): "
                             "docs/FULL_TRANSPORT.md");
   result.evaluations = fm.evaluations();
   result.monte_carlo_photons = fm.photons_used();

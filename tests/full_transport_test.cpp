@@ -245,19 +245,21 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
 
 // --target-error: each channel refitted at the photons its Monte Carlo error asks for until the
 // target is met, or stopped at --max-photons with a warning; the estimates stay within their
-// (now smaller) errors. From 2^14 photons (sd of sigma 4-9 %, of beta up to ~30 %), a start near
-// the truth (the grid is the tests' above), an image of 2^20 photons (its own noise is in no
-// reported error, so it must have many more than the fit).
+// (now smaller) errors. From 2^16 photons to the cap 2^18 in one round (one channel meets 3 %
+// there, two stay above: the warning), a start near the truth (the grid is the tests' above),
+// an image of 2^21 photons on another seed (its own noise is in no reported error, so it must
+// have many more than the fit, and its paths must not be the fit's).
 TEST(FullTransport, RaisesItsPhotonsUntilTheTargetErrorIsMet) {
   const Medium truth{{0.015, 0.01, 0.008}, {0.009, 0.006, 0.004}, {0.7, 0.6, 0.5}};
   Scene s = tank(32, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fit::FullTransportOptions ft;
-  ft.seed = 3;
+  ft.seed = 11;  // the image's; the fit's below
   ft.photons = 1 << 21;
   std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
   const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
   for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  ft.seed = 3;
   ft.photons = 1 << 16;
   ft.target_error_percent = 3;
   ft.max_photons = 1 << 18;
