@@ -48,13 +48,14 @@ void BM_Mask(benchmark::State& state, int w, int h) {
   for (auto _ : state) benchmark::DoNotOptimize(fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).used);
 }
 
-void BM_Evaluation(benchmark::State& state, int w, int h) {
+// One optimiser step: with the derivatives (an LM step) or without (a simplex step).
+void BM_Evaluation(benchmark::State& state, int w, int h, bool derivatives) {
   RgbImage img = read_rgb_exr(half_exr(w, h));
   Scene s = tank_scene(w, h);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fm.upload_measurement(img, fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).mask);
-  fm.reduce(Weighting::Poisson, 1e-12);
-  for (auto _ : state) benchmark::DoNotOptimize(fm.reduce(Weighting::Poisson, 1e-12)[0].ER);
+  fm.reduce(Weighting::Poisson, 1e-12, false, derivatives);
+  for (auto _ : state) benchmark::DoNotOptimize(fm.reduce(Weighting::Poisson, 1e-12, false, derivatives)[0].ER);
   state.counters["pixels/s"] = benchmark::Counter(double(w) * h * state.iterations(), benchmark::Counter::kIsRate);
 }
 
@@ -80,8 +81,9 @@ BENCHMARK_CAPTURE(BM_LoadHalfExr, 512x512, 512, 512)->Unit(benchmark::kMilliseco
 BENCHMARK_CAPTURE(BM_LoadHalfExr, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK_CAPTURE(BM_Mask, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Mask, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK_CAPTURE(BM_Evaluation, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_Evaluation, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK_CAPTURE(BM_Evaluation, 512x512, 512, 512, true)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Evaluation, 512x512_no_derivatives, 512, 512, false)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Evaluation, 3504x2336, 3504, 2336, true)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK_CAPTURE(BM_Fit, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 BENCHMARK_CAPTURE(BM_Fit, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 

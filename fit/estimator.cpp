@@ -56,9 +56,14 @@ Shape clamp(Shape x) {
 // Evaluates the three channels at once: beta, sigma, g per channel -> sums.
 class Evaluator {
  public:
-  Evaluator(ForwardModel& model, Weighting w, double floor, bool need_max)
-      : model_(model), weighting_(w), floor_(floor), need_max_(need_max) {}
+  Evaluator(ForwardModel& model, Weighting w, double floor, bool need_max, bool derivatives)
+      : model_(model), weighting_(w), floor_(floor), need_max_(need_max), derivatives_(derivatives) {}
+  // derivatives: the sums in sigma and g too (LM's steps, the final covariance); a simplex
+  // reads only EE, ER, RR (and max R), so its evaluations go without them.
   std::array<ChannelSums, 3> operator()(const std::array<Shape, 3>& x, const Rgb& beta) {
+    return evaluate(x, beta, derivatives_);
+  }
+  std::array<ChannelSums, 3> evaluate(const std::array<Shape, 3>& x, const Rgb& beta, bool derivatives) {
     Medium m;
     for (int c = 0; c < 3; ++c) {
       m.extinction[c] = x[c].sigma();
@@ -67,7 +72,7 @@ class Evaluator {
     }
     model_.set_medium(shape_only(m));
     ++evaluations;
-    return model_.reduce(weighting_, floor_, need_max_);
+    return model_.reduce(weighting_, floor_, need_max_, derivatives);
   }
   // The weight model mu = beta R at the current estimate (IRLS round).
   void reweight(const std::array<Shape, 3>& x, const Rgb& beta) {
@@ -87,6 +92,7 @@ class Evaluator {
   Weighting weighting_;
   double floor_;
   bool need_max_;  // the paper's objective normalises by max R: every pixel is visited
+  bool derivatives_;
 };
 
 double cost(const ChannelSums& s, double beta) { return s.EE - 2 * beta * s.ER + beta * beta * s.RR; }
@@ -188,7 +194,7 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
     if (paper)  // MATLAB fminsearch on (sigma, g): 5 % initial simplex, TolX 1e-4
       nm.emplace_back(std::vector<double>{s.x.sigma(), s.x.g()}, std::vector<double>{0.05 * s.x.sigma(), s.x.g() != 0 ? 0.05 * s.x.g() : 0.00025}, 1e-4, 400);
     else
-      nm.emplace_back(std::vector<double>{s.x.s, s.x.t}, std::vector<double>{initial_step, initial_step}, o.tolerance, 2000);
+      nm.emplace_back(std::vector<double>{s.x.s, s.x.t}, std::vector<double>{initial_step, initial_step}, o.simplex_tolerance, 2000);
   }
   auto shape_of = [&](const std::vector<double>& v) {
     return paper ? clamp({std::log(std::max(v[0], kSigmaMin)), std::atanh(std::clamp(v[1], -0.9999, 0.9999))})
@@ -409,7 +415,7 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
   release_image();  // the image is not read again
   // Weights 1/mu are floored at 1e-6 of the brightest pixel: dark pixels do not dominate.
   const double floor = 1e-6 * std::max({data_max[0], data_max[1], data_max[2]});
-  Evaluator eval(model, result.weighting, floor, o.method == Method::Paper);
+  Evaluator eval(model, result.weighting, floor, o.method == Method::Paper, o.method == Method::LevenbergMarquardt);
 
   std::array<ChannelState, 3> st;
   const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium
@@ -458,7 +464,7 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
   // Final sums at the estimate: cost, uncertainty.
   std::array<Shape, 3> at{st[0].x, st[1].x, st[2].x};
   Rgb beta{st[0].beta, st[1].beta, st[2].beta};
-  auto sums = eval(at, beta);
+  auto sums = eval.evaluate(at, beta, true);
   for (int c = 0; c < 3; ++c) {
     ChannelResult& r = result.channels[c];
     const ChannelSums& s = sums[c];

@@ -19,6 +19,10 @@ struct FitOptions {
   Weighting weighting = Weighting::Poisson;
   std::optional<Medium> start;  // default: the scene's medium, else sigma 0.01, g 0.5
   double tolerance = 1e-10;     // on the step in (log sigma, atanh g) units
+  // Nelder-Mead: on the simplex's size, same units. Its cost EE - ER^2/RR cancels to ~1e-16 of
+  // EE, which resolves the coordinates to ~1e-8 only; a smaller simplex wanders in rounding
+  // (answers within ~3e-7 either way, at 20 % fewer evaluations).
+  double simplex_tolerance = 1e-8;
   int max_iterations = 200;
   bool global_start = true;     // (sigma, g) grid on the radial profile before the optimiser
 };

@@ -329,7 +329,7 @@ std::vector<LineValues> ForwardModel::trace(std::span<const std::array<double, 2
       }
       v.z_front = get(6);
       v.loops = get(7);
-      for (int c = 0; c < 3; ++c) {
+      for (int c = 0; c < 3 && derivatives; ++c) {  // otherwise unwritten: left 0
         v.dq_dsigma[c] = get(8 + c);
         v.dq_dg[c] = get(11 + c);
       }
@@ -386,7 +386,7 @@ std::vector<Rgb> ForwardModel::radiance_at(std::span<const std::array<double, 2>
 }
 
 void ForwardModel::update_weight_model() {
-  build_profile(false);
+  build_profile(false, false);
   fill_image(ShaderId::Fill, *profile_, profile_bins_, nullptr);
 }
 
@@ -501,11 +501,11 @@ void ForwardModel::render(EvalPath path, RgbImage& img) {
     fill_image(ShaderId::Image, unused, 0, &img);
     return;
   }
-  build_profile(false);
+  build_profile(false, false);
   fill_image(ShaderId::Fill, *profile_, profile_bins_, &img);
 }
 
-void ForwardModel::build_profile(bool derivatives) {
+void ForwardModel::build_profile(bool fit, bool derivatives) {
   // Radial profile on a log-spaced rho grid covering every footprint sample of the image.
   const bool d = precision_ == Precision::FP64;
   const auto& cam = scene_.camera;
@@ -518,7 +518,7 @@ void ForwardModel::build_profile(bool derivatives) {
       rho_max = std::max(rho_max, std::hypot(x - sp[0], y - sp[1]));
   rho_max = std::max(rho_max * 1.001, 1e-3);
   const double rho_min = sphere ? 1e-3 * std::min(p, scene_.source.radius_mm) : 0.499 * p;
-  const int bins = derivatives ? fit_bins() : quad_.radial_bins;
+  const int bins = fit ? fit_bins() : quad_.radial_bins;
   const double u0 = std::log(rho_min), du = (std::log(rho_max) - u0) / (bins - 1);
   params_[P_LOG_RHO0] = u0;
   params_[P_LOG_RHO_STEP] = du;
@@ -577,13 +577,13 @@ bool ForwardModel::projection_applies() const {
   return scene_.symmetric() && s * rho_max * du <= 0.08;
 }
 
-std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor, bool need_max) {
+std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weight_floor, bool need_max, bool derivatives) {
   if (!mask_) throw Error(kExitInternal, "internal: reduce() before upload_measurement()");
   if (!scene_.symmetric())
     throw Error(kExitUsage, scene_.origin + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
   params_[P_WEIGHT_FLOOR] = weight_floor;
   if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
-  build_profile(true);                     // also uploads the parameters
+  build_profile(true, derivatives);        // also uploads the parameters
   // Whether pixels need the listed pass depends on the mask and the footprint rule only: a
   // projection found useless stays so until either changes.
   // Where most pixels need s x s > 1 footprints (coarse pixels: sigma p large), the listed
@@ -597,8 +597,8 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
                           int(projection_.D[0].size()) != profile_bins_))
     project(weighting);
   last_projected_ = last_projected_ && !useless();
-  if (!last_projected_) return dispatch_reduce(weighting, false);
-  auto out = dispatch_reduce(weighting, true);  // the listed pixels next to the source
+  if (!last_projected_) return dispatch_reduce(weighting, false, derivatives);
+  auto out = dispatch_reduce(weighting, true, derivatives);  // the listed pixels next to the source
   // The rest from the projection: f_i = I0 e^{-sigma h0_i} q_i and its derivatives.
   const int n = profile_bins_;
   const bool d = precision_ == Precision::FP64;
@@ -700,7 +700,7 @@ void ForwardModel::project(Weighting weighting) {
   pr.footprint_sigma = params_[P_FOOTPRINT_SIGMA];
 }
 
-std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bool listed) {
+std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bool listed, bool derivatives) {
   const auto& cam = scene_.camera;
   const size_t n = listed ? near_list_->as<uint32_t>()[0] : size_t(cam.pixels[0]) * cam.pixels[1];
   std::array<ChannelSums, 3> out{};
@@ -714,7 +714,7 @@ std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bo
     near_list_ = std::make_unique<vk::Buffer>(ctx_, 2 * sizeof(uint32_t));
     std::fill_n(near_list_->as<uint32_t>().data(), 2, 0u);
   }
-  vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, false, int(weighting), listed);
+  vk::Pipeline& pipe = pipeline(ShaderId::FitReduce, derivatives, int(weighting), listed);
   bind_fit_buffers(pipe, *partial_);
   const Push push = fit_push(scene_, profile_bins_);
   ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, groups, 1); });

@@ -71,7 +71,10 @@ class ForwardModel {
   void upload_measurement(const RgbImage& image, const std::vector<uint8_t>& mask);
   // Frees the measurement's device planes (after a fit, before rendering its prediction).
   void release_measurement();
-  std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor, bool need_max = false);
+  // derivatives = false (a derivative-free optimiser) traces the profile without dR/dsigma,
+  // dR/dg: the derivative sums come back 0, and each call costs about half.
+  std::array<ChannelSums, 3> reduce(Weighting weighting, double weight_floor, bool need_max = false,
+                                    bool derivatives = true);
   // For tests and benchmarks: whether the last reduce() used the projection.
   bool last_reduce_projected() const { return last_projected_; }
   // Renders the current medium into the device planes that Poisson/relative weights read.
@@ -79,12 +82,14 @@ class ForwardModel {
 
  private:
   vk::Pipeline& pipeline(ShaderId id, bool derivatives = false, int weighting = 0, bool listed = false);
-  std::array<ChannelSums, 3> dispatch_reduce(Weighting weighting, bool listed);
+  std::array<ChannelSums, 3> dispatch_reduce(Weighting weighting, bool listed, bool derivatives);
   void project(Weighting weighting);
   void bind_fit_buffers(vk::Pipeline& pipe, vk::Buffer& partial);
   bool projection_applies() const;
   int fit_bins() const;
-  void build_profile(bool derivatives);  // radial profile on the log grid into profile_
+  // Radial profile on the log grid into profile_: the fit's bins (fit = true, with or without
+  // derivatives) or the renderer's.
+  void build_profile(bool fit, bool derivatives);
   void upload_params();
   Rgb finish(double rho, const LineValues& v) const;
   void fill_image(ShaderId id, vk::Buffer& profile, int bins, RgbImage* out);  // null: keep on device

@@ -2,8 +2,10 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 // The fit's per-iteration work: predict every masked pixel from the radial profile (beta = 1),
-// with its derivatives in sigma and g, and reduce per channel to the weighted sums the host's
-// optimisers need. Nothing per pixel leaves the device; each workgroup writes 36 partial sums.
+// with (DERIVATIVES, single_scatter.glsl's constant) its derivatives in sigma and g, and reduce
+// per channel to the weighted sums the host's optimisers need (without DERIVATIVES the sums in
+// Rs, Rg stay 0: a simplex does not read them). Nothing per pixel leaves the device; each
+// workgroup writes 36 partial sums.
 layout(local_size_x_id = 20) in;
 #include "single_scatter.glsl"
 #include "footprint.glsl"
@@ -59,15 +61,20 @@ void main() {
         REAL rho = sqrt(dx * dx + dy * dy);
         REAL h0 = sqrt(rho * rho + zs * zs);
         REAL q[3], qs[3], qg[3];
-        interpolate(rho, 0, q);
-        interpolate(rho, 8, qs);
-        interpolate(rho, 11, qg);
+        const Stencil st = stencil_at(rho);
+        interpolate(st, 0, q);
+        if (DERIVATIVES) {
+          interpolate(st, 8, qs);
+          interpolate(st, 11, qg);
+        }
         REAL wfp = footprint_weight(s, a) * footprint_weight(s, b);
         for (int c = 0; c < 3; ++c) {
           REAL scale = wfp * channel(c, PC_INTENSITY) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
           R[c] += scale * q[c];
-          Rs[c] += scale * (qs[c] - h0 * q[c]);  // d/dsigma of e^{-sigma h0} q
-          Rg[c] += scale * qg[c];
+          if (DERIVATIVES) {
+            Rs[c] += scale * (qs[c] - h0 * q[c]);  // d/dsigma of e^{-sigma h0} q
+            Rg[c] += scale * qg[c];
+          }
         }
       }
     }
@@ -81,14 +88,16 @@ void main() {
       int o = c * SUMS;
       acc[o + 0] += w * e * e;
       acc[o + 1] += w * e * R[c];
-      acc[o + 2] += w * e * Rs[c];
-      acc[o + 3] += w * e * Rg[c];
       acc[o + 4] += w * R[c] * R[c];
-      acc[o + 5] += w * R[c] * Rs[c];
-      acc[o + 6] += w * R[c] * Rg[c];
-      acc[o + 7] += w * Rs[c] * Rs[c];
-      acc[o + 8] += w * Rs[c] * Rg[c];
-      acc[o + 9] += w * Rg[c] * Rg[c];
+      if (DERIVATIVES) {
+        acc[o + 2] += w * e * Rs[c];
+        acc[o + 3] += w * e * Rg[c];
+        acc[o + 5] += w * R[c] * Rs[c];
+        acc[o + 6] += w * R[c] * Rg[c];
+        acc[o + 7] += w * Rs[c] * Rs[c];
+        acc[o + 8] += w * Rs[c] * Rg[c];
+        acc[o + 9] += w * Rg[c] * Rg[c];
+      }
       acc[o + 10] = max(acc[o + 10], R[c]);
       acc[o + 11] += REAL(1);
     }

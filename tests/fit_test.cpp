@@ -76,9 +76,10 @@ void recover(const Scene& scene, const std::vector<Case>& sets, fit::Method meth
   ForwardModel fm(context(), scene, Precision::FP64, default_quadrature(Precision::FP64));
   const int pixels = scene.camera.pixels[0], images = int(sets.size());
   double worst_s = 0, worst_b = 0, worst_g = 0;
-  int worst_iterations = 0;
+  int worst_iterations = 0, most_evaluations = 0;
   for (const Case& c : sets) {
     fit::FitResult r = fit_synthetic(fm, c, method, Weighting::Poisson);
+    most_evaluations = std::max(most_evaluations, r.evaluations);
     for (int ch = 0; ch < 3; ++ch) {
       const auto& got = r.channels[ch];
       double es = std::abs(got.extinction / c.truth.extinction[ch] - 1);
@@ -92,8 +93,10 @@ void recover(const Scene& scene, const std::vector<Case>& sets, fit::Method meth
       EXPECT_LE(eg, 1e-5) << "g, truth " << c.truth.g[ch] << " got " << got.g;
     }
   }
-  std::printf("%s %s %dx%d, %d parameter sets: worst relative error sigma %.2g beta %.2g, |g| %.2g, most iterations %d\n",
-              fit::method_name(method), what, pixels, pixels, 3 * images, worst_s, worst_b, worst_g, worst_iterations);
+  std::printf("%s %s %dx%d, %d parameter sets: worst relative error sigma %.2g beta %.2g, |g| %.2g, most iterations %d, "
+              "most device evaluations per image %d\n",
+              fit::method_name(method), what, pixels, pixels, 3 * images, worst_s, worst_b, worst_g, worst_iterations,
+              most_evaluations);
 }
 
 void recover(int pixels, int images, fit::Method method, uint32_t seed) {
