@@ -950,6 +950,8 @@ int main(int argc, char** argv) {
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
     f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");
+    f->add_flag("--seed-per-medium", fo.seed_per_medium,
+                "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");
   };
   auto* full = app.add_subcommand("full", "Issue 8: full-transport and single-scattering fits of all-orders photographs");

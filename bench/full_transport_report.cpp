@@ -3,6 +3,7 @@
 #include <cairo.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -159,15 +160,18 @@ int run_full_transport(const FullReportOptions& o) {
   std::printf("%-44s %s %6s | %-22s | %-40s | %s\n", "medium", "ch", "share", "single: sigma beta g err", "full: sigma beta g err (sd)",
               "time single / full");
   int n = 0, pass = 0, pass1sd = 0;
+  std::array<int, 3> within1{}, within2{};  // per parameter (sigma, beta, g): |error| <= 1 and 2 reported sd
   char buf[1000];
   for (size_t i = 0; i < list.size(); ++i) {
     const Medium& truth = list[i].medium;
     scene.medium = truth;
     Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i), 7 + i);
     ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+    const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(i) : 1;
     if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
       fit::FullTransportOptions ft;
       ft.photons = o.photons;
+      ft.seed = fit_seed;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
       expose(ph.image, 7 + i);
       for (size_t k = 0; k < ph.mask.size(); ++k) ph.mask[k] = ph.mask[k] && std::isfinite(ph.image.channel[0][k]);
@@ -178,6 +182,7 @@ int run_full_transport(const FullReportOptions& o) {
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
     ft.photons = o.photons;
+    ft.seed = fit_seed;
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     t0 = std::chrono::steady_clock::now();
@@ -194,6 +199,8 @@ int run_full_transport(const FullReportOptions& o) {
       for (int k = 0; k < 3; ++k) {
         ok = ok && std::abs(ef[k]) <= std::max(tol[k], 2 * sd[k]);
         ok1 = ok1 && std::abs(ef[k]) <= std::max(tol[k], sd[k]);
+        within1[k] += std::abs(ef[k]) <= sd[k];
+        within2[k] += std::abs(ef[k]) <= 2 * sd[k];
       }
       ++n, pass += ok, pass1sd += ok1;
       const double share = f.higher_order_share.value_or(0);
@@ -222,6 +229,9 @@ int run_full_transport(const FullReportOptions& o) {
     std::fflush(stdout);
   }
   std::printf("full fit within max(1 %% / 0.01, 2 sd): %d of %d channels; within max(1 %% / 0.01, 1 sd): %d\n", pass, n, pass1sd);
+  // Honest Gaussian errors leave 68 % within 1 sd, 95 % within 2.
+  std::printf("within 1 / 2 reported sd (honest: 68 / 95 %%): sigma %d / %d, beta %d / %d, g %d / %d of %d (fit seed %s)\n", within1[0],
+              within2[0], within1[1], within2[1], within1[2], within2[2], n, o.seed_per_medium ? "per medium" : "1 for all");
   if (!o.out_dir.empty()) {
     write_text_atomically(o.out_dir + "/full.csv", csv);
     write_plot(o.out_dir + "/full.png", pts);

@@ -22,6 +22,9 @@ struct FullReportOptions {
   // the fit's Monte Carlo seed fixed; "fit": the fit's seed only, one photograph).
   std::string vary = "both";
   bool self = false;     // photographs of the fit's own model (its seed), noisy: isolates the optimiser
+  // full: the fit's Monte Carlo seed 1 + the medium's index instead of 1 for every medium, so
+  // that the media's Monte Carlo errors are independent (tallies over channels then count).
+  bool seed_per_medium = false;
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;
 };

@@ -613,6 +613,7 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
       };
       const double h0 = std::hypot(std::exp(u0 + i * du), zs), att = I0 * std::exp(-sigma * h0);
       f[i] = att * at(0);
+      if (!derivatives) continue;
       fs[i] = att * (at(8) - h0 * at(0));
       fg[i] = att * at(11);
     }
@@ -634,8 +635,10 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
     ChannelSums& s = out[c];
     s.EE += projection_.EE[c];
     s.count += projection_.count[c];
-    s.ER += dot(f), s.ERs += dot(fs), s.ERg += dot(fg);
-    s.RR += form(f, f), s.RRs += form(f, fs), s.RRg += form(f, fg);
+    s.ER += dot(f), s.RR += form(f, f);
+    if (!derivatives) continue;  // their sums stay 0, as the listed pass leaves them
+    s.ERs += dot(fs), s.ERg += dot(fg);
+    s.RRs += form(f, fs), s.RRg += form(f, fg);
     s.RsRs += form(fs, fs), s.RsRg += form(fs, fg), s.RgRg += form(fg, fg);
   }
   return out;

@@ -168,6 +168,23 @@ TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
         worst = std::max(worst, std::abs(b[k] / a[k] - 1));
       }
     }
+    // A simplex's step (no derivatives), both passes: the same EE, ER, RR, max R and count
+    // (the listed pixels' atomic order aside), and derivative sums left 0.
+    for (bool plain : {true, false}) {
+      const auto& with = plain ? exact : proj;
+      auto without = fm.reduce(w, 1e-9, plain, false);
+      EXPECT_EQ(fm.last_reduce_projected(), !plain);
+      for (int c = 0; c < 3; ++c) {
+        const double a[] = {with[c].EE, with[c].ER, with[c].RR, with[c].max_R, with[c].count};
+        const double b[] = {without[c].EE, without[c].ER, without[c].RR, without[c].max_R, without[c].count};
+        for (int k = 0; k < 5; ++k)
+          EXPECT_NEAR(b[k], a[k], 1e-12 * std::abs(a[k])) << (plain ? "plain" : "projected") << " weighting " << int(w)
+                                                          << " channel " << c << " sum " << k << " without derivatives";
+        for (double d : {without[c].ERs, without[c].ERg, without[c].RRs, without[c].RRg, without[c].RsRs, without[c].RsRg,
+                         without[c].RgRg})
+          EXPECT_EQ(d, 0.0) << (plain ? "plain" : "projected") << " channel " << c;
+      }
+    }
   }
   std::printf("projected vs plain sums: worst relative difference %.2g\n", worst);
   fit::FitOptions o;
