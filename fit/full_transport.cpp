@@ -922,7 +922,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     result.warnings.push_back(buf);
   }
   result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at each "
-                            "channel's monte_carlo_photons_per_evaluation (uncertainty.monte_carlo); against the actual errors on all-orders photographs (g's too small): "
+                            "channel's monte_carlo_photons_per_evaluation (uncertainty.monte_carlo); against the actual errors on all-orders photographs: "
                             "docs/FULL_TRANSPORT.md");
   result.evaluations = fm.evaluations();
   result.monte_carlo_photons = fm.photons_used();

@@ -136,6 +136,29 @@ TEST(Fit, TruncatedLegendrePhaseRecoversStrongForwardScattering) {
   recover(s, sets, fit::Method::LevenbergMarquardt, "point Legendre N=50");
 }
 
+// A simplex's step (no derivatives) on both passes: the same EE, ER, RR, max R and count as
+// the step with them (`exact` plain, `proj` projected; the listed pixels' atomic order and
+// float32 rounding within `tol`), and the derivative sums left 0.
+void expect_same_without_derivatives(ForwardModel& fm, Weighting w, double floor, const std::array<ChannelSums, 3>& exact,
+                                     const std::array<ChannelSums, 3>& proj, double tol) {
+  for (bool plain : {true, false}) {
+    const auto& with = plain ? exact : proj;
+    auto without = fm.reduce(w, floor, plain, false);
+    const char* pass = plain ? "plain" : "projected";
+    EXPECT_EQ(fm.last_reduce_projected(), !plain);
+    for (int c = 0; c < 3; ++c) {
+      const double a[] = {with[c].EE, with[c].ER, with[c].RR, with[c].max_R, with[c].count};
+      const double b[] = {without[c].EE, without[c].ER, without[c].RR, without[c].max_R, without[c].count};
+      for (int k = 0; k < 5; ++k)
+        EXPECT_NEAR(b[k], a[k], tol * std::abs(a[k])) << pass << " weighting " << int(w) << " channel " << c << " sum " << k
+                                                      << " without derivatives";
+      for (double d : {without[c].ERs, without[c].ERg, without[c].RRs, without[c].RRg, without[c].RsRs, without[c].RsRg,
+                       without[c].RgRg})
+        EXPECT_EQ(d, 0.0) << pass << " channel " << c;
+    }
+  }
+}
+
 // Fine pixels (p <= 0.18 mm: one footprint sample away from the source) use the projection
 // onto the profile's basis: its sums must equal the plain pass over every pixel, for each
 // weighting, and a fit through it must recover the medium.
@@ -168,23 +191,7 @@ TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
         worst = std::max(worst, std::abs(b[k] / a[k] - 1));
       }
     }
-    // A simplex's step (no derivatives), both passes: the same EE, ER, RR, max R and count
-    // (the listed pixels' atomic order aside), and derivative sums left 0.
-    for (bool plain : {true, false}) {
-      const auto& with = plain ? exact : proj;
-      auto without = fm.reduce(w, 1e-9, plain, false);
-      EXPECT_EQ(fm.last_reduce_projected(), !plain);
-      for (int c = 0; c < 3; ++c) {
-        const double a[] = {with[c].EE, with[c].ER, with[c].RR, with[c].max_R, with[c].count};
-        const double b[] = {without[c].EE, without[c].ER, without[c].RR, without[c].max_R, without[c].count};
-        for (int k = 0; k < 5; ++k)
-          EXPECT_NEAR(b[k], a[k], 1e-12 * std::abs(a[k])) << (plain ? "plain" : "projected") << " weighting " << int(w)
-                                                          << " channel " << c << " sum " << k << " without derivatives";
-        for (double d : {without[c].ERs, without[c].ERg, without[c].RRs, without[c].RRg, without[c].RsRs, without[c].RsRg,
-                         without[c].RgRg})
-          EXPECT_EQ(d, 0.0) << (plain ? "plain" : "projected") << " channel " << c;
-      }
-    }
+    expect_same_without_derivatives(fm, w, 1e-9, exact, proj, 1e-12);
   }
   std::printf("projected vs plain sums: worst relative difference %.2g\n", worst);
   fit::FitOptions o;
@@ -232,6 +239,7 @@ TEST(Fit, ProjectedSumsHoldAtHardMediaInBothPrecisions) {
                                                             << " sum " << k << ": " << b[k] << " vs " << a[k];
         }
       }
+      expect_same_without_derivatives(fm, w, 1e-12, exact, proj, p == Precision::FP64 ? 1e-12 : 1e-6);
     }
     std::printf("%s, hard media: projected vs plain sums, worst relative difference %.2g\n", precision_name(p), worst);
   }
