@@ -93,8 +93,9 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
   f->add_option("--quality", a.quality, "fast (fp32), balanced (fp64, the default), exact; --precision overrides")
       ->check(CLI::IsMember({"fast", "balanced", "exact"}));
   f->add_option("--transport", a.transport,
-                "single (default): single scattering; full (experimental, docs/FULL_TRANSPORT.md): all orders, the Monte Carlo "
-                "inside the fit; auto: full where the start predicts more than --transport-tolerance of higher orders")
+                "auto (default): full where the start predicts more than --transport-tolerance of higher orders, single "
+                "scattering where not or where the image says it was rendered without them (dilute render's dilute:effects); "
+                "single: single scattering; full: all orders, the Monte Carlo inside the fit (docs/FULL_TRANSPORT.md)")
       ->check(CLI::IsMember({"single", "full", "auto"}));
   f->add_option("--photons", a.photons, "Full transport: Monte Carlo photons per medium and evaluation (default 2^21)")
       ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
@@ -105,12 +106,19 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
   f->add_option("--max-photons", a.max_photons,
                 "Full transport, --target-error: the most photons per medium and evaluation (default 2^25)")
       ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
+  f->add_option("--max-pixels", a.max_pixels,
+                "Full transport: above this many used pixels the image is fitted in k x k blocks, the smallest k that fits "
+                "(default 2^20: ~200 MB; fewer: faster, the radial profile's detail near the source coarser)")
+      ->check(CLI::Range(uint64_t(16), uint64_t(1) << 28));
   f->add_option("--mc-seed", a.mc_seed, "Full transport: the Monte Carlo's seed (the same for every iterate)");
   f->add_option("--transport-tolerance", a.transport_tolerance,
                 "Auto: the share of the light at rho >= 5 mm that single scattering may miss (default 0.05)")
       ->check(CLI::Range(1e-6, 1.0))->check(kFinite);
   f->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
-  f->callback([f, &a] { a.precision_given = f->count("--precision") > 0; });
+  f->callback([f, &a] {
+    a.precision_given = f->count("--precision") > 0;
+    a.transport_given = f->count("--transport") > 0;
+  });
   return f;
 }
 
@@ -132,15 +140,32 @@ int run_fit(const FitCommand& a) {
   if (a.exclude_mm >= 0 && a.exclude_mm < r)
     throw Error(kExitUsage, "--exclude-mm " + std::to_string(a.exclude_mm) + " is inside the bulb (radius " +
                                 std::to_string(r) + " mm): its disk is direct light, not scattering");
-  const bool transport = a.transport != "single";
+  // The default auto, with a method other than Levenberg-Marquardt: single scattering (said in
+  // transport_why; the fit's check of what it misses warns where that matters).
+  std::string transport_mode = a.transport, why;
+  if (!a.transport_given && a.method != "lm") {
+    transport_mode = "single";
+    why = "--method " + a.method + " fits single scattering only (the full transport is Levenberg-Marquardt's: --method lm)";
+  }
+  const bool transport = transport_mode != "single";
   if (transport && a.method != "lm")
     throw Error(kExitUsage, "--transport " + a.transport + " fits by Levenberg-Marquardt only (--method " + a.method + ")");
   for (const auto& out : {a.output, a.residuals, a.plot})
     if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
 
   std::vector<std::string> load_warnings;
-  RgbImage image = read_rgb_exr(a.image, &load_warnings);
+  std::optional<std::string> rendered;  // the image's dilute:effects: a rendering's own account of what it holds
+  RgbImage image = read_rgb_exr(a.image, &load_warnings, &rendered);
   check_camera_size(a.image, image, scene);
+  const bool no_higher_orders = rendered && rendered->find("multiple") == std::string::npos;
+  if (no_higher_orders && transport_mode == "auto") {
+    transport_mode = "single";
+    why = a.image + " says it holds no multiple scattering (" + kEffectsAttribute + " \"" + *rendered +
+          "\", written by dilute render): fitted with single scattering";
+  }
+  if (no_higher_orders && transport_mode == "full")
+    load_warnings.push_back(a.image + " says it holds no multiple scattering (" + kEffectsAttribute + " \"" + *rendered +
+                            "\"): --transport full fits higher orders it does not have");
   std::vector<uint8_t> user;
   if (!a.mask.empty()) user = fit::read_mask(a.mask, scene);
   std::optional<fit::BulbCalibration> cal;
@@ -187,25 +212,25 @@ int run_fit(const FitCommand& a) {
     // measured profile is taken first): a full-resolution fit holds it once, not twice.
     if (!a.plot.empty()) measured_profile = fit::radial_profile(scene, image, mask.mask);
     const bool keep_image = !a.residuals.empty();
-    std::string why;
     const bool room = scene.face_disc_radius_mm() > 2 * excl + 3 * p;
-    if (a.transport == "auto" && !room)
+    if (transport_mode == "auto" && !room)
       why = "full transport needs a disc on the tank's face around the source for its radial Monte Carlo (this scene's is " +
             std::to_string(scene.face_disc_radius_mm()) + " mm): fitted with single scattering";
-    if (transport && (a.transport == "full" || room)) {
+    if (transport_mode == "full" || (transport_mode == "auto" && room)) {
       fit::FullTransportOptions ft;
       ft.photons = a.photons;
       ft.seed = a.mc_seed;
-      ft.auto_tolerance = a.transport == "auto" ? a.transport_tolerance : -1;
+      ft.auto_tolerance = transport_mode == "auto" ? a.transport_tolerance : -1;
       ft.target_error_percent = a.target_error_percent;
       ft.max_photons = std::max(a.max_photons, a.photons);
+      ft.max_pixels = size_t(a.max_pixels);
       if (isatty(STDERR_FILENO))
         ft.progress = [](const std::string& line) { std::fprintf(stderr, "\r\033[K%s", line.c_str()); };
       result = fit::fit_full_transport(fm, image, mask.mask, opt, ft);
       if (ft.progress) std::fprintf(stderr, "\r\033[K");
       why = result.transport_why;
     }
-    if (a.transport == "auto" && !room) result.transport = "single";
+    if (transport_mode != "full" && !(transport_mode == "auto" && room)) result.transport = "single";
     if (result.transport == "single") {
       result = keep_image ? fit::fit_image(fm, image, mask.mask, opt) : fit::fit_image(fm, std::move(image), mask.mask, opt);
       result.transport_why = why;

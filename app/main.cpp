@@ -219,7 +219,11 @@ int main(int argc, char** argv) {
       std::optional<RgbImage> se;
       if (scene.effects.multiple) se = cmd::add_multiple_scattering(ctx, scene, img, multiple);
       add_noise(img, noise, seed);
-      write_rgb_exr(render_out, img, se ? &*se : nullptr, comments);
+      std::string effects;  // what this image holds (kEffectsAttribute): the fit's auto transport reads it
+      for (const auto& [on, name] : {std::pair{scene.effects.single, "single"}, std::pair{scene.effects.direct, "direct"},
+                                     std::pair{scene.effects.multiple, "multiple"}})
+        if (on) effects += (effects.empty() ? "" : ",") + std::string(name);
+      write_rgb_exr(render_out, img, se ? &*se : nullptr, comments, effects);
       return kExitOk;
     }
     if (material->parsed()) {

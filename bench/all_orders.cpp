@@ -26,7 +26,8 @@ void expose(RgbImage& img, uint64_t seed) {
 }
 
 // All orders per pixel: the analytic single scattering (float64) plus the Monte Carlo's
-// multiple scattering from its radial profile (64 log bins, spread over the pixel centres by
+// multiple scattering from its radial profile (64 log bins from just inside the reports'
+// exclusion of 3 pixels around the source, spread over the pixel centres by
 // radial_interpolation.h). Per-pixel tallies would be firefly-dominated at these photon counts
 // (a collision next to a pixel's line of sight with g ~ 0.9 adds ~60x the pixel's value); the
 // radial profile of multiple scattering is smooth. Pixels beyond the largest disc on the tank's face
@@ -38,7 +39,12 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
   MonteCarloSettings set;
   set.photons = photons;
   set.bins = 64;
-  set.rho_min_mm = 0.5;
+  // From 0.9 x the 3 pixels every report's mask leaves out around the source (its first centre
+  // still inside them). From 0.5 mm instead the bins were 2.4x wider at 64^2, and log-log between
+  // their centres bent the profile near the wall: -0.3 % at rho 125-140 mm, +0.35 % beyond,
+  // against the fit's tent bins on the same paths (espresso, 2026-12-14), enough to move the
+  // full fit's sigma by +0.6..1.0 % at 2^26 photons; from here +-0.05 %, no trend.
+  set.rho_min_mm = 0.9 * 3 * scene.camera.mm_per_pixel;
   set.rho_max_mm = room;
   // Forced collisions (same expectation, tests/full_transport_test.cpp checks them against the
   // analog estimator): in a thin medium most analog photons leave the tank unscattered, and at

@@ -12,7 +12,7 @@ namespace dilute::bench {
 // Poisson noise at an exposure where the median lit pixel collects 1e4 photo-electrons (1 %).
 void expose(RgbImage& img, uint64_t seed);
 // Multiple scattering (orders >= 2) alone, from the radial Monte Carlo (forced collisions, each
-// channel its own seed; 64 log bins from 0.5 mm to the largest disc on the face, interpolated
+// channel its own seed; 64 log bins from 2.7 pixels to the largest disc on the face, interpolated
 // log-log at the pixel centres); NaN beyond it.
 RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uint64_t photons, uint32_t seed);
 // The float64 single scattering (and the bulb) plus multiple_only_image.

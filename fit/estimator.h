@@ -46,6 +46,7 @@ struct FitResult {
   Method method = Method::LevenbergMarquardt;
   Weighting weighting = Weighting::Poisson;
   size_t pixels_used = 0;
+  int binning = 1;  // full transport: pixels averaged binning x binning before the fit (pixels_used counts the blocks)
   double seconds = 0;
   int reweighting_rounds = 0;
   int evaluations = 0;  // device evaluations (each: profile + reduction over every masked pixel)

@@ -10,9 +10,11 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <optional>
 
 #include "errors.h"
 #include "monte_carlo.h"
+#include "pixel_binning.h"
 #include "radial_interpolation.h"
 
 namespace dilute::fit {
@@ -181,16 +183,17 @@ std::vector<double> half_mean(const std::vector<std::vector<double>>& batches, i
 class FullModel {
  public:
   Linear& linear(int c) { return lin_[c]; }
-  FullModel(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, Weighting weighting,
-            const FullTransportOptions& ft)
-      : ctx_(model.context()), scene_(model.scene()), ft_(ft), geo_(pixel_geometry(scene_, mask)) {
+  // `scene` must outlive the model (a photograph binned for the fit: its binned camera).
+  FullModel(vk::Context& ctx, const Scene& scene, Precision precision, const RgbImage& image, const std::vector<uint8_t>& mask,
+            Weighting weighting, const FullTransportOptions& ft)
+      : ctx_(ctx), scene_(scene), ft_(ft), geo_(pixel_geometry(scene_, mask)) {
     // The scattered light alone: the bulb's own disk is outside the mask.
     Scene s = scene_;
     s.effects.direct = false;
     s.effects.multiple = s.effects.automatic = false;
     if (!s.medium) s.medium = Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
-    single_ = std::make_unique<ForwardModel>(ctx_, s, model.precision(), default_quadrature(model.precision()));
-    h_single_ = model.precision() == Precision::FP64 ? 1e-4 : 2e-3;
+    single_ = std::make_unique<ForwardModel>(ctx_, s, precision, default_quadrature(precision));
+    h_single_ = precision == Precision::FP64 ? 1e-4 : 2e-3;
     ref_ = int(std::max_element(scene_.source.intensity.begin(), scene_.source.intensity.end()) - scene_.source.intensity.begin());
     for (int c = 0; c < 3; ++c) {
       if (!(scene_.source.intensity[c] > 0))
@@ -664,7 +667,7 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
 
 std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
                                          const FitOptions& o, const FullTransportOptions& ft, const Medium& medium) {
-  FullModel fm(model, image, mask, o.weighting, ft);
+  FullModel fm(model.context(), model.scene(), model.precision(), image, mask, o.weighting, ft);
   std::array<Params, 3> x;
   for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
   fm.linearize(x, x, {true, true, true}, ft.photons);
@@ -682,7 +685,7 @@ RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_
   for (auto& ch : out.channel) ch.assign(size_t(out.width) * out.height, std::numeric_limits<float>::quiet_NaN());
   RgbImage ones = out;  // the data only sets the weights, which a prediction does not use
   for (auto& ch : ones.channel) std::fill(ch.begin(), ch.end(), 1.0f);
-  FullModel fm(model, ones, mask, Weighting::Uniform, ft);
+  FullModel fm(model.context(), model.scene(), model.precision(), ones, mask, Weighting::Uniform, ft);
   std::array<Params, 3> x;
   for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
   fm.predict(x, ft.photons, out);
@@ -706,7 +709,17 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   result.method = o.method;
   result.weighting = o.weighting;
   result.transport = "full";
-  FullModel fm(model, image, mask, o.weighting, ft);
+  // A full-resolution photograph is fitted binned to at most ft.max_pixels used pixels: the
+  // model holds ~200 bytes per pixel (6000 x 4000: 4.5 GB) and renders every pixel five times
+  // per step, while the radial profile it fits loses nothing (pixel_binning.h).
+  const size_t used = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
+  if (ft.max_pixels < 16) throw Error(kExitUsage, "the full-transport fit needs max_pixels >= 16");
+  const int k = binning_factor(used, ft.max_pixels);
+  std::optional<BinnedImage> binned;
+  if (k > 1) binned = bin_pixels(scene, image, mask, k);
+  FullModel fm(model.context(), binned ? binned->scene : scene, model.precision(), binned ? binned->image : image,
+               binned ? binned->mask : mask, o.weighting, ft);
+  result.binning = k;
   result.pixels_used = fm.pixels();
   // The grid's start, or (global_start off) the given one.
   FullModel::Start start;
@@ -729,7 +742,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                       start.x[c][k].sigma(), start.x[c][k].beta(), start.x[c][k].g(), start.cost[c][k]);
         ft.progress(buf);
       }
-  if (ft.auto_tolerance > 0 && (o.global_start || !o.start)) {
+  if (ft.auto_tolerance > 0) {
+    if (!(o.global_start || !o.start)) {  // a given start: its own share, from one Monte Carlo there
+      std::array<Params, 3> x0;
+      for (int c = 0; c < 3; ++c) x0[c] = start.x[c][0];
+      fm.linearize(x0, x0, {true, true, true}, std::max<uint64_t>(ft.start_photons, uint64_t(1) << 16));
+      const auto e = fm.inner_eval(x0, {true, true, true}, false, false);
+      for (int c = 0; c < 3; ++c) start.share[c] = e[c].share;
+    }
     const double top = *std::max_element(start.share.begin(), start.share.end());
     char buf[300];
     std::snprintf(buf, sizeof buf, "the start predicts %.1f %%, %.1f %%, %.1f %% of the light at rho >= %g mm in higher orders (R, G, B); "
@@ -921,6 +941,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                   "(uncertainty.monte_carlo says how far)", ft.target_error_percent, double(ft.max_photons));
     result.warnings.push_back(buf);
   }
+  if (scene.source.kind == Source::Kind::Sphere)
+    result.warnings.push_back("full transport: no test has fitted a sphere source with it yet (docs/FULL_TRANSPORT.md, Not done)");
   result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at each "
                             "channel's monte_carlo_photons_per_evaluation (uncertainty.monte_carlo); against the actual errors on all-orders photographs: "
                             "docs/FULL_TRANSPORT.md");

@@ -33,6 +33,9 @@ struct FullTransportOptions {
   // data's: more photons in the model do not reduce it.
   double target_error_percent = -1;
   uint64_t max_photons = uint64_t(1) << 25;
+  // Used pixels above this: the photograph is fitted binned k x k (the smallest k that fits;
+  // FitResult::binning), ~200 bytes per pixel held: 2^20 ~ 200 MB.
+  size_t max_pixels = size_t(1) << 20;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

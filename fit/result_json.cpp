@@ -38,6 +38,7 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
             {"monte_carlo_photons", r.monte_carlo_photons},
             {"weighting", weighting_name(r.weighting)},
             {"pixels_used", r.pixels_used},
+            {"binning", r.binning},
             {"reweighting_rounds", r.reweighting_rounds},
             {"evaluations", r.evaluations},
             {"seconds", r.seconds},
@@ -78,6 +79,11 @@ std::string result_table(const FitResult& r) {
                   100 * r.channels[0].higher_order_share.value_or(0), 100 * r.channels[1].higher_order_share.value_or(0),
                   100 * r.channels[2].higher_order_share.value_or(0));
     out += buf;
+    if (r.binning > 1) {
+      std::snprintf(buf, sizeof buf, "transport full: the photograph fitted in blocks of %d x %d pixels (the model's memory)\n",
+                    r.binning, r.binning);
+      out += buf;
+    }
   }
   if (!r.transport_why.empty()) out += "transport " + r.transport + " (auto): " + r.transport_why + "\n";
   for (const auto& w : r.warnings) out += "warning: " + w + "\n";

@@ -33,13 +33,15 @@ namespace {
 const char* kNames[3] = {"R", "G", "B"};
 }
 
-void write_rgb_exr(const std::string& path, const RgbImage& img, const RgbImage* se, const std::string& comments) {
+void write_rgb_exr(const std::string& path, const RgbImage& img, const RgbImage* se, const std::string& comments,
+                   const std::string& effects) {
   write_atomically(path, [&](const std::string& temp) {
     Imf::Header header(img.width, img.height);
     for (const char* n : kNames) header.channels().insert(n, Imf::Channel(Imf::FLOAT));
     if (se)
       for (const char* n : kNames) header.channels().insert(std::string("se.") + n, Imf::Channel(Imf::FLOAT));
     if (!comments.empty()) header.insert("comments", Imf::StringAttribute(comments));
+    if (!effects.empty()) header.insert(kEffectsAttribute, Imf::StringAttribute(effects));
     Imf::OutputFile file(temp.c_str(), header);
     Imf::FrameBuffer fb;
     for (int c = 0; c < 3; ++c) {
@@ -190,10 +192,34 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
   }
 }
 
+// The header's kEffectsAttribute: a comma-separated list of known effects, or nothing (a value of another form is ignored: a photograph's header
+// edited by hand must not make the fit drop its higher orders on a guess).
+std::optional<std::string> rendered_effects(const Imf::Header& h, const std::string& origin, std::vector<std::string>* warnings) {
+  if (h.find(kEffectsAttribute) == h.end()) return std::nullopt;
+  const auto* text = h.findTypedAttribute<Imf::StringAttribute>(kEffectsAttribute);
+  bool ok = text != nullptr && !text->value().empty();
+  if (ok) {
+    const std::string& v = text->value();
+    for (size_t start = 0; ok && start <= v.size();) {
+      const size_t end = std::min(v.find(',', start), v.size());
+      const std::string token = v.substr(start, end - start);
+      ok = token == "single" || token == "direct" || token == "multiple";
+      start = end + 1;
+    }
+  }
+  if (!ok) {
+    if (warnings)
+      warnings->push_back(origin + ": its \"" + kEffectsAttribute + "\" header attribute is not a list of single, direct, "
+                          "multiple (ignored: taken as a photograph, which holds every order)");
+    return std::nullopt;
+  }
+  return text->value();
+}
+
 // Every layout OpenEXR reads (scan lines or tiles, one part or several); the part with R, G
 // and B is the image. Checked before any pixel memory is allocated.
 RgbImage read_rgb(Imf::IStream& stream, uint64_t total_bytes, const std::string& origin, std::vector<std::string>* warnings,
-                  double max_pixels) {
+                  double max_pixels, std::optional<std::string>* effects = nullptr) {
   // OpenEXR sizes its offset tables and tile buffers from the header before we see it: its
   // own sanity check bounds them (a damaged header must not allocate gigabytes).
   const int side = int(std::min(1e5, max_pixels)), tile = int(std::min(4096.0, std::sqrt(max_pixels)));
@@ -245,6 +271,7 @@ RgbImage read_rgb(Imf::IStream& stream, uint64_t total_bytes, const std::string&
     if (c->xSampling != 1 || c->ySampling != 1)
       throw InputError(origin + ": channel " + n + " is subsampled; needs one sample per pixel");
   }
+  if (effects) *effects = rendered_effects(h, origin, warnings);
   Imf::InputPart in(file, part);
   RgbImage img;
   img.width = int(w);
@@ -275,7 +302,7 @@ RgbImage read_rgb(Imf::IStream& stream, uint64_t total_bytes, const std::string&
 
 }  // namespace
 
-RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warnings) {
+RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warnings, std::optional<std::string>* effects) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) throw InputError(path + ": no such file");
   if (!std::filesystem::is_regular_file(path, ec)) throw InputError(path + ": is not a file");
@@ -283,7 +310,7 @@ RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warning
   if (!in) throw InputError(path + ": cannot open the file");
   try {
     Imf::StdIFStream stream(in, path.c_str());
-    return read_rgb(stream, std::filesystem::file_size(path), path, warnings, kMaxImagePixels);
+    return read_rgb(stream, std::filesystem::file_size(path), path, warnings, kMaxImagePixels, effects);
   } catch (const Error&) {
     throw;
   } catch (const std::bad_alloc&) {
@@ -296,7 +323,8 @@ RgbImage read_rgb_exr(const std::string& path, std::vector<std::string>* warning
 RgbImage read_rgb_exr_bytes(std::span<const uint8_t> bytes, const std::string& origin, double max_pixels) {
   try {
     MemoryStream stream(bytes, origin);
-    return read_rgb(stream, bytes.size(), origin, nullptr, max_pixels);
+    std::optional<std::string> effects;  // read as from a file (the fuzzer's entry point reaches it)
+    return read_rgb(stream, bytes.size(), origin, nullptr, max_pixels, &effects);
   } catch (const Error&) {
     throw;
   } catch (const std::bad_alloc&) {

@@ -7,12 +7,14 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
 #include <ImfOutputFile.h>
+#include <ImfStringAttribute.h>
 #include <ImfInputFile.h>
 
 #include <cmath>
@@ -587,6 +589,9 @@ TEST_F(Cli, FitReportsTheShareOfHigherOrdersAtItsEstimate) {
   ASSERT_EQ(r.code, 0) << r.err;
   std::ifstream f(path("dense_r.json"));
   const nlohmann::json j = nlohmann::json::parse(f);
+  // The default transport (auto) reads that the rendering holds single scattering only.
+  EXPECT_EQ(j["transport"], "single");
+  EXPECT_NE(j["transport_why"].get<std::string>().find("dilute:effects \"single\""), std::string::npos) << j["transport_why"];
   for (const auto& ch : j["channels"]) {
     ASSERT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_GT(ch["higher_order_share"].get<double>(), 0.6);  // sigma 0.02 in the paper's tank: ~85 %
@@ -603,21 +608,74 @@ TEST_F(Cli, FitReportsTheShareOfHigherOrdersAtItsEstimate) {
   for (const auto& ch : side["channels"]) EXPECT_TRUE(ch["higher_order_share"].is_null());
 }
 
+// A rendering says which effects it holds (dilute:effects), so that the fit's default
+// transport does not look for higher orders in an image that has none; a value the reader does
+// not know is ignored with a warning (the image is then taken as a photograph).
+TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
+  ASSERT_EQ(run("render " + path("scene.json") + " -o " + path("single.exr")).code, 0);
+  std::optional<std::string> effects;
+  std::vector<std::string> warnings;
+  const dilute::RgbImage img = dilute::read_rgb_exr(path("single.exr"), &warnings, &effects);
+  EXPECT_EQ(effects, std::optional<std::string>("single"));
+  write("both.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.008, "scattering": 0.0072, "g": 0.7}, "effects": ["single", "multiple"],
+      "camera": {"pixels": [16, 12], "mm_per_pixel": 18.75}})");
+  ASSERT_EQ(run("render " + path("both.json") + " -o " + path("both.exr") + " --photons 4096").code, 0);
+  dilute::read_rgb_exr(path("both.exr"), &warnings, &effects);
+  EXPECT_EQ(effects, std::optional<std::string>("single,multiple"));
+  EXPECT_TRUE(warnings.empty());
+  for (const std::string bad : {"single,colour", "", "single,,multiple"}) {
+    {  // written here: write_rgb_exr leaves an empty value out and writes what it is given
+
+      Imf::Header h(img.width, img.height);
+      for (const char* n : {"R", "G", "B"}) h.channels().insert(n, Imf::Channel(Imf::FLOAT));
+      h.insert("dilute:effects", Imf::StringAttribute(bad));
+      Imf::OutputFile out(path("bad.exr").c_str(), h);
+      Imf::FrameBuffer fb;
+      for (int c = 0; c < 3; ++c)
+        fb.insert(std::string(1, "RGB"[c]), Imf::Slice(Imf::FLOAT, (char*)img.channel[c].data(), sizeof(float), sizeof(float) * img.width));
+      out.setFrameBuffer(fb);
+      out.writePixels(img.height);
+    }
+    warnings.clear();
+    dilute::read_rgb_exr(path("bad.exr"), &warnings, &effects);
+    EXPECT_FALSE(effects.has_value()) << bad;
+    ASSERT_EQ(warnings.size(), 1u) << bad;
+    EXPECT_NE(warnings[0].find("bad.exr: its \"dilute:effects\" header attribute is not a list"), std::string::npos) << warnings[0];
+  }
+  // The fit: its warnings carry the reader's, and this scene (a source on the side wall) has no
+  // room for the full transport's radial Monte Carlo, so auto says so and fits single scattering.
+  Result r = run("fit " + path("bad.exr") + " --scene " + path("scene.json") + " -o " + path("bad.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream f(path("bad.json"));
+  const nlohmann::json j = nlohmann::json::parse(f);
+  EXPECT_EQ(j["transport"], "single");
+  EXPECT_NE(j["transport_why"].get<std::string>().find("disc"), std::string::npos) << j["transport_why"];
+  EXPECT_NE(j["warnings"].dump().find("dilute:effects"), std::string::npos) << j["warnings"];
+}
+
 TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   write("dense.json", R"({"tank": {"size_mm": [300, 300, 250]},
       "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
       "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6},
       "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
   ASSERT_EQ(run("render " + path("dense.json") + " -o " + path("dense.exr")).code, 0);
+  // All orders (the per-pixel Monte Carlo; its dilute:effects says "single,multiple"): the
+  // default transport (auto) is decided by the start's prediction, as for a photograph.
+  nlohmann::json all = nlohmann::json::parse(std::ifstream(path("dense.json")));
+  all["effects"] = {"single", "multiple"};
+  write("dense_all.json", all.dump());
+  ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
   const std::string fit = "fit " + path("dense.exr") + " --scene " + path("dense.json");
-  Result r = run(fit + " --transport full --photons 16384 -o " + path("full.json") + " --plot " + path("full.png") +
-                 " --residuals " + path("full_res.exr"));
+  // --max-pixels below the ~780 used: fitted in 2 x 2 blocks (the residuals at full resolution).
+  Result r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --photons 16384 --max-pixels 256 -o " +
+                 path("full.json") + " --plot " + path("full.png") + " --residuals " + path("full_res.exr"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(fs::exists(path("full.png")));
   // The residuals of the full model: finite, zero outside its disc, well below the image where
-  // it is (a prediction of zeros would give 1; the image is single scattering only and the fit's
-  // Monte Carlo has few photons here, so the fit's rms is ~18 %).
-  const dilute::RgbImage img = dilute::read_rgb_exr(path("dense.exr")), res = dilute::read_rgb_exr(path("full_res.exr"));
+  // it is (a prediction of zeros would give 1).
+  const dilute::RgbImage img = dilute::read_rgb_exr(path("dense_all.exr")), res = dilute::read_rgb_exr(path("full_res.exr"));
   double rr = 0, ee = 0;
   size_t used = 0;
   for (int c = 0; c < 3; ++c)
@@ -628,11 +686,15 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
       ee += res.channel[c][k] != 0 ? double(img.channel[c][k]) * img.channel[c][k] : 0.0;
     }
   EXPECT_GT(used, 3 * 200u);
-  EXPECT_LT(std::sqrt(rr / ee), 0.5);
+  std::printf("full transport's residuals / image (rms over the used pixels): %.3f\n", std::sqrt(rr / ee));
+  EXPECT_LT(std::sqrt(rr / ee), 0.1);
   EXPECT_NE(r.out.find("transport full"), std::string::npos) << r.out;
   std::ifstream f(path("full.json"));
   const nlohmann::json j = nlohmann::json::parse(f);
   EXPECT_EQ(j["transport"], "full");
+  EXPECT_NE(j["transport_why"].get<std::string>().find("the start predicts"), std::string::npos) << j["transport_why"];
+  EXPECT_EQ(j["binning"], 2);
+  EXPECT_NE(r.out.find("blocks of 2 x 2 pixels"), std::string::npos) << r.out;
   EXPECT_GT(j["monte_carlo_photons"].get<double>(), 0);
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
@@ -646,14 +708,15 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
     EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
     EXPECT_FALSE(fs::exists(path("bad.json"))) << bad;
   }
-  // auto on a scene with no room for the radial Monte Carlo: single scattering, and why.
+  // auto on a rendering of single scattering: single, and why (before any Monte Carlo; a scene
+  // with no room for it: RenderingsSayWhichEffectsTheyHold).
   ASSERT_EQ(run("render " + path("scene.json") + " -o " + path("img.exr")).code, 0);
   r = run("fit " + path("img.exr") + " --scene " + path("scene.json") + " --transport auto -o " + path("auto.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   std::ifstream g(path("auto.json"));
   const nlohmann::json a = nlohmann::json::parse(g);
   EXPECT_EQ(a["transport"], "single");
-  EXPECT_NE(a["transport_why"].get<std::string>().find("disc"), std::string::npos) << a["transport_why"];
+  EXPECT_NE(a["transport_why"].get<std::string>().find("holds no multiple scattering"), std::string::npos) << a["transport_why"];
 }
 
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {

@@ -20,6 +20,7 @@
 #include "full_transport.h"
 #include "gauss_legendre.h"
 #include "monte_carlo.h"
+#include "pixel_binning.h"
 #include "test_support.h"
 
 namespace dilute {
@@ -303,6 +304,42 @@ TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   Medium start = truth;
   for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
   recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
+}
+
+// A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
+// the pixel of a camera with k times larger pixels, which the forward model renders by its own
+// footprint quadrature - an independent check of the block means and of the binned camera's
+// geometry (origin, pitch, the remainder dropped).
+TEST(FullTransport, BinnedPixelsAreTheLargerCamerasPixels) {
+  EXPECT_EQ(fit::binning_factor(1000, 1024), 1);
+  EXPECT_EQ(fit::binning_factor(4096, 1024), 2);
+  EXPECT_EQ(fit::binning_factor(4097, 1024), 3);
+  EXPECT_EQ(fit::binning_factor(24000000, size_t(1) << 20), 5);
+  const Medium m{{0.01, 0.02, 0.004}, {0.009, 0.01, 0.004}, {0.8, 0.5, -0.3}};
+  Scene s = tank(66, m);  // 66 = 3 x 22: binned by 4, two rows and columns are left over
+  s.camera.pixels = {66, 63};
+  ForwardModel fine(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  RgbImage img = fine.render(EvalPath::Auto);
+  std::vector<uint8_t> mask = fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).mask;
+  img.channel[1][size_t(40) * 66 + 50] = NAN;  // a NaN pixel drops its block (mask kept: bin_pixels checks)
+  mask[size_t(10) * 66 + 9] = 0;               // and so does one masked-out pixel
+  const fit::BinnedImage b = fit::bin_pixels(s, img, mask, 4);
+  ASSERT_EQ(b.scene.camera.pixels[0], 16);
+  ASSERT_EQ(b.scene.camera.pixels[1], 15);
+  EXPECT_EQ(b.mask[size_t(10) * 16 + 12], 0) << "the block holding the NaN";
+  EXPECT_EQ(b.mask[size_t(2) * 16 + 2], 0) << "the block holding the masked-out pixel";
+  ForwardModel coarse(context(), b.scene, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage want = coarse.render(EvalPath::Auto);
+  double worst = 0;
+  size_t used = 0;
+  for (size_t q = 0; q < b.mask.size(); ++q) {
+    if (!b.mask[q]) continue;
+    ++used;
+    for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(double(b.image.channel[c][q]) / want.channel[c][q] - 1));
+  }
+  std::printf("%zu blocks used, worst relative difference to the coarse camera's render %.2e\n", used, worst);
+  EXPECT_GT(used, 150u);
+  EXPECT_LT(worst, 1e-4);
 }
 
 TEST(FullTransport, RefusesWhatItCannotFit) {
