@@ -83,30 +83,48 @@ struct PixelGeometry {
   std::vector<double> rho;    // mean rho of each bin's pixels
 };
 
-PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mask) {
+// The pixels the model covers: in the mask, within the largest disc on the tank's face around
+// the source, not on the source itself. f(pixel index, rho mm); returns how many.
+template <class F>
+size_t for_each_used_pixel(const Scene& scene, const std::vector<uint8_t>& mask, F f) {
   const auto& cam = scene.camera;
   const auto& sp = scene.source.position_mm;
   const double room = scene.face_disc_radius_mm(), p = cam.mm_per_pixel;
-  PixelGeometry g;
-  std::vector<double> rho;
-  double lo = HUGE_VAL;
+  size_t n = 0;
   for (int j = 0; j < cam.pixels[1]; ++j)
     for (int i = 0; i < cam.pixels[0]; ++i) {
       const size_t k = size_t(j) * cam.pixels[0] + i;
       if (!mask[k]) continue;
       const double r = std::hypot(cam.origin_mm[0] + (i + 0.5) * p - sp[0], cam.origin_mm[1] + (j + 0.5) * p - sp[1]);
       if (r > room || r < 0.25 * p) continue;
-      g.index.push_back(uint32_t(k));
-      rho.push_back(r);
-      lo = std::min(lo, r);
+      f(k, r);
+      ++n;
     }
-  if (g.index.size() < 16) {
+  if (n < 16) {
     char buf[300];
     std::snprintf(buf, sizeof buf, "the full-transport fit uses pixels within the largest disc on the tank's face around the source "
-                  "(radius %.4g mm); the mask leaves %zu there, at least 16 are needed", room, g.index.size());
+                  "(radius %.4g mm); the mask leaves %zu there, at least 16 are needed", room, n);
     throw InputError(buf);
   }
-  g.rho_min = 0.999 * lo, g.rho_max = room;
+  return n;
+}
+
+// The radial grid's extent over the used pixels: from just inside the innermost to the disc's edge.
+std::array<double, 2> radial_extent(const Scene& scene, double innermost_mm) {
+  return {0.999 * innermost_mm, scene.face_disc_radius_mm()};
+}
+
+PixelGeometry pixel_geometry(const Scene& scene, const std::vector<uint8_t>& mask) {
+  PixelGeometry g;
+  std::vector<double> rho;
+  double lo = HUGE_VAL;
+  for_each_used_pixel(scene, mask, [&](size_t k, double r) {
+    g.index.push_back(uint32_t(k));
+    rho.push_back(r);
+    lo = std::min(lo, r);
+  });
+  const auto extent = radial_extent(scene, lo);
+  g.rho_min = extent[0], g.rho_max = extent[1];
   const double u0 = std::log(g.rho_min), du = (std::log(g.rho_max) - u0) / kBins;
   g.count.assign(kBins, 0);
   g.rho.assign(kBins, 0.0);
@@ -389,24 +407,6 @@ class FullModel {
     return out;
   }
 
-  // The model at x over the used pixels, into `out` (others untouched).
-  void predict(const std::array<Params, 3>& x, uint64_t photons, RgbImage& out) {
-    std::array<double, 3> sig, gg;
-    for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
-    render_unit(sig, gg, r0_);
-    r0_valid_ = false;  // the inner problem's render: not of this medium's state
-    std::vector<SweepMedium> media;
-    for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(x[c].sigma(), x[c].beta(), x[c].g()));
-    const auto mc = simulate(media, photons);
-    for (int c = 0; c < 3; ++c)
-      for (size_t i = 0; i < geo_.index.size(); ++i) {
-        double d0, d1;
-        const int k0 = geo_.k0[i];
-        const double M = scale_[c] * interpolate_log_log(mc[c].radiance[1][k0], mc[c].radiance[1][k0 + 1], geo_.t[i], &d0, &d1);
-        out.channel[c][geo_.index[i]] = float(x[c].beta() * r0_.channel[c][geo_.index[i]] + M);
-      }
-  }
-
   // The start: the data's radial profile against a coarse (sigma, albedo, g) grid of the full
   // model (a low-photon Monte Carlo of every node in one batched dispatch, single scattering at
   // the bins' mean radii), the albedo scanned finely between its nodes. Per channel the best
@@ -663,11 +663,24 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
     if (active[c] && !st[c].done) st[c].done = true, st[c].stopped = "iteration limit";
 }
 
+// The photograph in the fit's blocks, or nothing where its used pixels fit ft.max_pixels.
+std::optional<BinnedImage> binned_for_fit(const Scene& scene, const RgbImage& image, const std::vector<uint8_t>& mask,
+                                          const FullTransportOptions& ft) {
+  if (ft.max_pixels < 16) throw Error(kExitUsage, "the full-transport fit needs max_pixels >= 16");
+  const size_t used = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
+  const int k = binning_factor(used, ft.max_pixels);
+  if (k == 1) return std::nullopt;
+  return bin_pixels(scene, image, mask, k);
+}
+
 }  // namespace
 
 std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
                                          const FitOptions& o, const FullTransportOptions& ft, const Medium& medium) {
-  FullModel fm(model.context(), model.scene(), model.precision(), image, mask, o.weighting, ft);
+  // Binned as the fit bins (comparable with its rms, and within the same memory).
+  const std::optional<BinnedImage> binned = binned_for_fit(model.scene(), image, mask, ft);
+  FullModel fm(model.context(), binned ? binned->scene : model.scene(), model.precision(), binned ? binned->image : image,
+               binned ? binned->mask : mask, o.weighting, ft);
   std::array<Params, 3> x;
   for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
   fm.linearize(x, x, {true, true, true}, ft.photons);
@@ -679,16 +692,43 @@ std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& im
 
 RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_t>& mask, const FullTransportOptions& ft,
                                    const Medium& medium) {
-  const auto& cam = model.scene().camera;
-  RgbImage out;
-  out.width = cam.pixels[0], out.height = cam.pixels[1];
-  for (auto& ch : out.channel) ch.assign(size_t(out.width) * out.height, std::numeric_limits<float>::quiet_NaN());
-  RgbImage ones = out;  // the data only sets the weights, which a prediction does not use
-  for (auto& ch : ones.channel) std::fill(ch.begin(), ch.end(), 1.0f);
-  FullModel fm(model.context(), model.scene(), model.precision(), ones, mask, Weighting::Uniform, ft);
-  std::array<Params, 3> x;
-  for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
-  fm.predict(x, ft.photons, out);
+  // The fit's model at one medium without its per-pixel arrays (~200 bytes a pixel): the output
+  // and one render, so that a full-resolution residual image fits where the fit (binned) does.
+  const Scene& scene = model.scene();
+  double lo = HUGE_VAL;
+  for_each_used_pixel(scene, mask, [&](size_t, double r) { lo = std::min(lo, r); });
+  const auto extent = radial_extent(scene, lo);
+  const int ref = int(std::max_element(scene.source.intensity.begin(), scene.source.intensity.end()) - scene.source.intensity.begin());
+  MonteCarloSettings set;  // FullModel::mc_settings, each medium sampled in itself
+  set.photons = ft.photons;
+  set.seed = ft.seed;
+  set.bins = kBins;
+  set.rho_min_mm = extent[0], set.rho_max_mm = extent[1];
+  set.channel = ref;
+  set.tent = set.forced = set.reference = true;
+  std::vector<SweepMedium> media;
+  for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(medium.extinction[c], medium.scattering[c], medium.g[c]));
+  const auto mc = run_monte_carlo_sweep(model.context(), scene, media, set);
+  Scene s = scene;  // scattered light only, as the fit's (the bulb's own disk is outside the mask)
+  s.effects.direct = s.effects.multiple = s.effects.automatic = false;
+  s.medium = medium;
+  ForwardModel single(model.context(), s, model.precision(), default_quadrature(model.precision()));
+  RgbImage out = single.render(EvalPath::Auto);
+  std::vector<uint8_t> used(mask.size(), 0);
+  const double u0 = std::log(extent[0]), du = (std::log(extent[1]) - u0) / kBins;
+  const LogRadialGrid grid{u0, du, kBins, std::log(extent[1])};
+  for (int c = 0; c < 3; ++c) {
+    const double scale = scene.source.intensity[c] / scene.source.intensity[ref];
+    const auto& m = mc[c].radiance[1];
+    for_each_used_pixel(scene, mask, [&](size_t k, double r) {
+      const RadialPosition at = locate(grid, r);
+      out.channel[c][k] = float(out.channel[c][k] + scale * interpolate_log_log(m[at.k0], m[at.k0 + 1], at.t));
+      used[k] = 1;
+    });
+  }
+  for (size_t k = 0; k < used.size(); ++k)
+    if (!used[k])
+      for (auto& ch : out.channel) ch[k] = std::numeric_limits<float>::quiet_NaN();
   return out;
 }
 
@@ -712,14 +752,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // A full-resolution photograph is fitted binned to at most ft.max_pixels used pixels: the
   // model holds ~200 bytes per pixel (6000 x 4000: 4.5 GB) and renders every pixel five times
   // per step, while the radial profile it fits loses nothing (pixel_binning.h).
-  const size_t used = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
-  if (ft.max_pixels < 16) throw Error(kExitUsage, "the full-transport fit needs max_pixels >= 16");
-  const int k = binning_factor(used, ft.max_pixels);
-  std::optional<BinnedImage> binned;
-  if (k > 1) binned = bin_pixels(scene, image, mask, k);
+  const std::optional<BinnedImage> binned = binned_for_fit(scene, image, mask, ft);
   FullModel fm(model.context(), binned ? binned->scene : scene, model.precision(), binned ? binned->image : image,
                binned ? binned->mask : mask, o.weighting, ft);
-  result.binning = k;
+  result.binning = binned ? binned->factor : 1;
   result.pixels_used = fm.pixels();
   // The grid's start, or (global_start off) the given one.
   FullModel::Start start;
