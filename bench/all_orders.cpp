@@ -42,8 +42,9 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
   // From 0.9 x the 3 pixels every report's mask leaves out around the source (its first centre
   // still inside them). From 0.5 mm instead the bins were 2.4x wider at 64^2, and log-log between
   // their centres bent the profile near the wall: -0.3 % at rho 125-140 mm, +0.35 % beyond,
-  // against the fit's tent bins on the same paths (espresso, 2026-12-14), enough to move the
-  // full fit's sigma by +0.6..1.0 % at 2^26 photons; from here +-0.05 %, no trend.
+  // against the fit's tent bins on the same paths (espresso, 2026-12-14): most of espresso's
+  // +0.6..1.0 % in the full fit's sigma at 2^26 photons (docs/FULL_TRANSPORT.md). From here
+  // +-0.06 %, no trend.
   set.rho_min_mm = 0.9 * 3 * scene.camera.mm_per_pixel;
   set.rho_max_mm = room;
   // Forced collisions (same expectation, tests/full_transport_test.cpp checks them against the
