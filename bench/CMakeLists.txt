@@ -5,7 +5,7 @@ add_executable(fit_bench fit_bench.cpp)
 target_link_libraries(fit_bench PRIVATE dilute_fit benchmark::benchmark OpenEXR::OpenEXR)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-add_executable(dilute-bench dilute_bench.cpp pareto_plot.cpp all_orders.cpp full_transport_report.cpp)
+add_executable(dilute-bench dilute_bench.cpp pareto_plot.cpp all_orders.cpp binning_report.cpp full_transport_report.cpp)
 target_link_libraries(dilute-bench PRIVATE dilute_fit CLI11::CLI11 PkgConfig::CAIRO)
 # Peers (issue 4), bench only: Ceres Solver and a native vectorised kernel.
 find_package(Ceres REQUIRED)

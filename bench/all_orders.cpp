@@ -44,7 +44,7 @@ RgbImage multiple_only_image(vk::Context& ctx, Scene scene, const Medium& m, uin
   // their centres bent the profile near the wall: -0.3 % at rho 125-140 mm, +0.35 % beyond,
   // against the fit's tent bins on the same paths (espresso, 2026-12-14): most of espresso's
   // +0.6..1.0 % in the full fit's sigma at 2^26 photons (docs/FULL_TRANSPORT.md). From here
-  // +-0.06 %, no trend.
+  // within +-0.11 % beyond 18 mm, nothing at the wall (`dilute-bench bins`).
   set.rho_min_mm = 0.9 * 3 * scene.camera.mm_per_pixel;
   set.rho_max_mm = room;
   // Forced collisions (same expectation, tests/full_transport_test.cpp checks them against the

@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "all_orders.h"
+#include "binning_report.h"
 #include "atomic_file.h"
 #include "cpu_reference.h"
 #include "errors.h"
@@ -954,6 +955,13 @@ int main(int argc, char** argv) {
                 "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");
   };
+  bench::BinningReportOptions bo;
+  auto* bins = app.add_subcommand("bins", "Issue 8: the photographs' radial bins against the full-transport fit's, on the same photon paths");
+  bins->add_option("--medium", bo.medium, "A Table 1 medium (at its dilution; default Coffee (espresso))");
+  bins->add_option("--channel", bo.channel, "0, 1, 2: R, G, B")->check(CLI::Range(0, 2));
+  bins->add_option("--pixels", bo.pixels, "Camera pixels across the tank (default 64)")->check(CLI::Range(16, 4096));
+  bins->add_option("--photons", bo.photons, "Per tally (default 2^26)")->check(CLI::Range(uint64_t(1) << 12, uint64_t(1) << 31));
+  bins->add_option("--out", bo.out, "Output directory (must exist)")->required();
   auto* full = app.add_subcommand("full", "Issue 8: full-transport and single-scattering fits of all-orders photographs");
   add_full(full);
   auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
@@ -975,6 +983,7 @@ int main(int argc, char** argv) {
                     fo.photons = std::min<uint64_t>(fo.photons, 1 << 18);
       return full->parsed() ? bench::run_full_transport(fo) : bench::run_full_transport_seeds(fo);
     }
+    if (bins->parsed()) return bench::run_binning_report(bo);
     if (cross->parsed()) return run_crosscheck(quick, out);
     if (extra->parsed()) return run_extrapolate(quick, out);
     if (tab->parsed()) return run_table1(quick, out);
