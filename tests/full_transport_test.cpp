@@ -342,6 +342,33 @@ TEST(FullTransport, BinnedPixelsAreTheLargerCamerasPixels) {
   EXPECT_LT(worst, 1e-4);
 }
 
+// --transport auto from a given start (--start scene|water: no grid): the share of higher orders
+// is predicted by one Monte Carlo at the start, and below the tolerance the fit hands back to
+// single scattering before any iteration. A dense medium (sigma 0.02 in the paper's tank: ~85 %
+// of the light at rho >= 5 mm in higher orders, Cli.FitReportsTheShareOfHigherOrdersAtItsEstimate).
+TEST(FullTransport, AutoPredictsTheShareAtAGivenStart) {
+  const Medium m{{0.02, 0.02, 0.02}, {0.018, 0.018, 0.018}, {0.6, 0.6, 0.6}};
+  Scene s = tank(32, m);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage img = fm.render(EvalPath::Auto);
+  const std::vector<uint8_t> mask = fit::build_mask(s, img, nullptr, 3 * s.camera.mm_per_pixel).mask;
+  fit::FitOptions opt;
+  opt.global_start = false, opt.start = m;
+  fit::FullTransportOptions ft;
+  ft.auto_tolerance = 0.95;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  EXPECT_EQ(r.transport, "single");
+  double share[3] = {0, 0, 0};
+  ASSERT_EQ(std::sscanf(r.transport_why.c_str(), "the start predicts %lf %%, %lf %%, %lf %%", &share[0], &share[1], &share[2]), 3)
+      << r.transport_why;
+  for (double v : share) {
+    EXPECT_GT(v, 60) << r.transport_why;
+    EXPECT_LT(v, 95) << r.transport_why;
+  }
+  EXPECT_GT(r.monte_carlo_photons, 0u);
+  EXPECT_LE(r.monte_carlo_photons, 3u << 16) << "one Monte Carlo at the start, no grid";
+}
+
 TEST(FullTransport, RefusesWhatItCannotFit) {
   const Medium m{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.009}, {0.8, 0.8, 0.8}};
   Scene s = tank(24, m);
