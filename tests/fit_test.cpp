@@ -303,7 +303,9 @@ TEST(Fit, PaperMethodConvergesInUnder100Iterations) {
 // Over many noise seeds the estimate must be unbiased within its standard error, and its
 // spread must match the Cramer-Rao bound the fit reports (within 1.5x).
 TEST(Fit, NoisyImagesAreUnbiasedAndReachTheReportedBound) {
-  const int seeds = 100, pixels = 96;  // 96^2: the same check as 128^2 at half the cost (CI time)
+  // 64 seeds: the spread known to ~9 % (the bound 1.5x is 5 of those away); 96^2: the same check
+  // as 128^2 at half the cost (CI time; 100 seeds were the suite's longest test, 260 s under ASan).
+  const int seeds = 64, pixels = 96;
   ForwardModel fm(context(), camera_scene(pixels), Precision::FP64, default_quadrature(Precision::FP64));
   Case c;
   c.truth = Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
