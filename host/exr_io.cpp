@@ -192,8 +192,9 @@ void check_attribute_sizes(Imf::IStream& stream, uint64_t total, const std::stri
   }
 }
 
-// The header's kEffectsAttribute: a comma-separated list of known effects, or nothing (a value of another form is ignored: a photograph's header
-// edited by hand must not make the fit drop its higher orders on a guess).
+// The header's kEffectsAttribute: a comma-separated list of known effects, or nothing (a value
+// of another form is ignored: a photograph's header edited by hand must not make the fit drop
+// its higher orders on a guess).
 std::optional<std::string> rendered_effects(const Imf::Header& h, const std::string& origin, std::vector<std::string>* warnings) {
   if (h.find(kEffectsAttribute) == h.end()) return std::nullopt;
   const auto* text = h.findTypedAttribute<Imf::StringAttribute>(kEffectsAttribute);
