@@ -21,6 +21,12 @@ if(DILUTE_SANITIZE OR DILUTE_BUILD_FUZZERS)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# The sanitized build compiles the front ends (app/, tests/, bench/) at -O1: their run time is
+# the library's and the shaders', and -O3 under ASan + UBSan tripled their compile (cli_test.cpp
+# 129 s against 38 s), most of the CI's build. The library keeps the build type's flags.
+if(DILUTE_SANITIZE)
+  set(DILUTE_FRONT_END_OPTIONS -O1)
+endif()
 if(DILUTE_BUILD_FUZZERS)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "DILUTE_BUILD_FUZZERS needs clang (cmake -DCMAKE_CXX_COMPILER=clang++)")

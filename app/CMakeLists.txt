@@ -1,3 +1,4 @@
+add_compile_options(${DILUTE_FRONT_END_OPTIONS})  # -O1 when sanitized (top CMakeLists.txt)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 add_executable(dilute main.cpp choose_command.cpp fit_command.cpp multiple_scattering.cpp simulate_command.cpp sweep_command.cpp validity_plot.cpp interrupt.cpp)

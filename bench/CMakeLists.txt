@@ -1,3 +1,4 @@
+add_compile_options(${DILUTE_FRONT_END_OPTIONS})  # -O1 when sanitized (top CMakeLists.txt)
 find_package(benchmark REQUIRED)
 add_executable(forward_bench forward_bench.cpp)
 target_link_libraries(forward_bench PRIVATE dilute_host benchmark::benchmark)

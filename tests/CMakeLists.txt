@@ -1,3 +1,4 @@
+add_compile_options(${DILUTE_FRONT_END_OPTIONS})  # -O1 when sanitized (top CMakeLists.txt)
 find_package(GTest REQUIRED)
 add_library(dilute_test_support STATIC test_support.cpp)
 target_link_libraries(dilute_test_support PUBLIC dilute_host)
