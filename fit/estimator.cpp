@@ -444,6 +444,20 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
   for (int c = 0; c < 3; ++c) st[c].x = from[c], st[c].beta = 1;
   run_rounds(eval, st, o, result, data_max);
   if (second) {
+    // A first answer that reproduces the image to 1e-6 rms in every channel with another
+    // candidate is the global minimum (a noise-free rendering: the sweeps', the tests'; a
+    // photograph's noise or a half-float EXR's rounding is far above it): the other sign of g
+    // cannot fit better, and its run would double the fit's time.
+    const auto sums = eval({st[0].x, st[1].x, st[2].x}, {1, 1, 1});
+    bool exact = true;
+    for (int c = 0; c < 3; ++c) {
+      const ChannelSums& s = sums[c];
+      const double chi2 = s.RR > 0 ? s.EE - s.ER * s.ER / s.RR : HUGE_VAL;
+      if (cand[c].cost[1] < 10 * cand[c].cost[0]) exact = exact && chi2 <= 1e-12 * s.EE;
+    }
+    second = !exact;
+  }
+  if (second) {
     auto first = st;
     for (int c = 0; c < 3; ++c) {
       st[c] = ChannelState{};
