@@ -303,13 +303,14 @@ TEST(Fit, PaperMethodConvergesInUnder100Iterations) {
 // Over many noise seeds the estimate must be unbiased within its standard error, and its
 // spread must match the Cramer-Rao bound the fit reports (within 1.5x).
 TEST(Fit, NoisyImagesAreUnbiasedAndReachTheReportedBound) {
-  // 64 seeds: the spread known to ~9 % (the bound 1.5x is 5 of those away); 96^2: the same check
-  // as 128^2 at half the cost (CI time; 100 seeds were the suite's longest test, 260 s under ASan).
-  const int seeds = 64, pixels = 96;
+  // 100 seeds: the spread known to ~7 %; 96^2: the same check as 128^2 at half the cost. Each fit
+  // starts at the truth without the grid: the spread is the estimator's at its minimum (which
+  // minimum the grid and the other sign of g find is the noise-free tests' and the CLI's matter),
+  // and the fit costs a third (CI time).
+  const int seeds = 100, pixels = 96;
   ForwardModel fm(context(), camera_scene(pixels), Precision::FP64, default_quadrature(Precision::FP64));
   Case c;
   c.truth = Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
-  c.start = Medium{{0.02, 0.01, 0.02}, {0.01, 0.005, 0.01}, {0.5, 0.2, 0.1}};
   fm.set_medium(c.truth);
   RgbImage clean = fm.render(EvalPath::Radial);
   const double gain = 2e8;  // photons per unit radiance: ~1e5 at the brightest pixels
@@ -320,7 +321,8 @@ TEST(Fit, NoisyImagesAreUnbiasedAndReachTheReportedBound) {
     add_noise(img, NoiseModel{NoiseModel::Kind::Poisson, gain}, 1000 + seed);
     auto mask = fit::build_mask(fm.scene(), img, nullptr, 3 * fm.scene().camera.mm_per_pixel);
     fit::FitOptions o;
-    o.start = c.start;
+    o.start = c.truth;
+    o.global_start = false;
     fit::FitResult r = fit::fit_image(fm, img, mask.mask, o);
     std::array<double, 9> v{};
     for (int ch = 0; ch < 3; ++ch) {
