@@ -165,15 +165,16 @@ int run_full_transport(const FullReportOptions& o) {
   for (size_t i = 0; i < list.size(); ++i) {
     const Medium& truth = list[i].medium;
     scene.medium = truth;
-    Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(i), 7 + i);
+    const size_t at = i + size_t(o.first_index);  // the seeds' index
+    Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at);
     ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
-    const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(i) : 1;
+    const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
       fit::FullTransportOptions ft;
       ft.photons = o.photons;
       ft.seed = fit_seed;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
-      expose(ph.image, 7 + i);
+      expose(ph.image, 7 + at);
       for (size_t k = 0; k < ph.mask.size(); ++k) ph.mask[k] = ph.mask[k] && std::isfinite(ph.image.channel[0][k]);
     }
     fit::FitOptions opt;

@@ -899,12 +899,17 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
   // own scatter, as a power of 2).
   bool target_missed = false;
+  std::array<bool, 3> refit_worse{};  // a refit that fitted worse than its start: kept the start
   if (ft.target_error_percent > 0) {
     for (;;) {
       std::array<bool, 3> more{};
       bool any = false;
       uint64_t next = 0;
       for (int c = 0; c < 3; ++c) {
+        if (refit_worse[c]) {
+          target_missed = true;
+          continue;
+        }
         const Eigen::Matrix3d mc = estimate_covariance(a[c], result.pixels_used).mc;
         const double g = a[c].x.g();
         const double sd[3] = {std::sqrt(mc(0, 0)), std::sqrt(mc(1, 1)), (1 - g * g) * std::sqrt(mc(2, 2))};
@@ -922,6 +927,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       }
       if (!any) break;
       // One photon count for the channels refitted together (one Monte Carlo dispatch).
+      const std::array<uint64_t, 3> photons_before = photons;
+      const std::array<LmState, 3> before = a;
       for (int c = 0; c < 3; ++c)
         if (more[c]) photons[c] = next;
       if (ft.progress) {
@@ -932,6 +939,24 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       }
       solve(a, more, "target error", next, 0);
       final_eval(a, more, next);
+      // The refit should fit at least as well as its start does at the same photons. Where it
+      // fits worse it ran to another fixed point: beer's B channel at 2^26 went to rms 1.40 %
+      // (beta +141 %, 12 sd) from a start that fits to 0.93 % there (docs/FULL_TRANSPORT.md).
+      // Then the start stays, with its own photons' errors, and says so. (Its rms at its own,
+      // fewer photons - 3.3 % - is no guide: the model's noise is in it.) One Monte Carlo at
+      // the new photons more per refit: ~14 % of a beer fit's time.
+      std::array<LmState, 3> start_there = before;
+      final_eval(start_there, more, next);
+      for (int c = 0; c < 3; ++c) {
+        if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;
+        const auto rms = [](const LmState& q) { return q.at.ee > 0 ? 100 * std::sqrt(std::max(q.at.mean_cost, 0.0) / q.at.ee) : 0.0; };
+        char buf[400];
+        std::snprintf(buf, sizeof buf, "channel %s: the refit at %.3g photons ran to a worse fit (rms %.3g %% against %.3g %% at "
+                      "its start, both at those photons): the estimate at %.3g photons is kept, with its errors",
+                      kChannelName[c], double(next), rms(a[c]), rms(start_there[c]), double(photons_before[c]));
+        result.warnings.push_back(buf);
+        a[c] = before[c], photons[c] = photons_before[c], refit_worse[c] = true;
+      }
     }
   }
 
