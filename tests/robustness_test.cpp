@@ -587,6 +587,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"full transport", "a source on the side wall: no disc around it on the face", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full"}, 4, "img.exr: the full-transport fit uses pixels within the largest disc", {"DIR/out.json"}},
       {"full transport", "a method other than Levenberg-Marquardt", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--method", "paper"}, 2, "Levenberg-Marquardt only", {"DIR/out.json"}},
       {"full transport", "100 photons per evaluation", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--photons", "100"}, 2, "--photons", {"DIR/out.json"}},
+      {"full transport", "pixel blocks below 16 pixels (--max-pixels 8)", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--max-pixels", "8"}, 2, "--max-pixels", {"DIR/out.json"}},
       {"other inputs", "a PNG mask cut short", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--mask", "DIR/truncated.png"}, 4, "truncated.png: cannot read the PNG mask", {"DIR/out.json"}},
       {"command line", "unknown option", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--colour", "blue"}, 2, "--colour", out},
       {"command line", "unknown noise model", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--noise", "laser:3"}, 2, "--noise", out},
