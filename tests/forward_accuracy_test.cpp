@@ -92,14 +92,13 @@ TEST(ForwardModel, RadialPathPointsMatchReference) {
 const double kLegendreG[] = {-0.9, 0.5, 0.9, 0.95, 0.99, 0.999};
 const double kLegendreSigma[] = {1e-6, 0.01, 0.1, 0.5};
 
+// In float64 only: a float32 request runs in float64 (PureFloat32LegendreIsIllConditioned asserts
+// the promotion), so it would repeat this exactly (it did, to the digit, at twice the time).
 TEST(ForwardModel, LegendreTruncationMatchesReference) {
   for (int terms : {50, 99}) {
-    for (Precision p : {Precision::FP64, Precision::FP32}) {
-      Worst w = grid_error(p, EvalPath::Pixel, terms, kLegendreG, kLegendreSigma);
-      std::printf("%s requested, Legendre N=%d worst relative error %.3g at %s\n", precision_name(p), terms, w.error,
-                  w.where.c_str());
-      EXPECT_LE(w.error, 1e-9) << w.where;  // float32 requests run in float64 (see below)
-    }
+    Worst w = grid_error(Precision::FP64, EvalPath::Pixel, terms, kLegendreG, kLegendreSigma);
+    std::printf("fp64, Legendre N=%d worst relative error %.3g at %s\n", terms, w.error, w.where.c_str());
+    EXPECT_LE(w.error, 1e-9) << w.where;
   }
 }
 
