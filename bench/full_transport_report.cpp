@@ -219,10 +219,15 @@ int run_full_transport(const FullReportOptions& o) {
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
     for (const auto& w : full.warnings) std::printf("  warning: %s\n", w.c_str());
-    const auto rms_truth = fit::full_transport_rms(fm, ph.image, ph.mask, opt, ft, truth);
-    std::printf("  the full model's rms at the truth: %.3f %.3f %.3f %% (at the estimate: %.3f %.3f %.3f %%)\n", rms_truth[0],
-                rms_truth[1], rms_truth[2], full.channels[0].rms_error_percent, full.channels[1].rms_error_percent,
-                full.channels[2].rms_error_percent);
+    // At the fit's final photons (the largest of the channels'): the model's own noise is in
+    // both rms, so the truth's is comparable with the estimate's only at the estimate's photons.
+    fit::FullTransportOptions at_truth = ft;
+    for (const auto& f : full.channels) at_truth.photons = std::max(at_truth.photons, f.photons_per_evaluation);
+    const auto rms_truth = fit::full_transport_rms(fm, ph.image, ph.mask, opt, at_truth, truth);
+    std::printf("  the full model's rms at the truth: %.3f %.3f %.3f %% at %.3g photons (at the estimate: %.3f %.3f %.3f %% at %.3g %.3g "
+                "%.3g)\n", rms_truth[0], rms_truth[1], rms_truth[2], double(at_truth.photons), full.channels[0].rms_error_percent,
+                full.channels[1].rms_error_percent, full.channels[2].rms_error_percent, double(full.channels[0].photons_per_evaluation),
+                double(full.channels[1].photons_per_evaluation), double(full.channels[2].photons_per_evaluation));
     for (int c = 0; c < 3; ++c)
       std::printf("  %c: %d iterations (%s), rms %.3f %%, sd from the fit's Monte Carlo: sigma %.2g, beta %.2g, g %.2g\n", "RGB"[c],
                   full.channels[c].iterations, full.channels[c].stopped.c_str(), full.channels[c].rms_error_percent,
