@@ -573,17 +573,26 @@ class FullModel {
 // (J^T W J)^-1 chi^2 / (n - 3), chi^2 from the product of the halves' residuals (the model's
 // own Monte Carlo noise cancels in it, so it is not counted twice). The model's Monte Carlo
 // noise propagated through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
-// At the bound beta = sigma too: the free problem's. The bound's own (log beta = log sigma
-// moving together) is the estimate's spread only where the truth is on the bound; a truth
-// just below it is pulled onto it, by up to the free error across it (soy milk G, albedo
-// 0.997: sigma -0.35 % at a bound's error of 0.05 %, docs/FULL_TRANSPORT.md).
+// At the bound beta = sigma: between the bound's own and the free problem's (below).
 struct EstimateCovariance {
   Eigen::Matrix3d data, mc;
 };
 EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
+  const double dof = std::max(double(pixels) - 3.0, 1.0), data = std::max(s.at.cross_cost, 0.0) / dof;
   const Eigen::Matrix3d Hi = s.at.H.inverse();
-  const double dof = std::max(double(pixels) - 3.0, 1.0);
-  return {Hi * (std::max(s.at.cross_cost, 0.0) / dof), Hi * s.at.mc * Hi};
+  EstimateCovariance free{Hi * data, Hi * s.at.mc * Hi};
+  if (!at_albedo_bound(s.x)) return free;
+  // On the bound the estimator is censored there: a truth on the bound puts about half the
+  // estimates on it, so its spread across the bound is that of a normal censored at its mean,
+  // whose variance is 1/2 - 1/(2 pi) = 0.34 of the free one; along the bound it is the bound's
+  // own (T (T^T H T)^-1 T^T). Reported: bound + 0.34 (free - bound). The free covariance alone
+  // over-reported 1.2-1.75x on "outside 1" (albedo 1, 20 seeds); the bound's alone
+  // under-reported 7x for a truth just below it (soy milk G, albedo 0.997).
+  const Eigen::Matrix<double, 3, 2> T = albedo_bound_map();
+  const Eigen::Matrix3d P = T * (T.transpose() * s.at.H * T).inverse() * T.transpose();
+  const EstimateCovariance bound{P * data, P * s.at.mc * P};
+  constexpr double kCensored = 0.5 - 0.5 / 3.14159265358979323846;
+  return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
 }
 
 void propose(LmState& s) {
@@ -994,7 +1003,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
     if (at_bound)
       result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
-                                "error is one-sided (it is at least the scattering; the data allow it above by about its error)");
+                                "error is one-sided (it is at least the scattering; the data allow it above by about its error); "
+                                "its errors are those of an estimate censored at the bound");
   }
   if (target_missed) {
     char buf[200];

@@ -306,6 +306,41 @@ TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
 }
 
+// A grey medium (albedo 1) fitted on its own model from the truth stays on the bound beta =
+// sigma, and says so; its errors are then the censored estimate's (estimate_covariance): finite,
+// positive, the Monte Carlo's part within them, and large enough to cover the estimate.
+TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
+  const Medium truth{{0.004, 0.004, 0.004}, {0.004, 0.004, 0.004}, {0.8, 0.5, 0.2}};
+  Scene s = tank(32, truth);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 16;
+  ft.seed = 5;
+  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
+  const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
+  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  fit::FitOptions opt;
+  opt.start = truth, opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  int on_bound = 0;
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    if (ch.scattering < ch.extinction) continue;
+    ++on_bound;
+    for (double sd : {ch.sd_extinction, ch.sd_scattering, ch.sd_g}) EXPECT_TRUE(std::isfinite(sd) && sd > 0) << c;
+    EXPECT_LE(ch.sd_mc_extinction, ch.sd_extinction * (1 + 1e-12)) << c;
+    EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
+    bool warned = false;
+    for (const auto& w : r.warnings) warned = warned || (w.find(std::string("channel ") + "RGB"[c]) != std::string::npos &&
+                                                         w.find("censored at the bound") != std::string::npos);
+    EXPECT_TRUE(warned) << c;
+    std::printf("channel %c on the bound: sigma %.5g (sd %.2g, Monte Carlo %.2g), g %.4f (sd %.2g)\n", "RGB"[c], ch.extinction,
+                ch.sd_extinction, ch.sd_mc_extinction, ch.g, ch.sd_g);
+  }
+  EXPECT_GE(on_bound, 1) << "a grey medium's own image, from the truth, leaves no channel on the bound";
+}
+
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
 // the pixel of a camera with k times larger pixels, which the forward model renders by its own
 // footprint quadrature - an independent check of the block means and of the binned camera's
