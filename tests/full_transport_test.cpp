@@ -198,6 +198,16 @@ Scene tank(int pixels, const Medium& m) {
 // photon noise is the report's (docs/FULL_TRANSPORT.md).
 // sd_limits: the reported sd must be below these fractions of sigma and beta (the errors must
 // mean something).
+// The fit's own model at `truth` as the image (ft's photons and seed), and the mask of the
+// pixels it covers.
+std::pair<RgbImage, std::vector<uint8_t>> own_model_image(ForwardModel& fm, const fit::FullTransportOptions& ft, const Medium& truth) {
+  const Scene& s = fm.scene();
+  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
+  RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
+  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  return {std::move(img), std::move(mask)};
+}
+
 void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
                             uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.05, 0.15}) {
   Scene s = tank(40, truth);
@@ -207,9 +217,7 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
   ft.start_photons = 1 << 14;
   ft.seed = 3;
   if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
-  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
-  const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
-  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  const auto [img, mask] = own_model_image(fm, ft, truth);
   fit::FitOptions opt;
   if (start) opt.start = start, opt.global_start = false;
   const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
@@ -306,9 +314,11 @@ TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
 }
 
-// A grey medium (albedo 1) fitted on its own model from the truth stays on the bound beta =
-// sigma, and says so; its errors are then the censored estimate's (estimate_covariance): finite,
-// positive, the Monte Carlo's part within them, and large enough to cover the estimate.
+// A grey medium (albedo 1) fitted on its own model from the truth: a channel that lands on the
+// bound beta = sigma (here R) says so, and its errors are the censored estimate's
+// (estimate_covariance): finite, positive, the Monte Carlo's part within them, and large enough
+// to cover the estimate. (Whether they match the spread over seeds is the report's:
+// docs/FULL_TRANSPORT.md, "outside 1".)
 TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
   const Medium truth{{0.004, 0.004, 0.004}, {0.004, 0.004, 0.004}, {0.8, 0.5, 0.2}};
   Scene s = tank(32, truth);
@@ -316,9 +326,7 @@ TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
   fit::FullTransportOptions ft;
   ft.photons = 1 << 16;
   ft.seed = 5;
-  std::vector<uint8_t> mask = fit::build_mask(s, fm.render(EvalPath::Auto), nullptr, 3 * s.camera.mm_per_pixel).mask;
-  const RgbImage img = fit::full_transport_prediction(fm, mask, ft, truth);
-  for (size_t k = 0; k < mask.size(); ++k) mask[k] = mask[k] && std::isfinite(img.channel[0][k]);
+  const auto [img, mask] = own_model_image(fm, ft, truth);
   fit::FitOptions opt;
   opt.start = truth, opt.global_start = false;
   const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
