@@ -953,9 +953,6 @@ int main(int argc, char** argv) {
     f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");
     f->add_flag("--seed-per-medium", fo.seed_per_medium,
                 "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
-    f->add_option("--first-index", fo.first_index,
-                  "Seed the media as if the list began at this index: rerun one medium of a longer list (default 0)")
-        ->check(CLI::Range(0, 1000));
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");
   };
   bench::BinningReportOptions bo;
@@ -967,6 +964,9 @@ int main(int argc, char** argv) {
   bins->add_option("--out", bo.out, "Output directory (must exist)")->required();
   auto* full = app.add_subcommand("full", "Issue 8: full-transport and single-scattering fits of all-orders photographs");
   add_full(full);
+  full->add_option("--first-index", fo.first_index,
+                   "Seed the media as if the list began at this index: rerun one medium of a longer list (default 0)")
+      ->check(CLI::Range(0, 1000));
   auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
   add_full(seeds);
   seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
