@@ -31,6 +31,11 @@ constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0
 // squared, compounded over the tens of flights of a high-albedo medium).
 constexpr double kRefMove = 0.03;
 constexpr int kMaxReferences = 5;
+// In a --target-error refit (below, `follow`) the reference keeps following the iterate: once
+// more where the iteration settles farther than kRefMove from a spent reference, or where it has
+// left it by kRunaway, at most kMaxRecentres times.
+constexpr int kMaxRecentres = 3;
+constexpr double kRunaway = 3 * kRefMove;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -165,6 +170,8 @@ struct LmState {
   Params ref;  // the Monte Carlo's reference medium (sampling) for this state's outer iterations
   bool has_ref = false;
   int references = 0;
+  int recentres = 0;      // of them, at a fixed point far from the last (kMaxRecentres)
+  bool recentre = false;  // the next outer iteration moves the reference to the iterate
   ChannelEval at;
   double lambda = 1e-2;
   bool done = false;
@@ -595,6 +602,10 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
 }
 
+bool far_from_reference(const LmState& s, double distance = kRefMove) {
+  return !s.has_ref || std::abs(s.x.ls - s.ref.ls) > distance || std::abs(s.x.t - s.ref.t) > distance;
+}
+
 void propose(LmState& s) {
   Eigen::Matrix3d M = s.at.H;
   for (int i = 0; i < 3; ++i) M(i, i) += s.lambda * std::max(s.at.H(i, i), 1e-300);
@@ -826,8 +837,19 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // iterates, restarted when the photon count changes) finds its fixed point in a few steps.
   // photons: the final stage's; the first `coarse_outers` run at `coarse` (none when refining
   // an estimate at more photons: it is already near).
+  //
+  // follow (the --target-error refits, which start at an estimate): each channel's reference
+  // starts afresh at its start and keeps following the iterate — once more where the iteration
+  // settles farther than kRefMove from a spent reference or leaves it by kRunaway (at most
+  // kMaxRecentres times) — and an Anderson step against the plain one restarts the secants.
+  // Measured on beer (docs/FULL_TRANSPORT.md, "Beer B"): its refit at 2^26 had kept the 2^21
+  // stage's spent reference, 0.15 in log sigma (R) from its start, and its B channel settled 0.3
+  // in atanh g from its reference fitting worse than the truth. Not in the first fit: at 2^21 the
+  // model's noise moves the fixed point farther than kRefMove (beer B's g by 0.04 in atanh g), a
+  // following reference random-walks there, and over the 15 media it was worse (beer B beta +109 %
+  // against +16 %, "outside 1" R and G no longer converging).
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
-                   int coarse_outers) {
+                   int coarse_outers, bool follow) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     for (int outer = 0; outer < kMaxOuter; ++outer) {
@@ -844,9 +866,15 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         // by more than kRefMove (milk-like media at few photons) a moving reference would
         // random-walk; a fixed one leaves a smooth map with a fixed point, its larger variance
         // reported by the batches.
-        if (live[c] && (!q.has_ref || (q.references < kMaxReferences &&
-                                       (std::abs(q.x.ls - q.ref.ls) > kRefMove || std::abs(q.x.t - q.ref.t) > kRefMove))))
-          q.ref = q.x, q.has_ref = true, ++q.references, hx[c].clear(), hf[c].clear();
+        // In a refit (`follow`) the reference starts afresh at its start and keeps following;
+        // see `follow` above.
+        const bool stage = follow && outer == 0;
+        if (live[c] && stage) q.references = q.recentres = 0;
+        if (live[c] && follow && q.references >= kMaxReferences && !q.recentre && q.recentres < kMaxRecentres &&
+            far_from_reference(q, kRunaway))
+          q.recentre = true, ++q.recentres;
+        if (live[c] && (!q.has_ref || stage || q.recentre || (q.references < kMaxReferences && far_from_reference(q))))
+          q.ref = q.x, q.has_ref = true, ++q.references, q.recentre = false, hx[c].clear(), hf[c].clear();
         ref[c] = q.ref;
       }
       fm.linearize(x, ref, live, outer < coarse_outers ? coarse : photons);
@@ -857,7 +885,19 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
                    x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
+        if (ft.progress) {
+          char buf[300];
+          std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
+                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), inner rms %.3f %%", label.c_str(), outer + 1,
+                        kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
+                        ref[c].sigma(), ref[c].g(), st[c].at.ee > 0 ? 100 * std::sqrt(std::max(st[c].at.mean_cost, 0.0) / st[c].at.ee) : 0.0);
+          ft.progress(buf);
+        }
         if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
+          if (follow && far_from_reference(st[c]) && st[c].recentres < kMaxRecentres) {
+            st[c].recentre = true, ++st[c].recentres, st[c].stopped = "outer iteration limit";
+            continue;
+          }
           converged[c] = true, st[c].stopped = "outer step below tolerance";
           continue;
         }
@@ -871,7 +911,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         for (int j = 0; j < m; ++j) dX.col(j) = hx[c][j + 1] - hx[c][j], dF.col(j) = hf[c][j + 1] - hf[c][j];
         const Eigen::VectorXd gamma = dF.colPivHouseholderQr().solve(f);
         const Eigen::Vector3d next = xv + f - (dX + dF) * gamma, d = next - xv;
-        if (!next.allFinite()) continue;  // keep the plain step y
+        // In a refit, a secant step against the plain one (d . f <= 0) is taken for the secants'
+        // noise (F - I is near singular along the sigma-beta-g valley): the plain step, and the
+        // secants restart from it.
+        if (!next.allFinite() || (follow && d.dot(f) <= 0)) {
+          if (follow) hx[c].erase(hx[c].begin(), hx[c].end() - 1), hf[c].erase(hf[c].begin(), hf[c].end() - 1);
+          continue;  // keep the plain step y
+        }
         y = clamp({xv(0) + std::clamp(d(0), -0.3, 0.3), xv(1) + std::clamp(d(1), -0.5, 0.5), xv(2) + std::clamp(d(2), -0.3, 0.3)});
       }
     }
@@ -894,9 +940,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     second[c] = start.cost[c][1] < 2 * start.cost[c][0];
     any_second = any_second || second[c];
   }
-  solve(a, all, "best start", ft.photons, 3);
+  solve(a, all, "best start", ft.photons, 3, false);
   if (any_second) {
-    solve(b, second, "other sign of g", ft.photons, 3);
+    solve(b, second, "other sign of g", ft.photons, 3, false);
     final_eval(a, second, ft.photons);
     final_eval(b, second, ft.photons);
     for (int c = 0; c < 3; ++c)
@@ -946,15 +992,17 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                       double(next));
         ft.progress(buf);
       }
-      solve(a, more, "target error", next, 0);
+      solve(a, more, "target error", next, 0, true);
       final_eval(a, more, next);
       // The refit should fit at least as well as its start does at the same photons. Where it
       // fits worse it ran to another fixed point: beer's B channel at 2^26 went to rms 1.40 %
       // (beta +141 %, 12 sd) from a start that fits to 0.93 % there (docs/FULL_TRANSPORT.md).
       // Then the start stays, with its own photons' errors, and says so. (Its rms at its own,
       // fewer photons - 3.3 % - is no guide: the model's noise is in it.) One Monte Carlo at
-      // the new photons more per refit: ~14 % of a beer fit's time.
+      // the new photons more per refit: ~14 % of a beer fit's time. The start is sampled in
+      // itself there: its own reference may have been left far behind (the refit's follows it).
       std::array<LmState, 3> start_there = before;
+      for (auto& q : start_there) q.has_ref = false;
       final_eval(start_there, more, next);
       for (int c = 0; c < 3; ++c) {
         if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;

@@ -272,7 +272,11 @@ TEST(FullTransport, RaisesItsPhotonsUntilTheTargetErrorIsMet) {
   ft.photons = 1 << 16;
   ft.target_error_percent = 3;
   ft.max_photons = 1 << 18;
-  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  std::vector<std::string> lines;
+  ft.progress = [&](const std::string& l) {
+    lines.push_back(l);
+    if (std::getenv("DILUTE_TEST_VERBOSE")) std::fprintf(stderr, "%s\n", l.c_str());
+  };
   fit::FitOptions opt;
   opt.global_start = false, opt.start = truth;
   for (int c = 0; c < 3; ++c) opt.start->extinction[c] *= 1.05, opt.start->scattering[c] *= 0.9, opt.start->g[c] -= 0.03;
@@ -296,6 +300,18 @@ TEST(FullTransport, RaisesItsPhotonsUntilTheTargetErrorIsMet) {
     EXPECT_EQ(ch.stopped, "outer step below tolerance") << c;
   }
   EXPECT_TRUE(raised) << "2^16 photons cannot meet 3 %";
+  // Each photon count's first outer iteration samples in a reference at its own start: a refit
+  // that kept the previous stage's (spent) reference had its iterate drift from it (beer at 2^26).
+  int refit_outers = 0;
+  for (const auto& l : lines) {
+    if (l.find("target error, outer 1, channel") == std::string::npos) continue;
+    ++refit_outers;
+    const auto from = l.find("from sigma "), ref = l.find("(reference 1: sigma ");
+    ASSERT_NE(from, std::string::npos) << l;
+    ASSERT_NE(ref, std::string::npos) << "the refit's first reference: " << l;
+    EXPECT_EQ(std::stod(l.substr(from + 11)), std::stod(l.substr(ref + 20))) << l;
+  }
+  EXPECT_GT(refit_outers, 0) << "no refit's first outer iteration in the progress";
   bool warned = false;
   for (const auto& w : r.warnings) warned = warned || w.find("--target-error") != std::string::npos;
   EXPECT_EQ(warned, capped) << "a warning exactly when some channel stopped at --max-photons";
