@@ -36,6 +36,7 @@ constexpr int kMaxReferences = 5;
 // left it by kRunaway, at most kMaxRecentres times.
 constexpr int kMaxRecentres = 3;
 constexpr double kRunaway = 3 * kRefMove;
+constexpr double kTopBatchShare = 0.6;  // top_batch_share above which the batches' error is not trusted
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -163,6 +164,7 @@ struct ChannelEval {
   // estimate.
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Vector3d> mc_shifts;  // each batch's sum_b g_b dm_b (mc is their covariance)
 };
 
 struct LmState {
@@ -409,7 +411,7 @@ class FullModel {
       for (int b = 0; b < kBins; ++b)
         if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
       e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
-      if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0);
+      if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0, e.mc_shifts);
     }
     return out;
   }
@@ -540,8 +542,8 @@ class FullModel {
   // Per batch: the shift sum_b g_b dm_b of the normal equations' right side (dm_b: the batch's
   // deviation in bin b), and the covariance of their mean over the batches; H^-1 . H^-1 later.
   static Eigen::Matrix3d batch_covariance(const std::vector<Eigen::Vector3d>& gb, const std::vector<std::vector<double>>& batches,
-                                          const std::vector<double>& m) {
-    std::vector<Eigen::Vector3d> shift;
+                                          const std::vector<double>& m, std::vector<Eigen::Vector3d>& shift) {
+    shift.clear();
     for (const auto& bm : batches) {
       if (bm.empty()) continue;
       Eigen::Vector3d v = Eigen::Vector3d::Zero();
@@ -600,6 +602,30 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   const EstimateCovariance bound{P * data, P * s.at.mc * P};
   constexpr double kCensored = 0.5 - 0.5 / 3.14159265358979323846;
   return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
+}
+
+// The largest share one Monte Carlo batch has of the variance that the batches give the
+// estimate (over sigma, beta, g): with normal batch means (16 batches) 0.27 is typical and
+// above 0.54 1 % of the time (simulated); near g = +-1 the camera's phase factor at a collision
+// ranges over (1 + |g|)^2 / (1 - |g|)^2 (~10^4 at 0.98) and its relative variance per collision
+// is (1 + g^2) / (1 - g^2)^3, so a rare collision decides the tally, the batches miss how rare,
+// and the error they report is too small (tests/full_transport_test.cpp, the hard cases).
+double top_batch_share(const LmState& s) {
+  const auto& v = s.at.mc_shifts;
+  if (v.size() < 4) return 0;
+  const Eigen::Matrix3d Hi = s.at.H.inverse();
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& x : v) mean += Hi * x / double(v.size());
+  double top = 0;
+  for (int j = 0; j < 3; ++j) {
+    double sum = 0, most = 0;
+    for (const auto& x : v) {
+      const double d = (Hi * x - mean)(j);
+      sum += d * d, most = std::max(most, d * d);
+    }
+    if (sum > 0) top = std::max(top, most / sum);
+  }
+  return top;
 }
 
 bool far_from_reference(const LmState& s, double distance = kRefMove) {
@@ -886,7 +912,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                    x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
         if (ft.progress) {
-          char buf[300];
+          char buf[400];
           std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
                         "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), inner rms %.3f %%", label.c_str(), outer + 1,
                         kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
@@ -1042,6 +1068,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
     }
     const std::string ch = kChannelName[c];
+    r.mc_top_batch_share = top_batch_share(s);
+    if (r.mc_top_batch_share > kTopBatchShare) {
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: one of the Monte Carlo's batches carries %.0f %% of the variance of its part of the "
+                    "error (heavy-tailed: g %.3f near +-1 makes a rare collision decide the higher orders): the reported error is "
+                    "too small and the estimate may be off by more; raise --photons", ch.c_str(), 100 * r.mc_top_batch_share, r.g);
+      result.warnings.push_back(buf);
+    }
     // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate
     // up to 8x the rms at the truth; docs/FULL_TRANSPORT.md).
     if (r.stopped == "iteration limit" || r.stopped == "outer iteration limit")

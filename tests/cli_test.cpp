@@ -699,6 +699,8 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
+    const double top = ch["uncertainty"]["monte_carlo"]["top_batch_share"].get<double>();
+    EXPECT_TRUE(top > 0 && top <= 1) << ch.dump();
     EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 16384) << "no --target-error: the photons stay";
   }
   for (const std::string& bad : std::vector<std::string>{" --transport full --method paper", " --transport auto --method nelder-mead",

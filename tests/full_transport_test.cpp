@@ -365,6 +365,62 @@ TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
   EXPECT_GE(on_bound, 1) << "a grey medium's own image, from the truth, leaves no channel on the bound";
 }
 
+// The hard cases (the promise that they stay numerically stable), each on its own model's image
+// (2^22 photons: its noise ~1/64 of the fit's in variance) from the truth, 32 x 32, the fit at
+// 2^16 photons: an albedo of 1 % (beta -> 0: the higher orders vanish), a thin medium
+// (sigma L 0.06), the single scattering in float32 - these within 3.5 reported sd - and g near the
+// fit's bound |g| <= 0.99 both ways, where the Monte Carlo's camera tally is heavy-tailed (phase
+// factor up to (1 + |g|) / (1 - |g|)^2 / 4 pi): there a channel must land within its error or say
+// that it did not converge or that one batch decides its error (top_batch_share). Measured
+// (2026-12-15, seeds 8-11): g 0.98 and -0.95 landed up to 10 sd off, every such channel warned;
+// at 2^21 photons g 0.98 came within 1 sd, g -0.95 did not converge (docs/FULL_TRANSPORT.md).
+// Everything must be finite, the errors positive, the bounds kept.
+void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<bool, 3>& may_warn, const char* what) {
+  SCOPED_TRACE(what);
+  Scene s = tank(32, truth);
+  ForwardModel fm(context(), s, precision, default_quadrature(precision));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 22;
+  ft.seed = 7;
+  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  const auto [img, mask] = own_model_image(fm, ft, truth);
+  ft.seed = 8;
+  ft.photons = 1 << 16;
+  fit::FitOptions opt;
+  opt.start = truth, opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  ASSERT_EQ(r.transport, "full");
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    std::printf("%s, channel %c: sigma %.5g (true %.5g) sd %.2g, beta %.5g (%.5g) sd %.2g, g %.4f (%.4f) sd %.2g, %s, top batch %.2f\n",
+                what, "RGB"[c], ch.extinction, truth.extinction[c], ch.sd_extinction, ch.scattering, truth.scattering[c],
+                ch.sd_scattering, ch.g, truth.g[c], ch.sd_g, ch.stopped.c_str(), ch.mc_top_batch_share);
+    for (double v : {ch.extinction, ch.scattering, ch.g, ch.rms_error_percent, ch.mc_top_batch_share})
+      EXPECT_TRUE(std::isfinite(v)) << c;
+    for (double sd : {ch.sd_extinction, ch.sd_scattering, ch.sd_g}) EXPECT_TRUE(std::isfinite(sd) && sd > 0) << c;
+    EXPECT_LE(std::abs(ch.g), 0.99 + 1e-12) << c;
+    EXPECT_LE(ch.scattering, ch.extinction * (1 + 1e-12)) << c;
+    const bool within = std::abs(ch.extinction - truth.extinction[c]) <= 3.5 * ch.sd_extinction &&
+                        std::abs(ch.scattering - truth.scattering[c]) <= 3.5 * ch.sd_scattering &&
+                        std::abs(ch.g - truth.g[c]) <= 3.5 * ch.sd_g;
+    bool warned = false;
+    for (const auto& w : r.warnings)
+      warned = warned || (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
+                          (w.find("did not converge") != std::string::npos || w.find("heavy-tailed") != std::string::npos));
+    if (may_warn[c])
+      EXPECT_TRUE(within || warned) << c << ": off by more than 3.5 sd, unwarned";
+    else
+      EXPECT_TRUE(within) << c;
+  }
+}
+
+TEST(FullTransport, HardCasesStayFiniteAndWithinTheirErrorsOrSaySo) {
+  recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64, {true, true, false},
+                       "g 0.98, g -0.95, albedo 0.01");
+  recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32, {false, true, true},
+                       "float32: sigma 2e-4, 0.004, 0.02");
+}
+
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
 // the pixel of a camera with k times larger pixels, which the forward model renders by its own
 // footprint quadrature - an independent check of the block means and of the binned camera's
