@@ -921,6 +921,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         }
         if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
           if (follow && far_from_reference(st[c]) && st[c].recentres < kMaxRecentres) {
+            // Not settled yet: the next outer iteration (at a new reference) decides; if there is
+            // none, the limit is what stopped it.
             st[c].recentre = true, ++st[c].recentres, st[c].stopped = "outer iteration limit";
             continue;
           }

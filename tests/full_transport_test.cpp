@@ -227,7 +227,10 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     std::printf("channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), share %.2f, %d iterations (%s)\n", c,
                 ch.extinction, truth.extinction[c], ch.scattering, truth.scattering[c], ch.g, truth.g[c],
                 ch.higher_order_share.value_or(-1), ch.iterations, ch.stopped.c_str());
-    std::printf("  sd: sigma %.3g beta %.3g g %.3g\n", ch.sd_extinction, ch.sd_scattering, ch.sd_g);
+    std::printf("  sd: sigma %.3g beta %.3g g %.3g; the largest batch's share of the Monte Carlo part's variance %.2f\n",
+                ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.mc_top_batch_share);
+    // No heavy-tail warning where g is moderate (normal batch means: above 0.6 ~0.3 % per parameter).
+    EXPECT_LT(ch.mc_top_batch_share, 0.6) << c;
     EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
     EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
     EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
