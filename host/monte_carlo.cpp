@@ -117,7 +117,7 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
                      {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {10, image ? 1 : s.group},
-                     {11, !image && s.tangents}, {20, kWorkgroup}},
+                     {11, !image && s.tangents}, {12, s.camera_lobe_percent}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);

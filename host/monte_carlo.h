@@ -47,6 +47,11 @@ struct MonteCarloSettings {
   // along its paths (the score of each path: the limit of differencing media that share the
   // reference, its variance, none of its step error or cost). Their energy fields are 0.
   bool tangents = false;
+  // Where the sampled medium's |g| >= 0.95 this percentage of the turns aims around the
+  // camera's direction, weighted back (shaders/monte_carlo.glsl, CAMERA_LOBE; ramped in from 0
+  // at |g| 0.9, below which nothing changes): the camera's tally is heavy-tailed there without
+  // it. Same expectation; 0: off.
+  int camera_lobe_percent = 10;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch

@@ -59,6 +59,18 @@ layout(constant_id = 10) const int GROUP = 1;
 // tally times the path's score, the sum of d log(factor) over its flights, collisions and turns.
 layout(constant_id = 11) const bool TANGENTS = false;
 const int SETS = TANGENTS ? 4 : GROUP;  // tally sets per workgroup row: media, or value + 3 tangents
+// The camera lobe: where the sampled medium's |g| >= LOBE_G1, this percentage of the turns
+// draws the new direction from the phase function around the camera's direction (-z) instead
+// of around the photon's (ramped in from 0 at |g| = LOBE_G0, so that the paths stay continuous
+// in the reference's g), and every turn's weight takes HG(v) / q, q the mixture's density. The
+// next-event tally's phase factor towards the camera reaches (1 + |g|) / (4 pi (1 - |g|)^2)
+// (~4 000 per sr at g 0.98) for a photon moving that way, and the relative variance of the
+// tally per collision grows as (1 + g^2) / (1 - g^2)^3 (31 600 at 0.98, 264 at 0.9); with the
+// lobe, photons reach that direction often and with weights that keep the tally bounded (by the
+// turn's own HG over the lobe's share). Same expectation. One draw decides the lobe and the
+// turn (no extra draw): below LOBE_G0 nothing changes, bit for bit.
+layout(constant_id = 12) const int CAMERA_LOBE = 0;
+const float LOBE_G0 = 0.9, LOBE_G1 = 0.95;
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -141,21 +153,42 @@ float dlog_hg(int m, float v) {
   return -2.0 * g_[m] + 3.0 * omg_[m] * opg_[m] * (omg_[m] - v) / (omg_[m] * omg_[m] + 2.0 * g_[m] * v);
 }
 
+// The product of the lobe's factors 1 / mix so far (log): a sampling factor, not a physical
+// one, so the weight floor below is applied to the weight without it (a photon turned towards
+// the camera carries a tiny weight and large tallies).
+float log_lobe_ = 0.0;
+
 vec3 scatter(vec3 d, inout float w[GROUP]) {
-  float u = uniform01(), v;
   float g = gr_, omg = omgr_, opg = opgr_;
+  const float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - LOBE_G0) / (LOBE_G1 - LOBE_G0), 0.0, 1.0);
+  const bool lobe = eps > 0.0;
+  float u = uniform01(), v;
+  // u < eps: the lobe, with u / eps the turn's draw; else (u - eps) / (1 - eps) (both in (0, 1]).
+  bool to_camera = lobe && u <= eps;
+  if (lobe) u = to_camera ? u / eps : max((u - eps) / (1.0 - eps), 1.0 / 16777216.0);
   if (abs(g) < 1e-4) v = 2.0 - 2.0 * u;  // isotropic: cos uniform on [-1, 1]
   else {
     float f = omg * opg / (omg + 2.0 * g * u);
     v = clamp((f - omg) * (f + omg) / (2.0 * g), 0.0, 2.0);
   }
+  vec3 next = turn(to_camera ? vec3(0.0, 0.0, -1.0) : d, v);
+  // vs: the turn's versine (from d), vc: the new direction's from the camera's.
+  float vs = to_camera ? clamp(1.0 - dot(d, next), 0.0, 2.0) : v;
+  if (lobe) {
+    float vc = to_camera ? v : clamp(1.0 + next.z, 0.0, 2.0);
+    // q / HG_r(vs) = (1 - eps) + eps HG_r(vc) / HG_r(vs)
+    float a = (omg * omg + 2.0 * g * vs) / (omg * omg + 2.0 * g * vc);
+    float mix = (1.0 - eps) + eps * a * sqrt(a);
+    [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] /= mix;
+    log_lobe_ -= log(mix);
+  }
   if (REFERENCE)
     [[unroll]] for (int m = 0; m < GROUP; ++m) {
-      float q = (omg * omg + 2.0 * g * v) / (omg_[m] * omg_[m] + 2.0 * g_[m] * v);
+      float q = (omg * omg + 2.0 * g * vs) / (omg_[m] * omg_[m] + 2.0 * g_[m] * vs);
       w[m] *= (omg_[m] * opg_[m]) / (omg * opg) * q * sqrt(q);
     }
-  if (TANGENTS) score_.z += dlog_hg(0, v);
-  return turn(d, v);
+  if (TANGENTS) score_.z += dlog_hg(0, vs);
+  return next;
 }
 
 // HG per steradian of medium m towards the camera (-z) from direction d: 1 - cos = 1 + d.z.
@@ -216,6 +249,7 @@ void trace_photon(uint id) {
   float w[GROUP];
   [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w0;
   score_ = vec3(0.0);
+  log_lobe_ = 0.0;
   int order = 0;
   for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
     ++loop_count;
@@ -291,13 +325,13 @@ void trace_photon(uint id) {
       w[m] *= albedo_[m];
       // FORCED: no roulette (its kill switches a path off as the weight crosses the threshold):
       // a photon ends below 1e-6 of its weight, a bias of that order.
-      if (FORCED && w[m] < 1e-6) capped[m] += w[m], w[m] = 0.0;
+      if (FORCED && w[m] < 1e-6 && (log_lobe_ == 0.0 || log(w[m]) - log_lobe_ < log(1e-6))) capped[m] += w[m], w[m] = 0.0;
       alive = alive || w[m] != 0.0;
     }
     if (TANGENTS) score_ += vec3(-1.0, 1.0, 0.0);  // the albedo beta / sigma
     if (FORCED) {
       if (!alive) return;
-    } else if (w[0] < 1e-3) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
+    } else if (w[0] < 1e-3 && (log_lobe_ == 0.0 || log(w[0]) - log_lobe_ < log(1e-3))) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
       if (uniform01() > 0.1) return;
       w[0] *= 10.0;
     }

@@ -294,15 +294,21 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
   // switches as sigma moves, ~5e-4 of that tangent, which is only ~3 % of the tallies there (not
   // in order 1, which no floor cuts; in beta and g the tangents are of the tallies' size). At
   // albedo 0.02 the floor comes as early, but the sigma tangent is of the tallies' size too.
+  // lobe: MonteCarloSettings::camera_lobe_percent (it acts above |g_ref| 0.9). The thin g 0.99
+  // case is the floor's (above), run without the lobe, whose extra draw gives other paths and so
+  // other floor crossings at the same ~5e-4 level; the lobe's tangents are checked at g 0.97 in a
+  // medium the floor does not cut.
   struct Case {
     Scene scene;
     SweepMedium m;
     double h, rough;
+    int lobe = 10;
   };
   const std::vector<Case> cases = {
       {centre_scene(0.02, 0.0196, 0.9), {0.02, 0.0196, 0.9, 0.0203, 0.905}, 0.01, 1e-5},
       {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.0098, 0.49}, 0.01, 1e-5},
-      {centre_scene(1e-4, 5e-5, 0.99), {1e-4, 5e-5, 0.99, 1.02e-4, 0.991}, 0.08, 1e-3},
+      {centre_scene(1e-4, 5e-5, 0.99), {1e-4, 5e-5, 0.99, 1.02e-4, 0.991}, 0.08, 1e-3, 0},
+      {centre_scene(0.01, 0.009, 0.97), {0.01, 0.009, 0.97, 0.0101, 0.972}, 0.01, 1e-5},
       {centre_scene(0.2, 0.06, 0.8), {0.2, 0.06, 0.8, 0.202, 0.802}, 0.01, 1e-5},
       {centre_scene(0.01, 2e-4, 0.7), {0.01, 2e-4, 0.7, 0.0101, 0.705}, 0.01, 1e-5}};
   for (const Case& c : cases) {
@@ -310,6 +316,7 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
     set.photons = 20000;
     set.bins = 12;
     set.tent = set.forced = set.reference = true;
+    set.camera_lobe_percent = c.lobe;
     const auto own = run_monte_carlo_sweep(context(), c.scene, {c.m}, set)[0];
     set.tangents = true;
     const auto tan = run_monte_carlo_sweep(context(), c.scene, {c.m}, set);
@@ -360,6 +367,51 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         }
       }
     }
+  }
+}
+
+// The camera lobe (MonteCarloSettings::camera_lobe_percent, shaders/monte_carlo.glsl) at g
+// near +-1. Its expectation: the lobe at 10 % against the lobe at 30 % on another seed (two
+// mixtures, so a weight that did not undo the mixture would differ between them; each
+// light-tailed, so their batch errors hold) - the run without the lobe is no oracle here: its
+// heavy tail makes a typical run fall short of the mean (at g 0.98, 2^22 photons, two seeds:
+// 2-9 % low at 50-90 mm, about one of its own batch errors, which are too small). And its error
+// against the run without it at the same photons: the point of it (measured 2026-12-15: median
+// 9x smaller at g 0.98, 1.4x at -0.95, whose tail is lighter - (1 + g^2) / (1 - g^2)^3 is
+// 31 600 against 2 050). Forced collisions as the full-transport fit runs them; the first
+// order (no turn before it) is bit for bit the same.
+TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
+  for (double g : {0.98, -0.95}) {
+    Scene s = centre_scene(0.01, 0.009, g);
+    MonteCarloSettings set;
+    set.photons = 1 << 20;
+    set.bins = 16;
+    set.batches = 64;
+    set.rho_min_mm = 3;
+    set.rho_max_mm = 140;
+    set.forced = true;
+    set.camera_lobe_percent = 0;
+    const MonteCarloProfile plain = run_monte_carlo(context(), s, set);
+    set.camera_lobe_percent = 10;
+    const MonteCarloProfile lobe = run_monte_carlo(context(), s, set);
+    set.camera_lobe_percent = 30;
+    set.seed = 2;
+    const MonteCarloProfile wide = run_monte_carlo(context(), s, set);
+    EXPECT_EQ(plain.radiance[0], lobe.radiance[0]) << g;
+    ZScores z;
+    std::vector<double> ratio;
+    for (int b = 0; b < set.bins; ++b) {
+      z.add(lobe.radiance[1][b], wide.radiance[1][b], std::hypot(lobe.std_error[1][b], wide.std_error[1][b]));
+      ratio.push_back(plain.std_error[1][b] / lobe.std_error[1][b]);
+    }
+    std::sort(ratio.begin(), ratio.end());
+    std::printf("g %g: multiple scattering, lobe 10 %% against 30 %%: chi2/bins %.2f, worst |z| %.2f; error without the lobe / with: "
+                "median %.2f (%.2f .. %.2f)\n", g, z.chi2 / z.n, z.worst, ratio[ratio.size() / 2], ratio.front(), ratio.back());
+    EXPECT_LT(z.chi2 / z.n, 2.5) << g;
+    EXPECT_LT(z.worst, 4.5) << g;
+    EXPECT_GT(ratio[ratio.size() / 2], g > 0 ? 3.0 : 1.2) << g << ": the lobe should cut the error";
+    for (const auto* p : {&lobe, &wide})
+      EXPECT_NEAR(p->escaped + p->absorbed + p->capped, p->emitted, 2e-3 * p->emitted) << g;
   }
 }
 
