@@ -160,8 +160,8 @@ float log_lobe_ = 0.0;
 
 vec3 scatter(vec3 d, inout float w[GROUP]) {
   float g = gr_, omg = omgr_, opg = opgr_;
-  const float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - LOBE_G0) / (LOBE_G1 - LOBE_G0), 0.0, 1.0);
-  const bool lobe = eps > 0.0;
+  float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - LOBE_G0) / (LOBE_G1 - LOBE_G0), 0.0, 1.0);
+  bool lobe = eps > 0.0;
   float u = uniform01(), v;
   // u < eps: the lobe, with u / eps the turn's draw; else (u - eps) / (1 - eps) (both in (0, 1]).
   bool to_camera = lobe && u <= eps;
