@@ -1074,8 +1074,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     if (r.mc_top_batch_share > kTopBatchShare) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: one of the Monte Carlo's batches carries %.0f %% of the variance of its part of the "
-                    "error (heavy-tailed: g %.3f near +-1 makes a rare collision decide the higher orders): the reported error is "
-                    "too small and the estimate may be off by more; raise --photons", ch.c_str(), 100 * r.mc_top_batch_share, r.g);
+                    "error (heavy-tailed, as near g = +-1 where a rare collision decides the higher orders; g here %.3f): the "
+                    "reported error is too small and the estimate may be off by more; raise --photons", ch.c_str(),
+                    100 * r.mc_top_batch_share, r.g);
       result.warnings.push_back(buf);
     }
     // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate

@@ -50,6 +50,9 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
     throw Error(kExitInternal, "Monte Carlo: a group of 2..8 media on one path needs reference sampling (1 otherwise)");
   if (s.tangents && (!s.reference || s.group != 1))
     throw Error(kExitInternal, "Monte Carlo: tangents need reference sampling and one medium per path");
+  // Above 1/2 most turns would aim at the camera (and at 100 % the mixture drops the phase function).
+  if (s.camera_lobe_percent < 0 || s.camera_lobe_percent > 50)
+    throw Error(kExitInternal, "Monte Carlo: camera_lobe_percent must be 0..50");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }

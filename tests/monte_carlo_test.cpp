@@ -380,15 +380,23 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
 // 9x smaller at g 0.98, 1.4x at -0.95, whose tail is lighter - (1 + g^2) / (1 - g^2)^3 is
 // 31 600 against 2 050). Forced collisions as the full-transport fit runs them; the first
 // order (no turn before it) is bit for bit the same.
+// Also at the sigma ends (a nearly empty tank, sigma L 0.03; sigma 0.2 mm^-1 with the source
+// 10 mm deep, sigma L 60), the lobe's expectation only (min_gain 0).
 TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
-  for (double g : {0.98, -0.95}) {
-    Scene s = centre_scene(0.01, 0.009, g);
+  struct Case {
+    double sigma, beta, g, rho_max, min_gain;
+  };
+  for (const Case& k : {Case{0.01, 0.009, 0.98, 140, 3.0}, Case{0.01, 0.009, -0.95, 140, 1.2}, Case{1e-4, 9e-5, 0.99, 140, 0},
+                        Case{0.2, 0.1, 0.97, 20, 0}}) {
+    const double g = k.g;
+    Scene s = centre_scene(k.sigma, k.beta, g);
+    if (k.sigma > 0.1) s.source.position_mm[2] = 10;
     MonteCarloSettings set;
     set.photons = 1 << 20;
     set.bins = 16;
     set.batches = 64;
-    set.rho_min_mm = 3;
-    set.rho_max_mm = 140;
+    set.rho_min_mm = k.sigma > 0.1 ? 1 : 3;
+    set.rho_max_mm = k.rho_max;
     set.forced = true;
     set.camera_lobe_percent = 0;
     const MonteCarloProfile plain = run_monte_carlo(context(), s, set);
@@ -405,11 +413,12 @@ TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
       ratio.push_back(plain.std_error[1][b] / lobe.std_error[1][b]);
     }
     std::sort(ratio.begin(), ratio.end());
-    std::printf("g %g: multiple scattering, lobe 10 %% against 30 %%: chi2/bins %.2f, worst |z| %.2f; error without the lobe / with: "
-                "median %.2f (%.2f .. %.2f)\n", g, z.chi2 / z.n, z.worst, ratio[ratio.size() / 2], ratio.front(), ratio.back());
+    std::printf("sigma %g g %g: multiple scattering, lobe 10 %% against 30 %%: chi2/bins %.2f, worst |z| %.2f; error without the "
+                "lobe / with: median %.2f (%.2f .. %.2f)\n", k.sigma, g, z.chi2 / z.n, z.worst, ratio[ratio.size() / 2], ratio.front(),
+                ratio.back());
     EXPECT_LT(z.chi2 / z.n, 2.5) << g;
     EXPECT_LT(z.worst, 4.5) << g;
-    EXPECT_GT(ratio[ratio.size() / 2], g > 0 ? 3.0 : 1.2) << g << ": the lobe should cut the error";
+    EXPECT_GT(ratio[ratio.size() / 2], k.min_gain) << g << ": the lobe should cut the error";
     for (const auto* p : {&lobe, &wide})
       EXPECT_NEAR(p->escaped + p->absorbed + p->capped, p->emitted, 2e-3 * p->emitted) << g;
   }
