@@ -37,6 +37,11 @@ constexpr int kMaxReferences = 5;
 constexpr int kMaxRecentres = 3;
 constexpr double kRunaway = 3 * kRefMove;
 constexpr double kTopBatchShare = 0.6;  // top_batch_share above which the batches' error is not trusted
+// |g| and higher-order share beyond which the fit is not measured accurate: tested within its
+// errors at |g| >= 0.95 only where the higher orders carry at most 8 % (beer, apple juice, wine,
+// "outside 1" in the 15-media report); at albedo 0.9, g 0.98 / -0.95 on the 32^2 hard cases up
+// to 8 sd off, converged and otherwise unwarned (docs/FULL_TRANSPORT.md, "Hard cases").
+constexpr double kTestedG = 0.95, kTestedShareAtG = 0.1;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -1077,6 +1082,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                     "error (heavy-tailed, as near g = +-1 where a rare collision decides the higher orders; g here %.3f): the "
                     "reported error is too small and the estimate may be off by more; raise --photons", ch.c_str(),
                     100 * r.mc_top_batch_share, r.g);
+      result.warnings.push_back(buf);
+    }
+    if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: g %.3f with %.0f %% of the light in higher orders: outside what the full "
+                    "transport is tested accurate on (|g| >= %.2f only up to %.0f %%); there its estimate was measured up to "
+                    "8 sd off with its error unwarned (docs/FULL_TRANSPORT.md, Hard cases)", ch.c_str(), r.g,
+                    100 * s.at.share, kTestedG, 100 * kTestedShareAtG);
       result.warnings.push_back(buf);
     }
     // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate

@@ -376,11 +376,13 @@ TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
 // estimates and errors, positive errors, the bounds kept - because the fit is not accurate
 // there: measured (2026-12-15, fit seeds 8-11, docs/FULL_TRANSPORT.md "Hard cases"), g 0.98 and
 // -0.95 landed up to 10 sd off at 2^16 photons, and with the camera lobe still up to 8 sd
-// (seed 9: sigma -52 %, converged, unwarned), at 2^21 3.6 sd (sigma -28 %). may_warn: a channel
+// (seed 9: sigma -52 %, converged, no heavy tail seen), at 2^21 3.6 sd (sigma -28 %). So those
+// must say so: not converged, heavy-tailed, or outside the tested domain (|g| >= 0.95 at a
+// higher-order share above 10 %). may_warn: a channel
 // that must land within 3.5 sd or say that it did not converge or that one batch decides its
 // error (top_batch_share): at 2^16, 32x below the default photons, moderate media too can stop
 // at the outer iteration limit (float32 B at seed 11: g 0.12 against 0.3, warned).
-enum class Ask { Within, WithinOrWarned, Stable };
+enum class Ask { Within, WithinOrWarned, StableAndWarned };
 void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what) {
   SCOPED_TRACE(what);
   Scene s = tank(32, truth);
@@ -398,9 +400,9 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
-    std::printf("%s, channel %c: sigma %.5g (true %.5g) sd %.2g, beta %.5g (%.5g) sd %.2g, g %.4f (%.4f) sd %.2g, %s, top batch %.2f\n",
+    std::printf("%s, channel %c: sigma %.5g (true %.5g) sd %.2g, beta %.5g (%.5g) sd %.2g, g %.4f (%.4f) sd %.2g, %s, top batch %.2f, share %.2f\n",
                 what, "RGB"[c], ch.extinction, truth.extinction[c], ch.sd_extinction, ch.scattering, truth.scattering[c],
-                ch.sd_scattering, ch.g, truth.g[c], ch.sd_g, ch.stopped.c_str(), ch.mc_top_batch_share);
+                ch.sd_scattering, ch.g, truth.g[c], ch.sd_g, ch.stopped.c_str(), ch.mc_top_batch_share, ch.higher_order_share.value_or(-1));
     for (double v : {ch.extinction, ch.scattering, ch.g, ch.rms_error_percent, ch.mc_top_batch_share})
       EXPECT_TRUE(std::isfinite(v)) << c;
     for (double sd : {ch.sd_extinction, ch.sd_scattering, ch.sd_g}) EXPECT_TRUE(std::isfinite(sd) && sd > 0) << c;
@@ -412,18 +414,21 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
     bool warned = false;
     for (const auto& w : r.warnings)
       warned = warned || (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
-                          (w.find("did not converge") != std::string::npos || w.find("heavy-tailed") != std::string::npos));
+                          (w.find("did not converge") != std::string::npos || w.find("heavy-tailed") != std::string::npos ||
+                           w.find("outside what the full transport is tested accurate on") != std::string::npos));
     if (ask[c] == Ask::WithinOrWarned) {
       EXPECT_TRUE(within || warned) << c << ": off by more than 3.5 sd, unwarned";
     } else if (ask[c] == Ask::Within) {
       EXPECT_TRUE(within) << c;
+    } else {
+      EXPECT_TRUE(warned) << c << ": a channel the fit is not accurate on, unwarned";
     }
   }
 }
 
 TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
   recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
-                       {Ask::Stable, Ask::Stable, Ask::Within}, "g 0.98, g -0.95, albedo 0.01");
+                       {Ask::StableAndWarned, Ask::StableAndWarned, Ask::Within}, "g 0.98, g -0.95, albedo 0.01");
   recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
                        {Ask::Within, Ask::WithinOrWarned, Ask::WithinOrWarned}, "float32: sigma 2e-4, 0.004, 0.02");
 }
