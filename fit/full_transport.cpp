@@ -12,6 +12,7 @@
 #include <memory>
 #include <optional>
 
+#include "batch_share.h"
 #include "errors.h"
 #include "monte_carlo.h"
 #include "pixel_binning.h"
@@ -36,7 +37,6 @@ constexpr int kMaxReferences = 5;
 // left it by kRunaway, at most kMaxRecentres times.
 constexpr int kMaxRecentres = 3;
 constexpr double kRunaway = 3 * kRefMove;
-constexpr double kTopBatchShare = 0.6;  // top_batch_share above which the batches' error is not trusted
 // |g| and higher-order share beyond which the fit is not measured accurate: tested within its
 // errors at |g| >= 0.95 only where the higher orders carry at most 8 % (beer, apple juice, wine,
 // "outside 1" in the 15-media report); at albedo 0.9, g 0.98 / -0.95 on the 32^2 hard cases up
@@ -609,30 +609,6 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
 }
 
-// The largest share one Monte Carlo batch has of the variance that the batches give the
-// estimate (over sigma, beta, g): with normal batch means (16 batches) 0.27 is typical and
-// above 0.54 1 % of the time (simulated); near g = +-1 the camera's phase factor at a collision
-// ranges over (1 + |g|)^2 / (1 - |g|)^2 (~10^4 at 0.98) and its relative variance per collision
-// is (1 + g^2) / (1 - g^2)^3, so a rare collision decides the tally, the batches miss how rare,
-// and the error they report is too small (tests/full_transport_test.cpp, the hard cases).
-double top_batch_share(const LmState& s) {
-  const auto& v = s.at.mc_shifts;
-  if (v.size() < 4) return 0;
-  const Eigen::Matrix3d Hi = s.at.H.inverse();
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& x : v) mean += Hi * x / double(v.size());
-  double top = 0;
-  for (int j = 0; j < 3; ++j) {
-    double sum = 0, most = 0;
-    for (const auto& x : v) {
-      const double d = (Hi * x - mean)(j);
-      sum += d * d, most = std::max(most, d * d);
-    }
-    if (sum > 0) top = std::max(top, most / sum);
-  }
-  return top;
-}
-
 bool far_from_reference(const LmState& s, double distance = kRefMove) {
   return !s.has_ref || std::abs(s.x.ls - s.ref.ls) > distance || std::abs(s.x.t - s.ref.t) > distance;
 }
@@ -1075,7 +1051,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
     }
     const std::string ch = kChannelName[c];
-    r.mc_top_batch_share = top_batch_share(s);
+    // Near g = +-1 the camera's phase factor at a collision ranges over (1 + |g|)^2 / (1 - |g|)^2
+    // (~10^4 at 0.98) and its relative variance per collision is (1 + g^2) / (1 - g^2)^3, so a rare
+    // collision decides the tally, the batches miss how rare, and the error they report is too
+    // small: top_batch_share (batch_share.h) looks for it.
+    r.mc_top_batch_share = top_batch_share(s.at.H, s.at.mc_shifts);
     if (r.mc_top_batch_share > kTopBatchShare) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: one of the Monte Carlo's batches carries %.0f %% of the variance of its part of the "
