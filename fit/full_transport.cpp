@@ -1090,8 +1090,6 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                   "(uncertainty.monte_carlo says how far)", ft.target_error_percent, double(ft.max_photons));
     result.warnings.push_back(buf);
   }
-  if (scene.source.kind == Source::Kind::Sphere)
-    result.warnings.push_back("full transport: no test has fitted a sphere source with it yet (docs/FULL_TRANSPORT.md, Not done)");
   result.warnings.push_back("full transport: the reported errors include the model's own Monte Carlo noise at each "
                             "channel's monte_carlo_photons_per_evaluation (uncertainty.monte_carlo); against the actual errors on all-orders photographs: "
                             "docs/FULL_TRANSPORT.md");

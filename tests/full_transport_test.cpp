@@ -426,6 +426,47 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
   }
 }
 
+// A bulb of radius 5 mm (4 x 4 cap samples) instead of the point: the single scattering
+// integrates the sphere's area samples, the Monte Carlo emits from its surface and lets the bulb
+// absorb what comes back (docs/MONTE_CARLO.md). Its own model's image from the truth, as the
+// hard cases: every channel within 3.5 reported sd, and no channel warned. At 2^18 photons
+// (measured 2026-12-15, fit seeds 8-10: R sigma -3.4, +3.1, -2.9 %, all within 1.6 sd); at 2^16
+// the errors of R reached 13 %. The point source on this image at 2^18 is no closer (fit seeds
+// 8-13: R sigma -20 .. +12 %, up to 2.7 sd, docs/FULL_TRANSPORT.md).
+TEST(FullTransport, FitsASphereSourceWithinItsErrors) {
+  const Medium truth{{0.01, 0.02, 0.005}, {0.009, 0.01, 0.004}, {0.8, 0.5, 0.3}};
+  Scene s = tank(32, truth);
+  s.source.kind = Source::Kind::Sphere;
+  s.source.radius_mm = 5;
+  s.source.samples = {4, 4};
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 22;
+  ft.seed = 7;
+  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  const auto [img, mask] = own_model_image(fm, ft, truth);
+  ft.seed = 8;
+  ft.photons = 1 << 18;
+  fit::FitOptions opt;
+  opt.start = truth, opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  ASSERT_EQ(r.transport, "full");
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    std::printf("sphere r 5 mm, channel %c: sigma %.5g (true %.5g) sd %.2g, beta %.5g (%.5g) sd %.2g, g %.4f (%.4f) sd %.2g, %s, share %.2f\n",
+                "RGB"[c], ch.extinction, truth.extinction[c], ch.sd_extinction, ch.scattering, truth.scattering[c], ch.sd_scattering,
+                ch.g, truth.g[c], ch.sd_g, ch.stopped.c_str(), ch.higher_order_share.value_or(-1));
+    EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
+    EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
+    EXPECT_LT(ch.sd_extinction, 0.15 * truth.extinction[c]) << c << ": an error too large to mean anything";
+  }
+  for (const auto& w : r.warnings) {
+    std::printf("warning: %s\n", w.c_str());
+    EXPECT_EQ(w.rfind("channel ", 0), std::string::npos) << w;
+  }
+}
+
 TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
   recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
                        {Ask::StableAndWarned, Ask::StableAndWarned, Ask::Within}, "g 0.98, g -0.95, albedo 0.01");
