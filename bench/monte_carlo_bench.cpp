@@ -7,10 +7,17 @@
 //   BM_StartGrid/<way> - a grid shaped as the full-transport fit's coarse start (13 sigmas x
 //     10 g x 8 albedo nodes, 2^14 photons each): every medium traced alone (group1, what the fit
 //     runs), or each (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
+//   BM_CameraLobe/<medium>/lobe<percent> - the same outer step (tangents) with the camera lobe
+//     (MonteCarloSettings::camera_lobe_percent) off and at its default: time, and the median
+//     and worst relative standard error of the higher orders' bins - what the lobe buys and
+//     what it costs (error x sqrt(time) is the figure of merit: lower is better).
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <vector>
 
 #include "bench_support.h"
 #include "monte_carlo.h"
@@ -67,6 +74,35 @@ void BM_StartGrid(benchmark::State& state, int group) {
   state.counters["media/s"] = benchmark::Counter(double(media.size()) * state.iterations(), benchmark::Counter::kIsRate);
 }
 
+void BM_CameraLobe(benchmark::State& state, double sigma, double albedo, double g, int lobe_percent) {
+  Scene scene = bench::tank_scene(64, 64);
+  scene.source.position_mm = {150, 150, 125};
+  MonteCarloSettings s;
+  s.photons = 1 << 17;
+  s.bins = 64;
+  s.rho_min_mm = 2, s.rho_max_mm = 150;
+  s.tent = s.forced = s.reference = s.tangents = true;
+  s.camera_lobe_percent = lobe_percent;
+  const std::vector<SweepMedium> media = {{sigma, albedo * sigma, g, sigma, g}};
+  run_monte_carlo_sweep(bench::context(), scene, media, s);
+  std::vector<MonteCarloProfile> out;
+  double seconds = 0;
+  for (auto _ : state) {
+    const auto t0 = std::chrono::steady_clock::now();
+    out = run_monte_carlo_sweep(bench::context(), scene, media, s);
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    benchmark::DoNotOptimize(out.data());
+  }
+  std::vector<double> rel;
+  for (size_t b = 0; b < out[0].radiance[1].size(); ++b)
+    if (out[0].radiance[1][b] > 0) rel.push_back(out[0].std_error[1][b] / out[0].radiance[1][b]);
+  std::sort(rel.begin(), rel.end());
+  const double median = rel.empty() ? 0 : rel[rel.size() / 2], worst = rel.empty() ? 0 : rel.back();
+  state.counters["median rel se %"] = 100 * median;
+  state.counters["worst rel se %"] = 100 * worst;
+  state.counters["median se x sqrt(s)"] = 100 * median * std::sqrt(seconds / std::max<double>(double(state.iterations()), 1));
+}
+
 }  // namespace
 
 BENCHMARK_CAPTURE(BM_StartGrid, group1, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
@@ -79,5 +115,11 @@ BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents, 0.0336, 0.0718, 0.842, 0
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group1, 0.03, 0.999, 0.9, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group7, 0.03, 0.999, 0.9, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents, 0.03, 0.999, 0.9, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// A dense milk-like medium at g 0.96 (the lobe at its full 10 %) and beer's R (g 0.969, albedo 0.32).
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/lobe0, 0.03, 0.999, 0.96, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/lobe10, 0.03, 0.999, 0.96, 10)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/lobe0, 0.001535, 0.322, 0.969, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/lobe10, 0.001535, 0.322, 0.969, 10)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();
