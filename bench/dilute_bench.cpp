@@ -948,6 +948,9 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(1e-3, 100.0));
     f->add_option("--max-photons", fo.max_photons, "The fit's --max-photons with --target-error (default 2^25)")
         ->check(CLI::Range(uint64_t(4096), uint64_t(1) << 31));
+    f->add_option("--lobe-from", fo.lobe_from_g,
+                  "The fit's Monte Carlo camera lobe from this |g| (default 0.9; the photographs keep 0.9)")
+        ->check(CLI::Range(0.3, 0.95));
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
     f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");

@@ -171,7 +171,7 @@ int run_full_transport(const FullReportOptions& o) {
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
       fit::FullTransportOptions ft;
-      ft.photons = o.photons;
+      ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
       ft.seed = fit_seed;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
       expose(ph.image, 7 + at);
@@ -182,7 +182,7 @@ int run_full_transport(const FullReportOptions& o) {
     const fit::FitResult single = fit::fit_image(fm, ph.image, ph.mask, opt);
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
-    ft.photons = o.photons;
+    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
     ft.seed = fit_seed;
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
@@ -267,7 +267,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
     const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
     fit::FullTransportOptions ft;
-    ft.photons = o.photons;
+    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
     ft.seed = 2000 + uint32_t(kf);
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };

@@ -16,6 +16,7 @@ struct FullReportOptions {
   uint64_t photons = uint64_t(1) << 21;        // the fit's, per medium and evaluation
   double target_error_percent = -1;            // the fit's --target-error (off below 0)
   uint64_t max_photons = uint64_t(1) << 25;     // and its --max-photons
+  double lobe_from_g = 0.9;                     // the fit's camera lobe's ramp start (the photographs keep 0.9)
   std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set
   int seeds = 20;                           // full-seeds
   // full-seeds: which noise changes from seed to seed ("both"; "photo": the photograph only,

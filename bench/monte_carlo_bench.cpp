@@ -7,10 +7,11 @@
 //   BM_StartGrid/<way> - a grid shaped as the full-transport fit's coarse start (13 sigmas x
 //     10 g x 8 albedo nodes, 2^14 photons each): every medium traced alone (group1, what the fit
 //     runs), or each (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
-//   BM_CameraLobe/<medium>/lobe<percent> - the same outer step (tangents) with the camera lobe
-//     (MonteCarloSettings::camera_lobe_percent) off and at its default: time, and the median
-//     and worst relative standard error of the higher orders' bins - what the lobe buys and
-//     what it costs (error x sqrt(time) is the figure of merit: lower is better).
+//   BM_CameraLobe/<medium>/<lobe> - the same outer step (tangents) with the camera lobe
+//     (MonteCarloSettings::camera_lobe_percent) off and at its default, and for media at g
+//     0.75-0.88 (below the default ramp's start, 0.9) with the ramp from 0.6: time, and the
+//     median and worst relative standard error of the higher orders' bins - what the lobe buys
+//     and what it costs (error x sqrt(time) is the figure of merit: lower is better).
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
@@ -74,7 +75,7 @@ void BM_StartGrid(benchmark::State& state, int group) {
   state.counters["media/s"] = benchmark::Counter(double(media.size()) * state.iterations(), benchmark::Counter::kIsRate);
 }
 
-void BM_CameraLobe(benchmark::State& state, double sigma, double albedo, double g, int lobe_percent) {
+void BM_CameraLobe(benchmark::State& state, double sigma, double albedo, double g, int lobe_percent, double from_g) {
   Scene scene = bench::tank_scene(64, 64);
   scene.source.position_mm = {150, 150, 125};
   MonteCarloSettings s;
@@ -83,6 +84,7 @@ void BM_CameraLobe(benchmark::State& state, double sigma, double albedo, double 
   s.rho_min_mm = 2, s.rho_max_mm = 150;
   s.tent = s.forced = s.reference = s.tangents = true;
   s.camera_lobe_percent = lobe_percent;
+  s.camera_lobe_from_g = from_g;
   const std::vector<SweepMedium> media = {{sigma, albedo * sigma, g, sigma, g}};
   run_monte_carlo_sweep(bench::context(), scene, media, s);
   std::vector<MonteCarloProfile> out;
@@ -116,10 +118,17 @@ BENCHMARK_CAPTURE(BM_Linearisation, milk/group1, 0.03, 0.999, 0.9, 1)->Unit(benc
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group7, 0.03, 0.999, 0.9, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents, 0.03, 0.999, 0.9, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// A dense milk-like medium at g 0.96 (the lobe at its full 10 %) and beer's R (g 0.969, albedo 0.32).
-BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/lobe0, 0.03, 0.999, 0.96, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/lobe10, 0.03, 0.999, 0.96, 10)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/lobe0, 0.001535, 0.322, 0.969, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/lobe10, 0.001535, 0.322, 0.969, 10)->Unit(benchmark::kMillisecond)->UseRealTime();
+// A dense milk-like medium at g 0.96 (the lobe at its full 10 %) and beer's R (g 0.969, albedo
+// 0.32); then below the default ramp: dense at g 0.85 and 0.88, sigma 0.01 albedo 0.9 at g 0.75.
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/off, 0.03, 0.999, 0.96, 0, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g096/10, 0.03, 0.999, 0.96, 10, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/off, 0.001535, 0.322, 0.969, 0, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, beer_R/10, 0.001535, 0.322, 0.969, 10, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g088/default, 0.03, 0.999, 0.88, 10, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g088/10_from_0.6, 0.03, 0.999, 0.88, 10, 0.6)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g085/default, 0.03, 0.999, 0.85, 10, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, dense_g085/10_from_0.6, 0.03, 0.999, 0.85, 10, 0.6)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, g075/default, 0.01, 0.9, 0.75, 10, 0.9)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_CameraLobe, g075/10_from_0.6, 0.01, 0.9, 0.75, 10, 0.6)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -272,6 +272,7 @@ class FullModel {
     s.tent = true;
     s.forced = true;
     s.reference = true;
+    s.camera_lobe_from_g = ft_.camera_lobe_from_g;
     return s;
   }
 
@@ -733,6 +734,7 @@ RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_
   set.rho_min_mm = extent[0], set.rho_max_mm = extent[1];
   set.channel = ref;
   set.tent = set.forced = set.reference = true;
+  set.camera_lobe_from_g = ft.camera_lobe_from_g;
   std::vector<SweepMedium> media;
   for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(medium.extinction[c], medium.scattering[c], medium.g[c]));
   const auto mc = run_monte_carlo_sweep(model.context(), scene, media, set);

@@ -36,6 +36,10 @@ struct FullTransportOptions {
   // Used pixels above this: the photograph is fitted binned k x k (the smallest k that fits;
   // FitResult::binning), ~200 bytes per pixel held: 2^20 ~ 200 MB.
   size_t max_pixels = size_t(1) << 20;
+  // The Monte Carlo's camera lobe starts its ramp at this |g| (MonteCarloSettings::camera_lobe_from_g):
+  // lower buys smaller errors at g 0.6-0.9 for ~20 % more time per photon; 0.9 is what the
+  // report and the tests measure.
+  double camera_lobe_from_g = 0.9;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

@@ -53,6 +53,8 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
   // Above 1/2 most turns would aim at the camera (and at 100 % the mixture drops the phase function).
   if (s.camera_lobe_percent < 0 || s.camera_lobe_percent > 50)
     throw Error(kExitInternal, "Monte Carlo: camera_lobe_percent must be 0..50");
+  if (!(s.camera_lobe_from_g >= 0.3 && s.camera_lobe_from_g <= 0.95))
+    throw Error(kExitInternal, "Monte Carlo: camera_lobe_from_g must be 0.3..0.95");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }
@@ -120,7 +122,8 @@ std::vector<BatchSums> dispatch_all(vk::Context& ctx, const Scene& scene, const 
   vk::Pipeline pipe(ctx, shader_spirv(image ? ShaderId::MonteCarloImage : ShaderId::MonteCarlo, Precision::FP32), 4,
                     {{0, bins}, {1, s.max_bounces}, {2, kPerInvocation}, {3, sphere}, {5, single_too}, {6, batches},
                      {7, !image && s.tent}, {8, s.forced}, {9, s.reference}, {10, image ? 1 : s.group},
-                     {11, !image && s.tangents}, {12, s.camera_lobe_percent}, {20, kWorkgroup}},
+                     {11, !image && s.tangents}, {12, s.camera_lobe_percent},
+                     {13, int32_t(std::lround(1000 * s.camera_lobe_from_g))}, {20, kWorkgroup}},
                     sizeof(Push));
   vk::Buffer* bufs[] = {&params, &tally, &extra, &points};
   pipe.bind(bufs);

@@ -47,11 +47,14 @@ struct MonteCarloSettings {
   // along its paths (the score of each path: the limit of differencing media that share the
   // reference, its variance, none of its step error or cost). Their energy fields are 0.
   bool tangents = false;
-  // Where the sampled medium's |g| >= 0.95 this percentage of the turns aims around the
-  // camera's direction, weighted back (shaders/monte_carlo.glsl, CAMERA_LOBE; ramped in from 0
-  // at |g| 0.9, below which nothing changes): the camera's tally is heavy-tailed there without
-  // it. Same expectation; 0: off.
+  // Where the sampled medium's |g| >= camera_lobe_from_g + 0.05 this percentage of the turns
+  // aims around the camera's direction, weighted back (shaders/monte_carlo.glsl, CAMERA_LOBE;
+  // ramped in from 0 at |g| = camera_lobe_from_g, below which nothing changes): the camera's
+  // tally is heavy-tailed there without it. Same expectation; 0: off. A lower start (0.3..0.95,
+  // to a thousandth) buys smaller errors at g 0.6-0.9 for ~20 % more time per photon
+  // (bench/monte_carlo_bench BM_CameraLobe); the fit's default stays at 0.9, where it is measured.
   int camera_lobe_percent = 10;
+  double camera_lobe_from_g = 0.9;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
   const std::atomic<bool>* stop = nullptr;                 // set (e.g. by SIGINT): stop after this dispatch

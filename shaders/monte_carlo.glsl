@@ -59,18 +59,21 @@ layout(constant_id = 10) const int GROUP = 1;
 // tally times the path's score, the sum of d log(factor) over its flights, collisions and turns.
 layout(constant_id = 11) const bool TANGENTS = false;
 const int SETS = TANGENTS ? 4 : GROUP;  // tally sets per workgroup row: media, or value + 3 tangents
-// The camera lobe: where the sampled medium's |g| >= LOBE_G1, this percentage of the turns
-// draws the new direction from the phase function around the camera's direction (-z) instead
-// of around the photon's (ramped in from 0 at |g| = LOBE_G0, so that the paths stay continuous
-// in the reference's g), and every turn's weight takes HG(v) / q, q the mixture's density. The
-// next-event tally's phase factor towards the camera reaches (1 + |g|) / (4 pi (1 - |g|)^2)
-// (~4 000 per sr at g 0.98) for a photon moving that way, and the relative variance of the
-// tally per collision grows as (1 + g^2) / (1 - g^2)^3 (31 600 at 0.98, 264 at 0.9); with the
-// lobe, photons reach that direction often and with weights that keep the tally bounded (by the
-// turn's own HG over the lobe's share). Same expectation. One draw decides the lobe and the
-// turn (no extra draw): below LOBE_G0 nothing changes, bit for bit.
+// The camera lobe: where the sampled medium's |g| >= LOBE_FROM + 0.05, this percentage of the
+// turns draws the new direction from the phase function around the camera's direction (-z)
+// instead of around the photon's (ramped in from 0 at |g| = LOBE_FROM, so that the paths stay
+// continuous in the reference's g), and every turn's weight takes HG(v) / q, q the mixture's
+// density. The next-event tally's phase factor towards the camera reaches (1 + |g|) / (4 pi
+// (1 - |g|)^2) (~4 000 per sr at g 0.98) for a photon moving that way, and the relative variance
+// of the tally per collision grows as (1 + g^2) / (1 - g^2)^3 (31 600 at 0.98, 264 at 0.9, 76 at
+// 0.85); with the lobe, photons reach that direction often and with weights that keep the tally
+// bounded (by the turn's own HG over the lobe's share). Same expectation. One draw decides the
+// lobe and the turn (no extra draw): below LOBE_FROM nothing changes, bit for bit.
 layout(constant_id = 12) const int CAMERA_LOBE = 0;
-const float LOBE_G0 = 0.9, LOBE_G1 = 0.95;
+// Where the ramp starts (MonteCarloSettings::camera_lobe_from_g); it ends 0.05 above. The
+// default's literals (scatter) keep its ramp as it was before the setting.
+layout(constant_id = 13) const int LOBE_FROM_PERMILLE = 900;  // LOBE_FROM in thousandths
+
 
 // Per invocation: [order 0..1][bin], escaped, absorbed, bounce-capped, hit the bulb (2 BINS + 4).
 layout(std430, set = 0, binding = 1) writeonly buffer Tally { float tally[]; };
@@ -160,7 +163,9 @@ float log_lobe_ = 0.0;
 
 vec3 scatter(vec3 d, inout float w[GROUP]) {
   float g = gr_, omg = omgr_, opg = opgr_;
-  float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - LOBE_G0) / (LOBE_G1 - LOBE_G0), 0.0, 1.0);
+  const float g0 = LOBE_FROM_PERMILLE == 900 ? 0.9 : 0.001 * float(LOBE_FROM_PERMILLE);
+  const float g1 = LOBE_FROM_PERMILLE == 900 ? 0.95 : g0 + 0.05;
+  float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - g0) / (g1 - g0), 0.0, 1.0);
   bool lobe = eps > 0.0;
   float u = uniform01(), v;
   // u < eps: the lobe, with u / eps the turn's draw; else (u - eps) / (1 - eps) (both in (0, 1]).

@@ -381,13 +381,15 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
 // 31 600 against 2 050). Forced collisions as the full-transport fit runs them; the first
 // order (no turn before it) is bit for bit the same.
 // Also at the sigma ends (a nearly empty tank, sigma L 0.03; sigma 0.2 mm^-1 with the source
-// 10 mm deep, sigma L 60), the lobe's expectation only (min_gain 0).
+// 10 mm deep, sigma L 60), the lobe's expectation only (min_gain 0). And with the ramp started
+// lower (camera_lobe_from_g 0.6: the lobe at its full 10 % from 0.65) at g 0.85 and in the ramp
+// at g 0.62, where the run without the lobe is light-tailed enough to be an oracle as well.
 TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
   struct Case {
-    double sigma, beta, g, rho_max, min_gain;
+    double sigma, beta, g, rho_max, min_gain, from = 0.9;
   };
   for (const Case& k : {Case{0.01, 0.009, 0.98, 140, 3.0}, Case{0.01, 0.009, -0.95, 140, 1.2}, Case{1e-4, 9e-5, 0.99, 140, 0},
-                        Case{0.2, 0.1, 0.97, 20, 0}}) {
+                        Case{0.2, 0.1, 0.97, 20, 0}, Case{0.02, 0.0198, 0.85, 140, 1.1, 0.6}, Case{0.01, 0.009, -0.62, 140, 0, 0.6}}) {
     const double g = k.g;
     Scene s = centre_scene(k.sigma, k.beta, g);
     if (k.sigma > 0.1) s.source.position_mm[2] = 10;
@@ -398,6 +400,7 @@ TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
     set.rho_min_mm = k.sigma > 0.1 ? 1 : 3;
     set.rho_max_mm = k.rho_max;
     set.forced = true;
+    set.camera_lobe_from_g = k.from;
     set.camera_lobe_percent = 0;
     const MonteCarloProfile plain = run_monte_carlo(context(), s, set);
     set.camera_lobe_percent = 10;
@@ -418,6 +421,14 @@ TEST(MonteCarlo, CameraLobeKeepsTheExpectationAndCutsTheHeavyTail) {
                 ratio.back());
     EXPECT_LT(z.chi2 / z.n, 2.5) << g;
     EXPECT_LT(z.worst, 4.5) << g;
+    if (std::abs(g) < 0.9) {  // light-tailed: the run without the lobe (seed 1) against the wide one (seed 2)
+      ZScores zp;
+      for (int b = 0; b < set.bins; ++b)
+        zp.add(plain.radiance[1][b], wide.radiance[1][b], std::hypot(plain.std_error[1][b], wide.std_error[1][b]));
+      std::printf("  without the lobe against the lobe at 30 %%: chi2/bins %.2f, worst |z| %.2f\n", zp.chi2 / zp.n, zp.worst);
+      EXPECT_LT(zp.chi2 / zp.n, 2.5) << g;
+      EXPECT_LT(zp.worst, 4.5) << g;
+    }
     EXPECT_GT(ratio[ratio.size() / 2], k.min_gain) << g << ": the lobe should cut the error";
     for (const auto* p : {&lobe, &wide})
       EXPECT_NEAR(p->escaped + p->absorbed + p->capped, p->emitted, 2e-3 * p->emitted) << g;
