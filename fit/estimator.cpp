@@ -97,6 +97,9 @@ class Evaluator {
 
 double cost(const ChannelSums& s, double beta) { return s.EE - 2 * beta * s.ER + beta * beta * s.RR; }
 
+// The cost at the best beta for the shape (beta = ER / RR): what is left of the data's energy.
+double projected_cost(const ChannelSums& s) { return s.RR > 0 ? s.EE - s.ER * s.ER / s.RR : HUGE_VAL; }
+
 // J^T W J and J^T W r in (log beta, log sigma, atanh g) at the sums' point.
 void normal_equations(const ChannelSums& s, double beta, Shape x, Eigen::Matrix3d& A, Eigen::Vector3d& b) {
   const double sig = x.sigma(), dg = 1 - x.g() * x.g();
@@ -213,7 +216,7 @@ void run_nelder_mead(Evaluator& eval, std::array<ChannelState, 3>& st, const Fit
         const double em = data_max[c], rm = s.max_R;
         f = rm > 0 ? s.EE / (em * em) - 2 * s.ER / (em * rm) + s.RR / (rm * rm) : HUGE_VAL;
       } else {
-        f = s.RR > 0 ? s.EE - s.ER * s.ER / s.RR : HUGE_VAL;
+        f = projected_cost(s);
       }
       nm[c].tell(f);
     }
@@ -438,7 +441,7 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
     std::array<Shape, 3> at{x[0].x, x[1].x, x[2].x};
     auto sums = eval(at, {1, 1, 1});
     std::array<double, 3> chi2;
-    for (int c = 0; c < 3; ++c) chi2[c] = sums[c].RR > 0 ? sums[c].EE - sums[c].ER * sums[c].ER / sums[c].RR : HUGE_VAL;
+    for (int c = 0; c < 3; ++c) chi2[c] = projected_cost(sums[c]);
     return chi2;
   };
   for (int c = 0; c < 3; ++c) st[c].x = from[c], st[c].beta = 1;
@@ -451,9 +454,7 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
     const auto sums = eval({st[0].x, st[1].x, st[2].x}, {1, 1, 1});
     bool exact = true;
     for (int c = 0; c < 3; ++c) {
-      const ChannelSums& s = sums[c];
-      const double chi2 = s.RR > 0 ? s.EE - s.ER * s.ER / s.RR : HUGE_VAL;
-      if (cand[c].cost[1] < 10 * cand[c].cost[0]) exact = exact && chi2 <= 1e-12 * s.EE;
+      if (cand[c].cost[1] < 10 * cand[c].cost[0]) exact = exact && projected_cost(sums[c]) <= 1e-12 * sums[c].EE;
     }
     second = !exact;
   }
