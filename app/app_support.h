@@ -8,6 +8,7 @@
 #include <initializer_list>
 #include <string>
 
+#include "atomic_file.h"
 #include "errors.h"
 #include "forward_model.h"
 
@@ -24,8 +25,10 @@ inline const CLI::Validator kFinite(
     },
     "FINITE");
 
-// Refuses an output path that is one of the inputs (inputs are never overwritten).
-inline void check_not_input(const std::string& out, std::initializer_list<std::string> inputs) {
+// Refuses, before any work, an output path that cannot be written (check_output_path) or that
+// is one of the inputs (inputs are never overwritten).
+inline void check_output(const std::string& out, std::initializer_list<std::string> inputs) {
+  check_output_path(out);
   std::error_code ec;
   for (const auto& in : inputs)
     if (!in.empty() && std::filesystem::exists(out, ec) && std::filesystem::equivalent(out, in, ec))

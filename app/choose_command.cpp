@@ -145,8 +145,8 @@ int run_choose(const ChooseCommand& a) {
     if (vs[i].ml == vs[i - 1].ml) throw Error(kExitUsage, "choose: volume " + std::to_string(vs[i].ml) + " ml given twice");
   for (const auto& out : {a.output, a.plot})
     if (!out.empty()) {
-      check_not_input(out, {a.scene, a.water});
-      for (const auto& v : vs) check_not_input(out, {v.path});
+      check_output(out, {a.scene, a.water});
+      for (const auto& v : vs) check_output(out, {v.path});
     }
   const RgbImage water = read_rgb_exr(a.water);
   check_camera_size(a.water, water, scene);

@@ -151,7 +151,7 @@ int run_fit(const FitCommand& a) {
   if (transport && a.method != "lm")
     throw Error(kExitUsage, "--transport " + a.transport + " fits by Levenberg-Marquardt only (--method " + a.method + ")");
   for (const auto& out : {a.output, a.residuals, a.plot})
-    if (!out.empty()) check_not_input(out, {a.image, a.scene, a.mask, a.water});
+    if (!out.empty()) check_output(out, {a.image, a.scene, a.mask, a.water});
 
   std::vector<std::string> load_warnings;
   std::optional<std::string> rendered;  // the image's dilute:effects: a rendering's own account of what it holds

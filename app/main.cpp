@@ -27,7 +27,7 @@
 namespace {
 
 using namespace dilute;
-using cmd::check_not_input;
+using cmd::check_output;
 
 struct DeviceOption {
   int index = -1;
@@ -172,7 +172,7 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "dilute: note: model evaluates the analytic effects (single, direct) at points; the scene's "
                              "\"multiple\"/\"auto\" is rendered by `dilute render` (Monte Carlo) only\n");
       auto points = read_points_csv(points_path);
-      if (!out_path.empty()) check_not_input(out_path, {scene_path, points_path});
+      if (!out_path.empty()) check_output(out_path, {scene_path, points_path});
       vk::Context ctx(device.get());
       Precision prec = chosen_precision(model);
       ForwardModel fm(ctx, scene, prec, quadrature(prec));
@@ -191,7 +191,7 @@ int main(int argc, char** argv) {
     if (render->parsed()) {
       Scene scene = load_scene(render_scene);
       NoiseModel noise = parse_noise(noise_spec);
-      check_not_input(render_out, {render_scene});
+      check_output(render_out, {render_scene});
       vk::Context ctx(device.get());
       if (!(multiple.photons >= 1 && multiple.photons <= (uint64_t(1) << 31)))
         throw Error(kExitUsage, "--photons must be 1..2^31");

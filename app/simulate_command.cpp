@@ -33,7 +33,7 @@ CLI::App* add_simulate_command(CLI::App& app, SimulateCommand& a) {
 int run_simulate(const SimulateCommand& a) {
   Scene scene = load_scene(a.scene);
   const Medium& m = scene.require_medium();
-  if (!a.output.empty()) check_not_input(a.output, {a.scene});
+  if (!a.output.empty()) check_output(a.output, {a.scene});
   // The annuli's areas are exact only where they lie on the tank's face.
   const double room = scene.face_disc_radius_mm();
   if (a.rho_max_mm > room)

@@ -115,7 +115,7 @@ int run_merge(const SweepCommand& a) {
   if (a.inputs.size() < 1) throw Error(kExitUsage, "sweep merge: no input CSV");
   for (const auto& out : {a.output, a.plot})
     if (!out.empty())
-      for (const auto& in : a.inputs) check_not_input(out, {in});
+      for (const auto& in : a.inputs) check_output(out, {in});
   std::string header;
   std::vector<std::pair<std::vector<double>, std::string>> rows;
   for (const auto& path : a.inputs) {
@@ -220,7 +220,7 @@ int run_sweep(const SweepCommand& a) {
   for (double k : kappas)
     if (!(k >= 0)) throw Error(kExitUsage, "--absorption " + a.absorption + ": values must be >= 0");
   for (const auto& out : {a.output, a.plot})
-    if (!out.empty()) check_not_input(out, {a.scene});
+    if (!out.empty()) check_output(out, {a.scene});
   const double room = scene.face_disc_radius_mm();
   if (!(a.exclude_mm > 0 && a.exclude_mm < 0.5 * room))
     throw Error(kExitUsage, "--exclude-mm must be in (0, " + std::to_string(0.5 * room) + ") for this source position");
@@ -297,7 +297,7 @@ int run_accuracy_sweep(const SweepCommand& a) {
   if (!scene.symmetric()) throw Error(kExitUsage, a.scene + ": the fit needs a radially symmetric scene");
   const NoiseModel noise = parse_noise(a.noise);
   for (const auto& out : {a.output, a.plot})
-    if (!out.empty()) check_not_input(out, {a.scene});
+    if (!out.empty()) check_output(out, {a.scene});
   vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
   scene.medium = Medium{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.009}, {0.5, 0.5, 0.5}};
   ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));

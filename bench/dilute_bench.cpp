@@ -15,8 +15,8 @@
 #include <thread>
 
 #include "all_orders.h"
-#include "binning_report.h"
 #include "atomic_file.h"
+#include "binning_report.h"
 #include "cpu_reference.h"
 #include "errors.h"
 #include "estimator.h"
@@ -983,6 +983,9 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   try {
+    // Before the work (a report runs for an hour): a missing output directory said now.
+    for (const std::string* dir : {&out, &fo.out_dir, &bo.out})
+      if (!dir->empty()) check_output_path(*dir + "/full.csv");
     if (full->parsed() || seeds->parsed()) {
       if (std::isnan(fo.target_error_percent)) throw Error(kExitUsage, "--target-error: not a number");
       if (fo.quick) fo.pixels = std::min(fo.pixels, 64), fo.truth_photons = std::min<uint64_t>(fo.truth_photons, 1 << 20),

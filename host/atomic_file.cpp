@@ -36,13 +36,20 @@ void remove_partial_output() noexcept {
   if (g_temp_active.load()) unlink(g_temp_path);
 }
 
-void write_atomically(const std::string& path, const std::function<void(const std::string&)>& write) {
-  fs::path target(path);
-  fs::path dir = target.parent_path().empty() ? fs::path(".") : target.parent_path();
+void check_output_path(const std::string& path) {
+  const fs::path target(path);
+  const fs::path dir = target.parent_path().empty() ? fs::path(".") : target.parent_path();
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) throw OutputError(path + ": output directory " + dir.string() + " does not exist");
   if (fs::is_directory(target, ec)) throw OutputError(path + ": is a directory");
   if (access(dir.c_str(), W_OK) != 0) throw OutputError(path + ": output directory " + dir.string() + " is not writable");
+}
+
+void write_atomically(const std::string& path, const std::function<void(const std::string&)>& write) {
+  check_output_path(path);
+  fs::path target(path);
+  fs::path dir = target.parent_path().empty() ? fs::path(".") : target.parent_path();
+  std::error_code ec;
   fs::path temp = dir / ("." + target.filename().string() + ".tmp." + std::to_string(getpid()));
   TempRegistration registered(temp);
   try {

@@ -622,6 +622,10 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
   const std::vector<std::string> long_sweep{"sweep", "validity", "--scene", "DIR/centre.json", "--extinction", "0.001:0.04:200",
                                             "--absorption", "0", "--g", "0.5", "--photons", "2147483648", "-o", "DIR/out.csv"};
   const std::vector<std::string> long_render{"render", "DIR/multiple.json", "-o", "DIR/out.exr", "--photons", "2147483648"};
+  // The same sweep writing into a missing directory: refused before the work (were it checked
+  // only at the write, this case would run for hours and the test time out).
+  std::vector<std::string> long_sweep_nodir = long_sweep;
+  long_sweep_nodir.back() = "DIR/nodir/out.csv";
   std::vector<Case> cases = {
       {"device", "no Vulkan driver installed", render, 3, "Vulkan", out, How{{no_icd, no_drv}}},
       {"device", "--device out of range", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--device", "99"}, 3, "--device 99", out},
@@ -630,6 +634,7 @@ TEST_F(Robustness, FaultsOfDeviceDiskAndInterrupts) {
       {"device", "out of device memory (injected)", render, 1, "out of device memory", out, How{{"DILUTE_FAULT=device-oom"}}},
       {"host", "out of host memory (injected)", fit, 1, "out of host memory", fit_out, How{{"DILUTE_FAULT=host-oom"}}},
       {"output", "directory missing", {"render", "DIR/scene.json", "-o", "DIR/nodir/out.exr"}, 5, "does not exist", {"DIR/nodir/out.exr"}},
+      {"output", "directory missing, before an hours-long sweep", long_sweep_nodir, 5, "does not exist", {"DIR/nodir/out.csv"}},
       {"output", "directory read-only (run as an unprivileged user)", {"render", "DIR/scene.json", "-o", "DIR/readonly/out.exr"}, 5, "readonly/out.exr: output directory", {"DIR/readonly/out.exr"}, How{{}, -1, -1, SIGINT, true}},
       {"output", "the path is a directory", {"render", "DIR/scene.json", "-o", "DIR/readonly"}, 5, "readonly: is a directory", {}},
       {"output", "disk full part-way (file-size limit 4 kB)", render, 5, "out.exr: cannot write", out, How{{}, 4096}},
