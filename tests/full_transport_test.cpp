@@ -382,10 +382,10 @@ TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
 // that must land within 3.5 sd or say that it did not converge or that one batch decides its
 // error (top_batch_share): at 2^16, 32x below the default photons, moderate media too can stop
 // at the outer iteration limit (float32 B at seed 11: g 0.12 against 0.3, warned).
-enum class Ask { Within, WithinOrWarned, StableAndWarned };
-void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what) {
-  SCOPED_TRACE(what);
-  Scene s = tank(32, truth);
+// The hard cases' and the sphere's recipe: the scene's own full model at `truth` as the image
+// (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
+// `fit_photons` (seed 8).
+fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
@@ -393,10 +393,16 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
   if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
   const auto [img, mask] = own_model_image(fm, ft, truth);
   ft.seed = 8;
-  ft.photons = 1 << 16;
+  ft.photons = fit_photons;
   fit::FitOptions opt;
   opt.start = truth, opt.global_start = false;
-  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  return fit::fit_full_transport(fm, img, mask, opt, ft);
+}
+
+enum class Ask { Within, WithinOrWarned, StableAndWarned };
+void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what) {
+  SCOPED_TRACE(what);
+  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, precision, 1 << 16);
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
@@ -439,17 +445,7 @@ TEST(FullTransport, FitsASphereSourceWithinItsErrors) {
   s.source.kind = Source::Kind::Sphere;
   s.source.radius_mm = 5;
   s.source.samples = {4, 4};
-  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
-  fit::FullTransportOptions ft;
-  ft.photons = 1 << 22;
-  ft.seed = 7;
-  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
-  const auto [img, mask] = own_model_image(fm, ft, truth);
-  ft.seed = 8;
-  ft.photons = 1 << 18;
-  fit::FitOptions opt;
-  opt.start = truth, opt.global_start = false;
-  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  const fit::FitResult r = fit_own_image_from_truth(s, truth, Precision::FP64, 1 << 18);
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
