@@ -27,15 +27,27 @@ namespace {
 
 using namespace dilute;
 
-// group 0: tangents.
-void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group) {
+// The full-transport fit's set-up: the tank's centre (the radial bins' symmetry), 64 bins
+// 2-150 mm, forced collisions in a reference medium, tent bins.
+Scene centred_tank() {
   Scene scene = bench::tank_scene(64, 64);
-  scene.source.position_mm = {150, 150, 125};  // centred: the radial bins' symmetry
+  scene.source.position_mm = {150, 150, 125};
+  return scene;
+}
+
+MonteCarloSettings fit_settings(uint64_t photons) {
   MonteCarloSettings s;
-  s.photons = 1 << 17;
+  s.photons = photons;
   s.bins = 64;
   s.rho_min_mm = 2, s.rho_max_mm = 150;
   s.tent = s.forced = s.reference = true;
+  return s;
+}
+
+// group 0: tangents.
+void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group) {
+  const Scene scene = centred_tank();
+  MonteCarloSettings s = fit_settings(1 << 17);
   s.group = std::max(group, 1);
   s.tangents = group == 0;
   // The fit's seven: the point, then +-2 % in sigma, beta and atanh g, one reference.
@@ -55,13 +67,8 @@ void BM_Linearisation(benchmark::State& state, double sigma, double albedo, doub
 }
 
 void BM_StartGrid(benchmark::State& state, int group) {
-  Scene scene = bench::tank_scene(64, 64);
-  scene.source.position_mm = {150, 150, 125};
-  MonteCarloSettings s;
-  s.photons = 1 << 14;
-  s.bins = 64;
-  s.rho_min_mm = 2, s.rho_max_mm = 150;
-  s.tent = s.forced = s.reference = true;
+  const Scene scene = centred_tank();
+  MonteCarloSettings s = fit_settings(1 << 14);
   s.group = group;
   std::vector<SweepMedium> media;
   for (int i = 0; i < 13; ++i)
@@ -76,13 +83,9 @@ void BM_StartGrid(benchmark::State& state, int group) {
 }
 
 void BM_CameraLobe(benchmark::State& state, double sigma, double albedo, double g, int lobe_percent, double from_g) {
-  Scene scene = bench::tank_scene(64, 64);
-  scene.source.position_mm = {150, 150, 125};
-  MonteCarloSettings s;
-  s.photons = 1 << 17;
-  s.bins = 64;
-  s.rho_min_mm = 2, s.rho_max_mm = 150;
-  s.tent = s.forced = s.reference = s.tangents = true;
+  const Scene scene = centred_tank();
+  MonteCarloSettings s = fit_settings(1 << 17);
+  s.tangents = true;
   s.camera_lobe_percent = lobe_percent;
   s.camera_lobe_from_g = from_g;
   const std::vector<SweepMedium> media = {{sigma, albedo * sigma, g, sigma, g}};
