@@ -71,7 +71,8 @@ const int SETS = TANGENTS ? 4 : GROUP;  // tally sets per workgroup row: media, 
 // lobe and the turn (no extra draw): below LOBE_FROM nothing changes, bit for bit.
 layout(constant_id = 12) const int CAMERA_LOBE = 0;
 // Where the ramp starts (MonteCarloSettings::camera_lobe_from_g); it ends 0.05 above. The
-// default's literals (scatter) keep its ramp as it was before the setting.
+// default's literals (scatter) were meant to keep its ramp bit for bit; they do not inside the
+// ramp (0.9 < |g| <= 0.95: the width is now subtracted at run time), and so buy nothing.
 layout(constant_id = 13) const int LOBE_FROM_PERMILLE = 900;  // LOBE_FROM in thousandths
 
 
