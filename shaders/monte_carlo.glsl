@@ -70,9 +70,7 @@ const int SETS = TANGENTS ? 4 : GROUP;  // tally sets per workgroup row: media, 
 // bounded (by the turn's own HG over the lobe's share). Same expectation. One draw decides the
 // lobe and the turn (no extra draw): below LOBE_FROM nothing changes, bit for bit.
 layout(constant_id = 12) const int CAMERA_LOBE = 0;
-// Where the ramp starts (MonteCarloSettings::camera_lobe_from_g); it ends 0.05 above. The
-// default's literals (scatter) were meant to keep its ramp bit for bit; they do not inside the
-// ramp (0.9 < |g| <= 0.95: the width is now subtracted at run time), and so buy nothing.
+// Where the ramp starts (MonteCarloSettings::camera_lobe_from_g); it ends 0.05 above.
 layout(constant_id = 13) const int LOBE_FROM_PERMILLE = 900;  // LOBE_FROM in thousandths
 
 
@@ -164,9 +162,8 @@ float log_lobe_ = 0.0;
 
 vec3 scatter(vec3 d, inout float w[GROUP]) {
   float g = gr_, omg = omgr_, opg = opgr_;
-  const float g0 = LOBE_FROM_PERMILLE == 900 ? 0.9 : 0.001 * float(LOBE_FROM_PERMILLE);
-  const float g1 = LOBE_FROM_PERMILLE == 900 ? 0.95 : g0 + 0.05;
-  float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - g0) / (g1 - g0), 0.0, 1.0);
+  const float g0 = 0.001 * float(LOBE_FROM_PERMILLE);
+  float eps = 0.01 * float(CAMERA_LOBE) * clamp((abs(g) - g0) / 0.05, 0.0, 1.0);
   bool lobe = eps > 0.0;
   float u = uniform01(), v;
   // u < eps: the lobe, with u / eps the turn's draw; else (u - eps) / (1 - eps) (both in (0, 1]).
