@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cmath>
 #include <cstdio>
 
 #include "app_support.h"
@@ -36,9 +37,14 @@ int run_simulate(const SimulateCommand& a) {
   if (!a.output.empty()) check_output(a.output, {a.scene});
   // The annuli's areas are exact only where they lie on the tank's face.
   const double room = scene.face_disc_radius_mm();
-  if (a.rho_max_mm > room)
-    throw Error(kExitUsage, "--rho-max-mm " + std::to_string(a.rho_max_mm) + " reaches past the tank's face (the source is " +
-                                std::to_string(room) + " mm from its nearest side)");
+  if (a.rho_max_mm > room) {
+    char buf[400];
+    std::snprintf(buf, sizeof buf,
+                  "%s: --rho-max-mm %g reaches past the tank's face: its source is %g mm from the nearest side wall (the "
+                  "annuli are centred on the source; lower --rho-max-mm or centre the source, as examples/tank_centre.json)",
+                  a.scene.c_str(), a.rho_max_mm, room);
+    throw Error(kExitUsage, buf);
+  }
   vk::Context ctx(a.device < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(a.device)));
   MonteCarloSettings set;
   set.photons = a.photons;
@@ -83,10 +89,19 @@ int run_simulate(const SimulateCommand& a) {
   }
   if (a.output.empty()) std::fwrite(csv.data(), 1, csv.size(), stdout);
   else write_text_atomically(a.output, csv);
-  for (int c = 0; c < 3; ++c)
-    std::fprintf(stderr, "dilute: channel %c: %llu photons in %.2f s; escaped %.6g, absorbed %.6g of %.6g W emitted (capped %.2g)\n",
-                 "RGB"[c], (unsigned long long)ch[c].photons, ch[c].seconds, ch[c].escaped, ch[c].absorbed, ch[c].emitted,
-                 ch[c].capped);
+  for (int c = 0; c < 3; ++c) {
+    const MonteCarloProfile& p = ch[c];
+    char bulb[64] = "";
+    if (scene.source.kind == Source::Kind::Sphere) std::snprintf(bulb, sizeof bulb, ", by the bulb %.6g +- %.2g", p.bulb, p.bulb_se);
+    // The camera lobe reweights the turns: the balance then holds in expectation only.
+    const bool lobe = set.camera_lobe_percent > 0 && std::abs(m.g[c]) > set.camera_lobe_from_g;
+    std::fprintf(stderr,
+                 "dilute: channel %c: %llu photons in %.2f s; of %.6g W emitted: escaped %.6g +- %.2g, absorbed %.6g +- %.2g%s, "
+                 "capped %.2g (balance %.2g: %s)\n",
+                 "RGB"[c], (unsigned long long)p.photons, p.seconds, p.emitted, p.escaped, p.escaped_se, p.absorbed, p.absorbed_se,
+                 bulb, p.capped, p.emitted - p.escaped - p.absorbed - p.bulb - p.capped,
+                 lobe ? "in expectation only, the camera lobe weights the turns at this |g|" : "per photon, to rounding");
+  }
   return kExitOk;
 }
 

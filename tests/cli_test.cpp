@@ -339,6 +339,18 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
       "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
   Result r = run("simulate " + path("centre.json") + " --photons 65536 --bins 12 -o " + path("mc.csv"));
   ASSERT_EQ(r.code, 0) << r.err;
+  // Below the camera lobe's |g| the energy balance holds per photon, and says so; at g 0.96 it
+  // holds in expectation only (the lobe weights the turns), and says that instead.
+  EXPECT_NE(r.err.find("(balance"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("per photon, to rounding"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("in expectation only"), std::string::npos) << r.err;
+  write("forward.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.96},
+      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  Result f = run("simulate " + path("forward.json") + " --photons 65536 --bins 12 -o " + path("mc_forward.csv"));
+  ASSERT_EQ(f.code, 0) << f.err;
+  EXPECT_NE(f.err.find("in expectation only"), std::string::npos) << f.err;
   std::ifstream mc(path("mc.csv"));
   std::string line;
   std::getline(mc, line);
