@@ -975,6 +975,8 @@ int main(int argc, char** argv) {
   seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
   seeds->add_option("--vary", fo.vary, "Which noise changes per seed: both (default), photo (the fit's seed fixed), fit (one photograph)")
       ->check(CLI::IsMember({"both", "photo", "fit"}));
+  seeds->add_option("--first-index", fo.first_index, "The first seed's index: seeds N..N+seeds-1, as a longer run's (default 0)")
+      ->check(CLI::Range(0, 1000));
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -263,7 +263,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   char buf[400];
   std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s)\n", cs.name.c_str(), o.pixels,
               o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str());
-  for (int k = 0; k < o.seeds; ++k) {
+  for (int k = o.first_index; k < o.first_index + o.seeds; ++k) {
     const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
     const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
     fit::FullTransportOptions ft;

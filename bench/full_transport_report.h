@@ -26,7 +26,7 @@ struct FullReportOptions {
   // full: the fit's Monte Carlo seed 1 + the medium's index instead of 1 for every medium, so
   // that the media's Monte Carlo errors are independent (tallies over channels then count).
   bool seed_per_medium = false;
-  int first_index = 0;    // full: the seeds of the media as if the list began at this index (rerun one of a longer list)
+  int first_index = 0;    // full: the media seeded as if the list began here; full-seeds: the first seed
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;
 };
