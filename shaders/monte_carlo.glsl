@@ -238,7 +238,11 @@ void tally_pixel(vec3 x, int order, float value) {
 // so each medium's tallies are bit for bit those of its own run). A medium whose photon has
 // ended carries weight 0: adding its zero tallies changes nothing.
 void trace_photon(uint id) {
-  rng = pcg(id ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
+  // The seed's key is mixed in after the id is hashed: xor-ed into the raw ids it maps [0, N)
+  // onto one aligned block of states, the same block for any two keys that agree above their
+  // log2 N low bits - two seeds then ran the same photons, permuted (fit seeds 2006 and 2022
+  // gave one estimate at 2^23 photons; tests/monte_carlo_test.cpp, ...SeedsWhoseKeysShare...).
+  rng = pcg(pcg(id) ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
   const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
   const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
   vec3 x = src, d = isotropic();

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <map>
 #include <numbers>
 #include <vector>
 
@@ -361,8 +362,12 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         std::printf("sigma %g g %g parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e, "
                     "extrapolated %.2e\n", c.m.sigma, c.m.g, p, o + 1, h, e1, h / 2, e2, er);
         EXPECT_LT(er, 1e-3) << c.m.sigma << " " << p << " " << o;
-        const double floor = (p == 0 && o == 1) ? c.rough : 1e-5;
-        if (e1 > floor) {  // converging (~ a quarter); below, already at rounding level
+        // Converging (~ a quarter) where the quotient's error is truncation: above the fixed
+        // floor and 3x what the extrapolation leaves (its rounding - float32 tallies differenced
+        // over 2h, which grows as 1/h, so halving h cannot shrink it). At g 0.97 e1 ~2e-5 is at
+        // that level (er 1-4e-5) and e2 ~ e1, whatever the random numbers.
+        const double floor = std::max((p == 0 && o == 1) ? c.rough : 1e-5, 3 * er);
+        if (e1 > floor) {
           EXPECT_LT(e2, 0.5 * e1) << c.m.sigma << " " << p << " " << o;
         }
       }
@@ -517,6 +522,51 @@ TEST(MonteCarlo, SameSeedSameOutputBitForBitWhateverTheSplit) {
   c.seed = 2;
   auto rd = run_monte_carlo(context(), s, c);
   EXPECT_NE(ra.radiance[1], rd.radiance[1]);
+}
+
+// The shader's PCG hash and a seed's key (trace_photon), replicated to find two seeds that once
+// ran the same photons: with the key xor-ed into the raw photon ids, N = 2^16 photons of two
+// seeds whose keys agree in their top 16 bits started from the same set of states.
+uint32_t pcg_hash(uint32_t v) {
+  const uint32_t state = v * 747796405u + 2891336453u;
+  const uint32_t word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+uint32_t seed_key(uint32_t seed) { return pcg_hash(seed ^ pcg_hash(0u + 0x9E3779B9u)); }
+
+TEST(MonteCarlo, SeedsWhoseKeysShareTheirHighBitsRunDifferentPhotons) {
+  constexpr int kLogPhotons = 16;
+  std::map<uint32_t, uint32_t> seen;  // key's top bits -> seed
+  uint32_t s1 = 0, s2 = 0;
+  for (uint32_t seed = 1; seed < (1u << 20) && s2 == 0; ++seed) {
+    auto [it, fresh] = seen.emplace(seed_key(seed) >> kLogPhotons, seed);
+    if (!fresh) s1 = it->second, s2 = seed;
+  }
+  ASSERT_NE(s2, 0u);
+  Scene s = centre_scene(0.02, 0.018, 0.8);
+  MonteCarloSettings a;
+  a.photons = uint64_t(1) << kLogPhotons;
+  a.bins = 32;
+  a.seed = s1;
+  MonteCarloSettings b = a;
+  b.seed = s2;
+  const auto ra = run_monte_carlo(context(), s, a), rb = run_monte_carlo(context(), s, b);
+  // Independent runs: chi^2 of their difference ~1 per bin (16 batches each); the same photons
+  // permuted differ only by the float sums' order (~1e-12 per bin).
+  for (int order = 0; order < 2; ++order) {
+    double chi2 = 0;
+    int n = 0;
+    for (int k = 0; k < a.bins; ++k) {
+      const double v = ra.std_error[order][k] * ra.std_error[order][k] + rb.std_error[order][k] * rb.std_error[order][k];
+      if (!(v > 0)) continue;
+      const double d = ra.radiance[order][k] - rb.radiance[order][k];
+      chi2 += d * d / v, ++n;
+    }
+    ASSERT_GT(n, 16) << order;
+    std::printf("seeds %u and %u (keys %08x, %08x), order %d: chi^2 of the difference %.3g per bin over %d bins\n", s1, s2,
+                seed_key(s1), seed_key(s2), order + 1, chi2 / n, n);
+    EXPECT_GT(chi2 / n, 0.3) << order;
+  }
 }
 
 // A profile's spread over pixels (radial_interpolation.h): a power law in rho is log-log linear,
