@@ -288,7 +288,8 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
   // the forced estimator's weight floor within a few orders).
   // Each case's step h keeps the quotient above the float32 tallies' rounding (a thin medium's
   // derivative in sigma is ~3 % of its value) and its Richardson extrapolation removes the h^2
-  // term (sigma L 60: the quotient's own error is ~1 % at h 0.01). `rough`: below it the
+  // term (sigma L 60: the quotient's own error is ~1 % at h 0.01; h 0.02 at g 0.97 and albedo
+  // 0.02, whose errors at 0.01, 1.5-2e-5, sat at that rounding once the seeding changed). `rough`: below it the
   // higher orders' quotient in sigma need not converge. In the thin tank a path's weight falls
   // ~70x per flight (the chance of colliding before the wall, times the albedo) and reaches the
   // forced estimator's floor (1e-6) after 3-4 collisions: whether an order-4 tally happens
@@ -309,9 +310,9 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
       {centre_scene(0.02, 0.0196, 0.9), {0.02, 0.0196, 0.9, 0.0203, 0.905}, 0.01, 1e-5},
       {testing::sphere_scene(0.01, 0.005, 0.5, 5.0, {16, 16}), {0.01, 0.005, 0.5, 0.0098, 0.49}, 0.01, 1e-5},
       {centre_scene(1e-4, 5e-5, 0.99), {1e-4, 5e-5, 0.99, 1.02e-4, 0.991}, 0.08, 1e-3, 0},
-      {centre_scene(0.01, 0.009, 0.97), {0.01, 0.009, 0.97, 0.0101, 0.972}, 0.01, 1e-5},
+      {centre_scene(0.01, 0.009, 0.97), {0.01, 0.009, 0.97, 0.0101, 0.972}, 0.02, 1e-5},
       {centre_scene(0.2, 0.06, 0.8), {0.2, 0.06, 0.8, 0.202, 0.802}, 0.01, 1e-5},
-      {centre_scene(0.01, 2e-4, 0.7), {0.01, 2e-4, 0.7, 0.0101, 0.705}, 0.01, 1e-5}};
+      {centre_scene(0.01, 2e-4, 0.7), {0.01, 2e-4, 0.7, 0.0101, 0.705}, 0.02, 1e-5}};
   for (const Case& c : cases) {
     MonteCarloSettings set;
     set.photons = 20000;
@@ -362,12 +363,8 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
         std::printf("sigma %g g %g parameter %d order %d: |quotient - tangent| / max |tangent|: h %.3f %.2e, h %.4f %.2e, "
                     "extrapolated %.2e\n", c.m.sigma, c.m.g, p, o + 1, h, e1, h / 2, e2, er);
         EXPECT_LT(er, 1e-3) << c.m.sigma << " " << p << " " << o;
-        // Converging (~ a quarter) where the quotient's error is truncation: above the fixed
-        // floor and 3x what the extrapolation leaves (its rounding - float32 tallies differenced
-        // over 2h, which grows as 1/h, so halving h cannot shrink it). At g 0.97 e1 ~2e-5 is at
-        // that level (er 1-4e-5) and e2 ~ e1, whatever the random numbers.
-        const double floor = std::max((p == 0 && o == 1) ? c.rough : 1e-5, 3 * er);
-        if (e1 > floor) {
+        const double floor = (p == 0 && o == 1) ? c.rough : 1e-5;
+        if (e1 > floor) {  // converging (~ a quarter); below, already at rounding level
           EXPECT_LT(e2, 0.5 * e1) << c.m.sigma << " " << p << " " << o;
         }
       }
