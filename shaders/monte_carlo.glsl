@@ -9,8 +9,8 @@
 // radial bin - or, with IMAGE, the pixel - of U (the host divides by the area and the photon
 // count), per order (1: single, >= 2: multiple).
 // Bit-for-bit reproducible: a photon's random numbers start at a hash of (seed, photon id)
-// and step a 32-bit PCG state (docs/MONTE_CARLO.md: where chains overlap); radial bins are summed per invocation over a fixed block of PER_INVOCATION photons
-// into its own slot (no atomics) and the host adds the slots in block order; pixels are
+// and step a 32-bit PCG state (docs/MONTE_CARLO.md: where chains overlap); radial bins are
+// summed per invocation over a fixed block of PER_INVOCATION photons into its own slot (no atomics) and the host adds the slots in block order; pixels are
 // summed in 64-bit fixed point with integer atomics (integer addition is exact and
 // commutative). So the output depends on neither the dispatch size nor the scheduling.
 // The media come from the Points buffer, one per row of workgroups: a sweep's points run in

@@ -333,10 +333,13 @@ TEST_F(Cli, WaterCalibrationGivesAbsoluteScatteringAndSigmaHat) {
 }
 
 TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
-  write("centre.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
-      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.8},
-      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  auto centred = [&](const std::string& name, const std::string& g) {
+    write(name, R"({"tank": {"size_mm": [300, 300, 250]},
+        "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+        "medium": {"extinction": 0.02, "scattering": 0.018, "g": )" + g + R"(},
+        "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  };
+  centred("centre.json", "0.8");
   Result r = run("simulate " + path("centre.json") + " --photons 65536 --bins 12 -o " + path("mc.csv"));
   ASSERT_EQ(r.code, 0) << r.err;
   // Below the camera lobe's |g| the energy balance holds per photon, and says so; at g 0.96 it
@@ -344,10 +347,7 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   EXPECT_NE(r.err.find("(balance"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("per photon, to rounding"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("in expectation only"), std::string::npos) << r.err;
-  write("forward.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
-      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.96},
-      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  centred("forward.json", "0.96");
   Result f = run("simulate " + path("forward.json") + " --photons 65536 --bins 12 -o " + path("mc_forward.csv"));
   ASSERT_EQ(f.code, 0) << f.err;
   EXPECT_NE(f.err.find("in expectation only"), std::string::npos) << f.err;
@@ -394,6 +394,9 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   }
   r = run("simulate " + path("centre.json") + " --rho-max-mm 200 -o " + path("bad.csv"));
   EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("centre.json: --rho-max-mm 200 reaches past the tank's face: its source is 150 mm"), std::string::npos)
+      << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_FALSE(fs::exists(path("bad.csv")));
   // sweep accuracy, noise-free: every fit from its random start lands on the truth.
   r = run("sweep accuracy --scene " + path("centre.json") + " --extinction 0.01:0.03:2 --g -0.5:0.9:2 --seeds 2 "
