@@ -42,6 +42,9 @@ struct ChannelResult {
   // Full transport: the largest share one Monte Carlo batch has of the variance of sd_mc (0.27
   // typical for normal batch means; above 0.6 the fit warns that the error is not reliable).
   double mc_top_batch_share = 0;
+  // Full transport: the lowest rms the outer iteration met at full photons (the estimate's
+  // rms_error_percent above 1.5x it is warned: a possible false fixed point).
+  double outer_best_rms_percent = 0;
 };
 
 struct FitResult {

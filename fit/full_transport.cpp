@@ -42,6 +42,8 @@ constexpr double kRunaway = 3 * kRefMove;
 // "outside 1" in the 15-media report); at albedo 0.9, g 0.98 / -0.95 on the 32^2 hard cases up
 // to 8 sd off, converged and otherwise unwarned (docs/FULL_TRANSPORT.md, "Hard cases").
 constexpr double kTestedG = 0.95, kTestedShareAtG = 0.1;
+// The estimate's rms over the best full-photon outer iterate's beyond which the fit warns.
+constexpr double kLeftBetter = 1.5;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -184,7 +186,13 @@ struct LmState {
   bool done = false;
   int iterations = 0;
   std::string stopped;
+  double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
+  double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
+  Params best_x;                            // where it was
 };
+
+// 100 sqrt(sum w r^2 / sum w E^2) of an evaluation.
+double rms_percent(const ChannelEval& e) { return e.ee > 0 ? 100 * std::sqrt(std::max(e.mean_cost, 0.0) / e.ee) : 0; }
 
 // The higher orders linearised at x0 for one channel (FullModel::linearize), from two
 // independent halves of the Monte Carlo's batches (even, odd): half h's value goes with the
@@ -644,7 +652,7 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
   for (int c = 0; c < 3; ++c) at[c] = st[c].x;
   auto e = eval(at, active, true);
   for (int c = 0; c < 3; ++c)
-    if (active[c]) st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
+    if (active[c]) st[c].x_rms = rms_percent(e[c]), st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
   for (int it = 0; it < max_iterations; ++it) {
     std::array<bool, 3> live{};
     bool any = false;
@@ -861,6 +869,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                    int coarse_outers, bool follow) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
+    for (int c = 0; c < 3; ++c)
+      if (active[c]) st[c].best_rms = HUGE_VAL;
     for (int outer = 0; outer < kMaxOuter; ++outer) {
       std::array<bool, 3> live{};
       bool any = false;
@@ -890,6 +900,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       run_lm(inner, st, live, ft.max_iterations, 1e-8, label + ", outer " + std::to_string(outer + 1), ft);
       for (int c = 0; c < 3; ++c) {
         if (!live[c]) continue;
+        // The linearisation is exact at x, so the inner solve's start is the real cost there.
+        if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms) st[c].best_rms = st[c].x_rms, st[c].best_x = x[c];
         Params& y = st[c].x;
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
                    x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
@@ -1036,7 +1048,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.g = s.x.g();
     r.iterations = s.iterations;
     r.stopped = s.stopped;
-    r.rms_error_percent = s.at.ee > 0 ? 100 * std::sqrt(std::max(s.at.mean_cost, 0.0) / s.at.ee) : 0;
+    r.rms_error_percent = rms_percent(s.at);
+    r.outer_best_rms_percent = std::isfinite(s.best_rms) ? s.best_rms : 0;
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
     const bool at_bound = at_albedo_bound(s.x);
     const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);
@@ -1064,6 +1077,16 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                     "error (heavy-tailed, as near g = +-1 where a rare collision decides the higher orders; g here %.3f): the "
                     "reported error is too small and the estimate may be off by more; raise --photons", ch.c_str(),
                     100 * r.mc_top_batch_share, r.g);
+      result.warnings.push_back(buf);
+    }
+    // A fixed point of the linearised map need not be the real cost's minimum: the iteration can
+    // leave a point that fits far better (a milk-like own-model fit left rms 0.68 % near the
+    // truth for 2.0 % at sigma +19 %, reported converged; docs/FULL_TRANSPORT.md).
+    if (std::isfinite(s.best_rms) && r.rms_error_percent > kLeftBetter * s.best_rms) {
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the full-transport iteration "
+                    "passed (%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be a false fixed point, off by more than "
+                    "its error", ch.c_str(), r.rms_error_percent, s.best_rms, s.best_x.sigma(), s.best_x.beta(), s.best_x.g());
       result.warnings.push_back(buf);
     }
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {

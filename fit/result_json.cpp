@@ -28,7 +28,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
                         {"stopped", ch.stopped},
                         {"uncertainty", u},
                         {"higher_order_share", ch.higher_order_share ? json(*ch.higher_order_share) : json(nullptr)}};
-    if (r.transport == "full") one["monte_carlo_photons_per_evaluation"] = ch.photons_per_evaluation;
+    if (r.transport == "full")
+      one["monte_carlo_photons_per_evaluation"] = ch.photons_per_evaluation, one["outer_best_rms_percent"] = ch.outer_best_rms_percent;
     channels.push_back(one);
   }
   json j = {{"channels", channels},

@@ -244,7 +244,12 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_GT(ch.sd_mc_extinction, 0) << "the model's own Monte Carlo noise is part of the error";
     EXPECT_GE(ch.sd_extinction, ch.sd_mc_extinction);
     EXPECT_EQ(ch.photons_per_evaluation, photons) << c;
+    // Converged near the truth, it fits about as well as the best outer iterate (no warning of a
+    // false fixed point); the iterate's rms is reported.
+    EXPECT_GT(ch.outer_best_rms_percent, 0) << c;
+    EXPECT_LE(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
   }
+  for (const auto& w : r.warnings) EXPECT_EQ(w.find("false fixed point"), std::string::npos) << w;
   EXPECT_GT(*r.channels[1].higher_order_share, min_share);
   EXPECT_GT(r.monte_carlo_photons, 0u);
 }
