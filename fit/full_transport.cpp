@@ -1080,8 +1080,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       result.warnings.push_back(buf);
     }
     // A fixed point of the linearised map need not be the real cost's minimum: the iteration can
-    // leave a point that fits far better (a milk-like own-model fit left rms 0.68 % near the
-    // truth for 2.0 % at sigma +19 %, reported converged; docs/FULL_TRANSPORT.md).
+    // leave a point that fits far better (milk-like own-model seed 15: rms 0.57 % at sigma -1.1 %
+    // left for 2.31 % at +7.8 %, reported converged; docs/FULL_TRANSPORT.md). Never above 1.014x
+    // on the 45 channels of the 15-media report.
     if (std::isfinite(s.best_rms) && r.rms_error_percent > kLeftBetter * s.best_rms) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the full-transport iteration "
