@@ -338,6 +338,37 @@ TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
   recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
 }
 
+// The false-fixed-point warning fires: on seed 15 of the milk-like case (docs/FULL_TRANSPORT.md,
+// "The milk-like fit over seeds") the outer iteration passed rms 0.57 % at sigma -1.1 % and
+// converged at sigma +7.8 % with rms 2.31 %. The warning names that point, and the figure is in
+// the result. (A seed-specific case: another draw of the Monte Carlo would move it.)
+TEST(FullTransport, WarnsWhereTheIterationLeftAPointThatFitsBetter) {
+  const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
+  Scene s = tank(40, truth);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 20;
+  ft.start_photons = 1 << 14;
+  ft.seed = 15;
+  const auto [img, mask] = own_model_image(fm, ft, truth);
+  fit::FitOptions opt;
+  opt.start = truth;
+  for (int c = 0; c < 3; ++c) opt.start->extinction[c] *= 1.05, opt.start->scattering[c] *= 0.9, opt.start->g[c] -= 0.03;
+  opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    std::printf("channel %d: sigma %.6g, rms %.3f %%, best outer rms %.3f %%\n", c, ch.extinction, ch.rms_error_percent,
+                ch.outer_best_rms_percent);
+    ASSERT_GT(ch.outer_best_rms_percent, 0) << c;
+    EXPECT_GT(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
+    bool warned = false;
+    for (const auto& w : r.warnings)
+      warned = warned || (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 && w.find("false fixed point") != std::string::npos);
+    EXPECT_TRUE(warned) << c;
+  }
+}
+
 // A grey medium (albedo 1) fitted on its own model from the truth: a channel that lands on the
 // bound beta = sigma (here R) says so, and its errors are the censored estimate's
 // (estimate_covariance): finite, positive, the Monte Carlo's part within them, and large enough
