@@ -722,7 +722,7 @@ std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& im
   fm.linearize(x, x, {true, true, true}, ft.photons);
   const auto e = fm.inner_eval(x, {true, true, true});
   std::array<double, 3> out;
-  for (int c = 0; c < 3; ++c) out[c] = e[c].ee > 0 ? 100 * std::sqrt(e[c].mean_cost / e[c].ee) : 0;
+  for (int c = 0; c < 3; ++c) out[c] = rms_percent(e[c]);
   return out;
 }
 
@@ -911,7 +911,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
           std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
                         "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), inner rms %.3f %%", label.c_str(), outer + 1,
                         kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
-                        ref[c].sigma(), ref[c].g(), st[c].at.ee > 0 ? 100 * std::sqrt(std::max(st[c].at.mean_cost, 0.0) / st[c].at.ee) : 0.0);
+                        ref[c].sigma(), ref[c].g(), rms_percent(st[c].at));
           ft.progress(buf);
         }
         if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
@@ -1029,11 +1029,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       final_eval(start_there, more, next);
       for (int c = 0; c < 3; ++c) {
         if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;
-        const auto rms = [](const LmState& q) { return q.at.ee > 0 ? 100 * std::sqrt(std::max(q.at.mean_cost, 0.0) / q.at.ee) : 0.0; };
         char buf[400];
         std::snprintf(buf, sizeof buf, "channel %s: the refit at %.3g photons ran to a worse fit (rms %.3g %% against %.3g %% at "
                       "its start, both at those photons): the estimate at %.3g photons is kept, with its errors",
-                      kChannelName[c], double(next), rms(a[c]), rms(start_there[c]), double(photons_before[c]));
+                      kChannelName[c], double(next), rms_percent(a[c].at), rms_percent(start_there[c].at), double(photons_before[c]));
         result.warnings.push_back(buf);
         a[c] = before[c], photons[c] = photons_before[c], refit_worse[c] = true;
       }

@@ -8,8 +8,10 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <initializer_list>
 #include <numbers>
 #include <optional>
+#include <string>
 #include <utility>
 
 #include "cpu_reference.h"
@@ -208,19 +210,46 @@ std::pair<RgbImage, std::vector<uint8_t>> own_model_image(ForwardModel& fm, cons
   return {std::move(img), std::move(mask)};
 }
 
-void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
-                            uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.05, 0.15}) {
+// The full fit of a 40 x 40 image of its own model at `truth` (the image and the fit on one
+// seed), from `start` or the grid.
+fit::FitResult fit_own_image(const Medium& truth, const std::optional<Medium>& start, uint64_t photons, uint64_t seed) {
   Scene s = tank(40, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fit::FullTransportOptions ft;
   ft.photons = photons;
   ft.start_photons = 1 << 14;
-  ft.seed = 3;
+  ft.seed = seed;
   if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
   const auto [img, mask] = own_model_image(fm, ft, truth);
   fit::FitOptions opt;
   if (start) opt.start = start, opt.global_start = false;
-  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  return fit::fit_full_transport(fm, img, mask, opt, ft);
+}
+
+// Whether the result warns about channel c with any of `needles` in the warning.
+bool channel_warned(const fit::FitResult& r, int c, std::initializer_list<const char*> needles) {
+  for (const auto& w : r.warnings) {
+    if (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) != 0) continue;
+    for (const char* n : needles)
+      if (w.find(n) != std::string::npos) return true;
+  }
+  return false;
+}
+
+// A milk-like medium (albedo 0.99, g 0.9, ~75 % of the light in higher orders) and a start 5 %
+// away from it.
+struct MilkLike {
+  Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
+  Medium start() const {
+    Medium m = truth;
+    for (int c = 0; c < 3; ++c) m.extinction[c] *= 1.05, m.scattering[c] *= 0.9, m.g[c] -= 0.03;
+    return m;
+  }
+};
+
+void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
+                            uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.05, 0.15}) {
+  const fit::FitResult r = fit_own_image(truth, start, photons, 3);
   EXPECT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
@@ -249,7 +278,7 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_GT(ch.outer_best_rms_percent, 0) << c;
     EXPECT_LE(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
   }
-  for (const auto& w : r.warnings) EXPECT_EQ(w.find("false fixed point"), std::string::npos) << w;
+  for (int c = 0; c < 3; ++c) EXPECT_FALSE(channel_warned(r, c, {"false fixed point"})) << c;
   EXPECT_GT(*r.channels[1].higher_order_share, min_share);
   EXPECT_GT(r.monte_carlo_photons, 0u);
 }
@@ -332,10 +361,8 @@ TEST(FullTransport, RaisesItsPhotonsUntilTheTargetErrorIsMet) {
 // +4.2 %, beta +1.8 %, g -0.003; reported sd 4.9 %, 3.7 %, 0.005). The milks' Monte Carlo noise
 // is their problem: the sd limit here is 8 % (sigma), not 5 %.
 TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
-  const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
-  Medium start = truth;
-  for (int c = 0; c < 3; ++c) start.extinction[c] *= 1.05, start.scattering[c] *= 0.9, start.g[c] -= 0.03;
-  recovers_its_own_model(truth, 0.5, start, 1 << 20, {0.08, 0.15});
+  const MilkLike milk;
+  recovers_its_own_model(milk.truth, 0.5, milk.start(), 1 << 20, {0.08, 0.15});
 }
 
 // The false-fixed-point warning fires: on seed 15 of the milk-like case (docs/FULL_TRANSPORT.md,
@@ -343,29 +370,15 @@ TEST(FullTransport, ConvergesForAMilkLikeMediumFromANearbyStart) {
 // converged at sigma +7.8 % with rms 2.31 %. The warning names that point, and the figure is in
 // the result. (A seed-specific case: another draw of the Monte Carlo would move it.)
 TEST(FullTransport, WarnsWhereTheIterationLeftAPointThatFitsBetter) {
-  const Medium truth{{0.01, 0.01, 0.01}, {0.0099, 0.0099, 0.0099}, {0.9, 0.9, 0.9}};
-  Scene s = tank(40, truth);
-  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
-  fit::FullTransportOptions ft;
-  ft.photons = 1 << 20;
-  ft.start_photons = 1 << 14;
-  ft.seed = 15;
-  const auto [img, mask] = own_model_image(fm, ft, truth);
-  fit::FitOptions opt;
-  opt.start = truth;
-  for (int c = 0; c < 3; ++c) opt.start->extinction[c] *= 1.05, opt.start->scattering[c] *= 0.9, opt.start->g[c] -= 0.03;
-  opt.global_start = false;
-  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  const MilkLike milk;
+  const fit::FitResult r = fit_own_image(milk.truth, milk.start(), 1 << 20, 15);
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
     std::printf("channel %d: sigma %.6g, rms %.3f %%, best outer rms %.3f %%\n", c, ch.extinction, ch.rms_error_percent,
                 ch.outer_best_rms_percent);
     ASSERT_GT(ch.outer_best_rms_percent, 0) << c;
     EXPECT_GT(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
-    bool warned = false;
-    for (const auto& w : r.warnings)
-      warned = warned || (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 && w.find("false fixed point") != std::string::npos);
-    EXPECT_TRUE(warned) << c;
+    EXPECT_TRUE(channel_warned(r, c, {"false fixed point"})) << c;
   }
 }
 
@@ -453,11 +466,8 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
     const bool within = std::abs(ch.extinction - truth.extinction[c]) <= 3.5 * ch.sd_extinction &&
                         std::abs(ch.scattering - truth.scattering[c]) <= 3.5 * ch.sd_scattering &&
                         std::abs(ch.g - truth.g[c]) <= 3.5 * ch.sd_g;
-    bool warned = false;
-    for (const auto& w : r.warnings)
-      warned = warned || (w.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
-                          (w.find("did not converge") != std::string::npos || w.find("heavy-tailed") != std::string::npos ||
-                           w.find("outside what the full transport is tested accurate on") != std::string::npos));
+    const bool warned =
+        channel_warned(r, c, {"did not converge", "heavy-tailed", "outside what the full transport is tested accurate on"});
     if (ask[c] == Ask::WithinOrWarned) {
       EXPECT_TRUE(within || warned) << c << ": off by more than 3.5 sd, unwarned";
     } else if (ask[c] == Ask::Within) {
