@@ -31,7 +31,13 @@ constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0
 // g: the likelihood ratios' variance grows with the distance (per flight ~ the distance
 // squared, compounded over the tens of flights of a high-albedo medium).
 constexpr double kRefMove = 0.03;
+// The cap is against a random walk at the fixed point (below), not the approach to it: a move
+// while the iterate travels (its last outer step at the step bound) does not count. Wine R at
+// 2^21, started 14x low in sigma, had spent its five moves on the way up (0.3 in log sigma per
+// outer step) and stopped at the outer limit at sigma -4.8 %, its reference frozen at a quarter
+// of the truth's sigma (docs/FULL_TRANSPORT.md).
 constexpr int kMaxReferences = 5;
+constexpr double kStepLs = 0.3, kStepLb = 0.5, kStepT = 0.3;  // the outer step's bound
 // In a --target-error refit (below, `follow`) the reference keeps following the iterate: once
 // more where the iteration settles farther than kRefMove from a spent reference, or where it has
 // left it by kRunaway, at most kMaxRecentres times.
@@ -626,15 +632,21 @@ void propose(LmState& s) {
   Eigen::Matrix3d M = s.at.H;
   for (int i = 0; i < 3; ++i) M(i, i) += s.lambda * std::max(s.at.H(i, i), 1e-300);
   Eigen::Vector3d d = M.ldlt().solve(s.at.b);
-  // At the bound beta = sigma with the step leading out of it: the step within the bound
-  // (log beta moving with log sigma), so that the iteration stops only where the bound's own
-  // gradient vanishes. Projecting the free step onto the bound instead stalled milk fits at a
-  // fixed point that was no minimum (rms at the estimate 4.7 % against 2.4 % at the truth).
-  if (at_albedo_bound(s.x) && d(1) > d(0)) {
+  // A step leading across the bound beta = sigma (or, on it, out of it): the model's minimum on
+  // the bound (log beta = log sigma: d = T e + c, c the gap), so that the iteration stops only
+  // where the bound's own gradient vanishes. Projecting the free step onto the bound instead
+  // stalled milk fits on it at a fixed point that was no minimum (rms at the estimate 4.7 %
+  // against 2.4 % at the truth); and below it, where sigma is weakly determined (a thin medium
+  // started 10x low: the free step sigma -50 in log, beta +4), clamping beta to the lowered sigma
+  // turned the step's rise of beta into a fall, and the fit crept down to a fixed point with rms
+  // 72 %, reported converged.
+  const double gap = std::max(s.x.ls - s.x.lb, 0.0);
+  if (d(1) - d(0) > gap) {
     const Eigen::Matrix<double, 3, 2> T = albedo_bound_map();
+    const Eigen::Vector3d c(0, gap, 0);
     Eigen::Matrix2d R = T.transpose() * s.at.H * T;
     for (int i = 0; i < 2; ++i) R(i, i) += s.lambda * std::max(R(i, i), 1e-300);
-    d = T * R.ldlt().solve(T.transpose() * s.at.b);
+    d = T * R.ldlt().solve(T.transpose() * (s.at.b - s.at.H * c)) + c;
   }
   if (!d.allFinite()) d.setZero();
   for (int i = 0; i < 3; ++i) d(i) = std::clamp(d(i), -1.0, 1.0);
@@ -869,6 +881,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                    int coarse_outers, bool follow) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
+    std::array<std::optional<Params>, 3> last;            // per channel: the last outer iteration's x
     for (int c = 0; c < 3; ++c)
       if (active[c]) st[c].best_rms = HUGE_VAL;
     for (int outer = 0; outer < kMaxOuter; ++outer) {
@@ -881,7 +894,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         x[c] = st[c].x;
         LmState& q = st[c];
         // A new reference is another map (another noise realisation): its secants restart.
-        // After kMaxReferences the reference stays: where the model's noise moves the fixed point
+        // After kMaxReferences (not counting moves while travelling) the reference stays: where the model's noise moves the fixed point
         // by more than kRefMove (milk-like media at few photons) a moving reference would
         // random-walk; a fixed one leaves a smooth map with a fixed point, its larger variance
         // reported by the batches.
@@ -892,8 +905,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         if (live[c] && follow && q.references >= kMaxReferences && !q.recentre && q.recentres < kMaxRecentres &&
             far_from_reference(q, kRunaway))
           q.recentre = true, ++q.recentres;
-        if (live[c] && (!q.has_ref || stage || q.recentre || (q.references < kMaxReferences && far_from_reference(q))))
-          q.ref = q.x, q.has_ref = true, ++q.references, q.recentre = false, hx[c].clear(), hf[c].clear();
+        const bool travelling = last[c] && (std::abs(q.x.ls - last[c]->ls) >= kStepLs - 1e-9 ||
+                                            std::abs(q.x.lb - last[c]->lb) >= kStepLb - 1e-9 || std::abs(q.x.t - last[c]->t) >= kStepT - 1e-9);
+        const bool travel_move = live[c] && !follow && q.has_ref && travelling && far_from_reference(q);
+        if (live[c] && (!q.has_ref || stage || q.recentre || (q.references < kMaxReferences && far_from_reference(q)) || travel_move))
+          q.ref = q.x, q.has_ref = true, q.references += !travel_move, q.recentre = false, hx[c].clear(), hf[c].clear();
+        if (live[c]) last[c] = q.x;
         ref[c] = q.ref;
       }
       fm.linearize(x, ref, live, outer < coarse_outers ? coarse : photons);
@@ -903,15 +920,15 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         // The linearisation is exact at x, so the inner solve's start is the real cost there.
         if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms) st[c].best_rms = st[c].x_rms, st[c].best_x = x[c];
         Params& y = st[c].x;
-        y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -0.3, 0.3), x[c].lb + std::clamp(y.lb - x[c].lb, -0.5, 0.5),
-                   x[c].t + std::clamp(y.t - x[c].t, -0.3, 0.3)});
+        y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
+                   x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)});
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
         if (ft.progress) {
           char buf[400];
           std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
-                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), inner rms %.3f %%", label.c_str(), outer + 1,
+                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), rms %.3f %% there, inner rms %.3f %% (%s)", label.c_str(), outer + 1,
                         kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
-                        ref[c].sigma(), ref[c].g(), rms_percent(st[c].at));
+                        ref[c].sigma(), ref[c].g(), st[c].x_rms, rms_percent(st[c].at), st[c].stopped.c_str());
           ft.progress(buf);
         }
         if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
@@ -941,7 +958,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
           if (follow) hx[c].erase(hx[c].begin(), hx[c].end() - 1), hf[c].erase(hf[c].begin(), hf[c].end() - 1);
           continue;  // keep the plain step y
         }
-        y = clamp({xv(0) + std::clamp(d(0), -0.3, 0.3), xv(1) + std::clamp(d(1), -0.5, 0.5), xv(2) + std::clamp(d(2), -0.3, 0.3)});
+        y = clamp({xv(0) + std::clamp(d(0), -kStepLs, kStepLs), xv(1) + std::clamp(d(1), -kStepLb, kStepLb),
+                   xv(2) + std::clamp(d(2), -kStepT, kStepT)});
       }
     }
   };

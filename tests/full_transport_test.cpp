@@ -14,6 +14,7 @@
 #include <string>
 #include <utility>
 
+#include "batch_share.h"
 #include "cpu_reference.h"
 #include "errors.h"
 #include "estimator.h"
@@ -287,6 +288,45 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
   // From the grid's start. Sea water at its Table 1 dilution (mostly absorbing: a fifth of the
   // light in higher orders), a juice-like medium (about half) and a moderate scatterer.
   recovers_its_own_model({{0.033623, 0.015, 0.008}, {0.002415, 0.006, 0.004}, {0.842, 0.7, 0.5}}, 0.3);
+}
+
+// From a start 10x below the truth in sigma and beta, over four seeds. The outer iteration
+// travels (0.3 in log sigma per step, the step's bound) and its reference moves at nearly every
+// step; sigma is weakly determined there (a thin medium), so the inner step wants sigma far down
+// and beta up, across the bound beta <= sigma. Measured before (2026-12-20): the landed fit
+// stopped seed 3's three channels at the outer iteration limit (rms 42-60 %), its reference
+// frozen at the fifth move (wine R of the 15-media report stopped so at 2^21); with moves while
+// travelling free but beta still clamped to the lowered sigma, seeds 4-6 crept down to fixed
+// points at sigma 10-20x low (rms 72 %), reported converged; with the step onto the bound but
+// travelling moves counted, 8 of 12 channels stopped at the outer limit, up to 81 % off.
+TEST(FullTransport, FollowsItsReferenceFromAFarStart) {
+  const Medium truth{{0.005, 0.004, 0.003}, {0.002, 0.002, 0.0015}, {0.7, 0.8, 0.6}};
+  Medium start = truth;
+  for (int c = 0; c < 3; ++c) start.extinction[c] /= 10, start.scattering[c] /= 10, start.g[c] -= 0.1;
+  int heavy = 0;
+  for (uint64_t seed : {3, 4, 5, 6}) {
+    const fit::FitResult r = fit_own_image(truth, start, 1 << 18, seed);
+    for (int c = 0; c < 3; ++c) {
+      const auto& ch = r.channels[c];
+      std::printf("seed %d channel %d: sigma %.6g (true %.6g), beta %.6g (%.6g), g %.4f (%.4f), sd %.3g %.3g %.3g, top batch %.2f, %s\n",
+                  int(seed), c, ch.extinction, truth.extinction[c], ch.scattering, truth.scattering[c], ch.g, truth.g[c],
+                  ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.mc_top_batch_share, ch.stopped.c_str());
+      EXPECT_EQ(ch.stopped, "outer step below tolerance") << seed << " " << c;
+      EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << seed << " " << c;
+      EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << seed << " " << c;
+      EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << seed << " " << c;
+      // Errors that mean something (measured: sigma 1.3-4.3 %, beta 0.75-1.6 %, g 0.0014-0.0029).
+      EXPECT_LT(ch.sd_extinction, 0.05 * truth.extinction[c]) << seed << " " << c;
+      EXPECT_LT(ch.sd_scattering, 0.05 * truth.scattering[c]) << seed << " " << c;
+      EXPECT_LT(ch.sd_g, 0.01) << seed << " " << c;
+      EXPECT_FALSE(channel_warned(r, c, {"false fixed point", "did not converge"})) << seed << " " << c;
+      heavy += ch.mc_top_batch_share > fit::kTopBatchShare;
+    }
+  }
+  // The heavy-tail check's threshold is passed by normal batch means 0.3-0.9 % of the time per
+  // channel (batch_share.h): two of these twelve would be a 0.5 % event. (Seed 3's B channel
+  // reaches 0.62; over seeds 4-10 that channel's median is 0.3, its largest 0.48.)
+  EXPECT_LE(heavy, 1);
 }
 
 // --target-error: each channel refitted at the photons its Monte Carlo error asks for until the
