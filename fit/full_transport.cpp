@@ -894,10 +894,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         x[c] = st[c].x;
         LmState& q = st[c];
         // A new reference is another map (another noise realisation): its secants restart.
-        // After kMaxReferences (not counting moves while travelling) the reference stays: where the model's noise moves the fixed point
-        // by more than kRefMove (milk-like media at few photons) a moving reference would
-        // random-walk; a fixed one leaves a smooth map with a fixed point, its larger variance
-        // reported by the batches.
+        // After kMaxReferences (moves while travelling not counted) the reference stays: where the
+        // model's noise moves the fixed point by more than kRefMove (milk-like media at few
+        // photons) a moving reference would random-walk; a fixed one leaves a smooth map with a
+        // fixed point, its larger variance reported by the batches.
         // In a refit (`follow`) the reference starts afresh at its start and keeps following;
         // see `follow` above.
         const bool stage = follow && outer == 0;
