@@ -26,13 +26,17 @@ const char* kChannelName[3] = {"R", "G", "B"};
 constexpr int kBins = 64;  // the radial Monte Carlo's most bins
 // Beyond sigma ~ 0.2 mm^-1 a photon in a 300 mm tank bounces (sigma L)^2 ~ 10^3 times: the
 // Monte Carlo inside every iteration would take minutes; such media are not dilute.
-constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.65;  // |g| <= 0.99
+constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.646652412362246;  // atanh 0.99: |g| <= 0.99
 // The reference follows the iterate when it leaves it by more than this in log sigma or atanh
 // g: the likelihood ratios' variance grows with the distance (per flight ~ the distance
 // squared, compounded over the tens of flights of a high-albedo medium).
 constexpr double kRefMove = 0.03;
 // The cap is against a random walk at the fixed point (below), not the approach to it: a move
-// while the iterate travels (its last outer step at the step bound) does not count. Wine R at
+// while the iterate travels (its last outer step, plain or Anderson's, at the step's bound) does
+// not count. (Counting Anderson's jumps as travel can follow one to a bad point: the float32
+// hard case at 2^16, fit seed 18, moved its reference to rms 89 % and converged at sigma +58 %,
+// warned only as a false fixed point; taking the plain step alone as travel failed seed 8 as
+// badly: docs/FULL_TRANSPORT.md, "A far start".) Wine R at
 // 2^21, started 14x low in sigma, had spent its five moves on the way up (0.3 in log sigma per
 // outer step) and stopped at the outer limit at sigma -4.8 %, its reference frozen at a quarter
 // of the truth's sigma (docs/FULL_TRANSPORT.md).
