@@ -31,15 +31,15 @@ constexpr double kSigmaLo = 1e-5, kSigmaHi = 0.2, kAtanhMax = 2.646652412362246;
 // g: the likelihood ratios' variance grows with the distance (per flight ~ the distance
 // squared, compounded over the tens of flights of a high-albedo medium).
 constexpr double kRefMove = 0.03;
-// The cap is against a random walk at the fixed point (below), not the approach to it: a move
-// while the iterate travels (its last outer step, plain or Anderson's, at the step's bound) does
-// not count. (Counting Anderson's jumps as travel can follow one to a bad point: the float32
-// hard case at 2^16, fit seed 18, moved its reference to rms 89 % and converged at sigma +58 %,
-// warned only as a false fixed point; taking the plain step alone as travel failed seed 8 as
-// badly: docs/FULL_TRANSPORT.md, "A far start".) Wine R at
-// 2^21, started 14x low in sigma, had spent its five moves on the way up (0.3 in log sigma per
-// outer step) and stopped at the outer limit at sigma -4.8 %, its reference frozen at a quarter
-// of the truth's sigma (docs/FULL_TRANSPORT.md).
+// At most kMaxReferences moves per start: the cap is against a random walk of the reference at
+// the fixed point (below), not against the approach to it, so a move while the iterate travels
+// (its last outer step, plain or Anderson's, at the step's bound) does not count. Wine R at
+// 2^21, started 14x low in sigma, had spent its five moves on the way up and stopped at the
+// outer limit at sigma -4.8 %, its reference frozen at a quarter of the truth's sigma. Counting
+// an Anderson jump as travel can follow it to a bad point (the float32 hard case at 2^16, fit
+// seed 18: a reference at rms 89 %, a fixed point at sigma +58 %, warned only as a false fixed
+// point); the plain step alone as travel failed seed 8 as badly (docs/FULL_TRANSPORT.md,
+// "A far start").
 constexpr int kMaxReferences = 5;
 constexpr double kStepLs = 0.3, kStepLb = 0.5, kStepT = 0.3;  // the outer step's bound
 // In a --target-error refit (below, `follow`) the reference keeps following the iterate: once

@@ -297,7 +297,7 @@ TEST(FullTransport, RecoversTheMediumOfAnImageOfItsOwnModel) {
 // stopped seed 3's three channels at the outer iteration limit (rms 42-60 %), its reference
 // frozen at the fifth move (wine R of the 15-media report stopped so at 2^21); with moves while
 // travelling free but beta still clamped to the lowered sigma, seeds 4-6 crept down to fixed
-// points at sigma 10-20x low (rms 72 %), reported converged; with the step onto the bound but
+// points at sigma 8-19x low (rms 72 %), reported converged; with the step onto the bound but
 // travelling moves counted, 8 of 12 channels stopped at the outer limit, up to 81 % off.
 TEST(FullTransport, FollowsItsReferenceFromAFarStart) {
   const Medium truth{{0.005, 0.004, 0.003}, {0.002, 0.002, 0.0015}, {0.7, 0.8, 0.6}};
