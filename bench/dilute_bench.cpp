@@ -951,6 +951,8 @@ int main(int argc, char** argv) {
     f->add_option("--lobe-from", fo.lobe_from_g,
                   "The fit's Monte Carlo camera lobe from this |g| (default 0.9; the photographs keep 0.9)")
         ->check(CLI::Range(0.3, 0.95));
+    f->add_option("--max-albedo", fo.max_albedo, "The fit's largest albedo beta / sigma (default 1, the physical bound)")
+        ->check(CLI::Range(1.0, 1.2));
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
     f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");
@@ -973,6 +975,11 @@ int main(int argc, char** argv) {
   auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
   add_full(seeds);
   seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
+  seeds->add_flag("--self-independent", fo.self_independent,
+                  "Photographs of the fit's own model from an independent seed at --truth-photons (the estimator alone)");
+  seeds->add_flag("--start-at-truth", fo.start_at_truth, "Start the fit at the truth instead of its start grid");
+  seeds->add_flag("--rms-check", fo.rms_check,
+                  "Also the full model's rms at the estimate and at the truth (the fit's seed, and an independent one at 4x photons)");
   seeds->add_option("--vary", fo.vary, "Which noise changes per seed: both (default), photo (the fit's seed fixed), fit (one photograph)")
       ->check(CLI::IsMember({"both", "photo", "fit"}));
   seeds->add_option("--first-index", fo.first_index, "The first seed's index: seeds N..N+seeds-1, as a longer run's (default 0)")

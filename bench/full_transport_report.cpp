@@ -171,7 +171,7 @@ int run_full_transport(const FullReportOptions& o) {
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
       fit::FullTransportOptions ft;
-      ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
+      ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
       ft.seed = fit_seed;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
       expose(ph.image, 7 + at);
@@ -182,7 +182,7 @@ int run_full_transport(const FullReportOptions& o) {
     const fit::FitResult single = fit::fit_image(fm, ph.image, ph.mask, opt);
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
-    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
+    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
     ft.seed = fit_seed;
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
@@ -259,22 +259,54 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   scene.medium = cs.medium;
   ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
   std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
-  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons\n";
+  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons";
+  // --rms-check: is the estimate the better fit than the truth? The full model's rms at both,
+  // each sampled in itself, with the fit's own seed at its final photons and with an
+  // independent seed at 4x them (nearer the noise-free cost).
+  if (o.rms_check) csv += ",rms_estimate_own,rms_truth_own,rms_estimate_indep,rms_truth_indep";
+  csv += "\n";
   char buf[400];
   std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s)\n", cs.name.c_str(), o.pixels,
               o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str());
   for (int k = o.first_index; k < o.first_index + o.seeds; ++k) {
     const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
-    const Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
+    Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
     fit::FullTransportOptions ft;
-    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g;
+    ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
     ft.seed = 2000 + uint32_t(kf);
+    if (o.self || o.self_independent) {
+      // The fit's own model at the truth, with photon noise: its seed (--self; the photograph
+      // then shares the fit's Monte Carlo noise, which the halves' pairing assumes it does not),
+      // or an independent seed at --truth-photons (--self-independent: the fit's estimator alone,
+      // no difference of method between photograph and model).
+      fit::FullTransportOptions at = ft;
+      if (o.self_independent) at.seed = ft.seed + 100000, at.photons = o.truth_photons;
+      ph.image = fit::full_transport_prediction(fm, ph.mask, at, cs.medium);
+      expose(ph.image, 5000 + uint64_t(kp));
+      for (size_t i = 0; i < ph.mask.size(); ++i) ph.mask[i] = ph.mask[i] && std::isfinite(ph.image.channel[0][i]);
+    }
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     const auto t0 = std::chrono::steady_clock::now();
     fit::FitOptions fo;
+    if (o.start_at_truth) fo.start = cs.medium, fo.global_start = false;
     const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fo, ft);
     const double secs = since(t0);
+    std::array<std::array<double, 3>, 4> rms{};  // [estimate own, truth own, estimate indep, truth indep][channel]
+    if (o.rms_check) {
+      Medium est = cs.medium;
+      fit::FullTransportOptions at = ft;
+      at.target_error_percent = -1, at.progress = nullptr;
+      for (int c = 0; c < 3; ++c) {
+        est.extinction[c] = r.channels[c].extinction, est.scattering[c] = r.channels[c].scattering, est.g[c] = r.channels[c].g;
+        at.photons = std::max(at.photons, r.channels[c].photons_per_evaluation);
+      }
+      rms[0] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, est);
+      rms[1] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, cs.medium);
+      at.photons = std::min<uint64_t>(4 * at.photons, uint64_t(1) << 31), at.seed = ft.seed + 7777;
+      rms[2] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, est);
+      rms[3] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, cs.medium);
+    }
     std::array<std::array<double, 9>, 3> row;
     for (int c = 0; c < 3; ++c) {
       const auto& ch = r.channels[c];
@@ -284,6 +316,11 @@ int run_full_transport_seeds(const FullReportOptions& o) {
                     row[c][1], row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs,
                     (unsigned long long)ch.photons_per_evaluation);
       csv += buf;
+      if (o.rms_check) {
+        csv.pop_back();
+        std::snprintf(buf, sizeof buf, ",%.5g,%.5g,%.5g,%.5g\n", rms[0][c], rms[1][c], rms[2][c], rms[3][c]);
+        csv += buf;
+      }
     }
     runs.push_back(row);
     std::printf("seed %2d: sigma %.6f %.6f %.6f  beta %.6f %.6f %.6f  g %.4f %.4f %.4f  (%.1f s)\n", k, row[0][0], row[1][0], row[2][0],

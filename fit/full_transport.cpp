@@ -67,13 +67,14 @@ struct Params {
   double g() const { return std::tanh(t); }
 };
 
-Params clamp(Params p) {
+// lam: log of the largest albedo beta / sigma the estimator may reach (FullTransportOptions::max_albedo).
+Params clamp(Params p, double lam = 0) {
   p.ls = std::clamp(p.ls, std::log(kSigmaLo), std::log(kSigmaHi));
   // beta <= sigma: the Monte Carlo cannot continue past albedo 1 (in a thick tank its orders
   // diverge), and a model whose single scattering grows with beta while its higher orders stay
   // at albedo 1 sent milk-like fits wandering to beta 1.6 sigma (the outer iteration limit).
   // Far below sigma the scattering is invisible anyway.
-  p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls);
+  p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls + lam);
   p.t = std::clamp(p.t, -kAtanhMax, kAtanhMax);
   return p;
 }
@@ -81,7 +82,7 @@ Params clamp(Params p) {
 // At the bound beta = sigma (clamp sets log beta = log sigma exactly), and the bound's own
 // coordinates (log sigma = log beta, atanh g) mapped onto the three: the LM step there works in
 // them.
-bool at_albedo_bound(const Params& p) { return p.lb >= p.ls - 1e-12; }
+bool at_albedo_bound(const Params& p, double lam) { return p.lb >= p.ls + lam - 1e-12; }
 Eigen::Matrix<double, 3, 2> albedo_bound_map() {
   Eigen::Matrix<double, 3, 2> T;
   T << 1, 0, 1, 0, 0, 1;
@@ -90,8 +91,8 @@ Eigen::Matrix<double, 3, 2> albedo_bound_map() {
 
 // A medium sampled in itself, or (ref) in a reference medium with likelihood-ratio weights.
 SweepMedium sweep_medium(double sigma, double beta, double g) { return {sigma, std::min(beta, sigma), g, sigma, g}; }
-SweepMedium sweep_medium(double sigma, double beta, double g, const Params& ref) {
-  return {sigma, std::min(beta, sigma), g, ref.sigma(), ref.g()};
+SweepMedium sweep_medium(double sigma, double beta, double g, const Params& ref, double max_albedo) {
+  return {sigma, std::min(beta, max_albedo * sigma), g, ref.sigma(), ref.g()};
 }
 
 // The used pixels, their radial bins (log-spaced, the Monte Carlo's tent bins) and the log-log
@@ -199,6 +200,7 @@ struct LmState {
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
   Params best_x;                            // where it was
+  double lam = 0;                           // log of the largest albedo (FullTransportOptions::max_albedo)
 };
 
 // 100 sqrt(sum w r^2 / sum w E^2) of an evaluation.
@@ -291,6 +293,7 @@ class FullModel {
     s.forced = true;
     s.reference = true;
     s.camera_lobe_from_g = ft_.camera_lobe_from_g;
+    s.max_albedo = ft_.max_albedo;
     return s;
   }
 
@@ -323,7 +326,7 @@ class FullModel {
                  uint64_t photons) {
     std::vector<SweepMedium> media;
     for (int c = 0; c < 3; ++c)
-      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), ref[c]));
+      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), ref[c], ft_.max_albedo));
     const auto mc = simulate(media, photons, true);
     size_t next = 0;
     for (int c = 0; c < 3; ++c) {
@@ -614,7 +617,7 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   const double dof = std::max(double(pixels) - 3.0, 1.0), data = std::max(s.at.cross_cost, 0.0) / dof;
   const Eigen::Matrix3d Hi = s.at.H.inverse();
   EstimateCovariance free{Hi * data, Hi * s.at.mc * Hi};
-  if (!at_albedo_bound(s.x)) return free;
+  if (!at_albedo_bound(s.x, s.lam)) return free;
   // On the bound the estimator is censored there: a truth on the bound puts about half the
   // estimates on it, so its spread across the bound is that of a normal censored at its mean,
   // whose variance is 1/2 - 1/(2 pi) = 0.34 of the free one; along the bound it is the bound's
@@ -644,7 +647,7 @@ void propose(LmState& s) {
   // started 10x low: the free step sigma -50 in log, beta +4), clamping beta to the lowered sigma
   // turned the step's rise of beta into a fall, and the fit crept down to a fixed point with rms
   // 72 %, reported converged.
-  const double gap = std::max(s.x.ls - s.x.lb, 0.0);
+  const double gap = std::max(s.x.ls + s.lam - s.x.lb, 0.0);
   if (d(1) - d(0) > gap) {
     const Eigen::Matrix<double, 3, 2> T = albedo_bound_map();
     const Eigen::Vector3d c(0, gap, 0);
@@ -654,7 +657,7 @@ void propose(LmState& s) {
   }
   if (!d.allFinite()) d.setZero();
   for (int i = 0; i < 3; ++i) d(i) = std::clamp(d(i), -1.0, 1.0);
-  s.trial = clamp({s.x.ls + d(0), s.x.lb + d(1), s.x.t + d(2)});
+  s.trial = clamp({s.x.ls + d(0), s.x.lb + d(1), s.x.t + d(2)}, s.lam);
 }
 
 // Levenberg-Marquardt on the channels in `active`, in lockstep (one Monte Carlo dispatch for
@@ -798,6 +801,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     throw Error(kExitUsage, "the full-transport fit needs at least 4096 photons per medium (and 256 for the start)");
   if (ft.photons > kMaxPhotons || (ft.target_error_percent > 0 && ft.max_photons > kMaxPhotons))
     throw Error(kExitUsage, "the full-transport fit takes at most 2^31 photons per medium and evaluation");
+  if (!(ft.max_albedo >= 1 && ft.max_albedo <= 1.2)) throw Error(kExitUsage, "the full-transport fit's max_albedo must be 1..1.2");
   FitResult result;
   result.method = o.method;
   result.weighting = o.weighting;
@@ -925,7 +929,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms) st[c].best_rms = st[c].x_rms, st[c].best_x = x[c];
         Params& y = st[c].x;
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
-                   x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)});
+                   x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
         if (ft.progress) {
           char buf[400];
@@ -963,7 +967,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
           continue;  // keep the plain step y
         }
         y = clamp({xv(0) + std::clamp(d(0), -kStepLs, kStepLs), xv(1) + std::clamp(d(1), -kStepLb, kStepLb),
-                   xv(2) + std::clamp(d(2), -kStepT, kStepT)});
+                   xv(2) + std::clamp(d(2), -kStepT, kStepT)}, st[c].lam);
       }
     }
   };
@@ -982,6 +986,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   for (int c = 0; c < 3; ++c) {
     a[c].x = start.x[c][0];
     b[c].x = start.x[c][1];
+    a[c].lam = b[c].lam = std::log(ft.max_albedo);
     second[c] = start.cost[c][1] < 2 * start.cost[c][0];
     any_second = any_second || second[c];
   }
@@ -1072,7 +1077,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.rms_error_percent = rms_percent(s.at);
     r.outer_best_rms_percent = std::isfinite(s.best_rms) ? s.best_rms : 0;
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
-    const bool at_bound = at_albedo_bound(s.x);
+    const bool at_bound = at_albedo_bound(s.x, s.lam);
     const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);
     const Eigen::Matrix3d& mc = ec.mc;
     const Eigen::Matrix3d cov = ec.data + ec.mc;
@@ -1126,10 +1131,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    if (at_bound)
-      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
-                                "error is one-sided (it is at least the scattering; the data allow it above by about its error); "
-                                "its errors are those of an estimate censored at the bound");
+    if (at_bound) {
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: the albedo ran to its bound %g (scattering = %g x extinction): the extinction's error "
+                    "is one-sided (it is at least the scattering / %g; the data allow it above by about its error); its errors are "
+                    "those of an estimate censored at the bound", ch.c_str(), ft.max_albedo, ft.max_albedo, ft.max_albedo);
+      result.warnings.push_back(buf);
+    }
   }
   if (target_missed) {
     char buf[200];

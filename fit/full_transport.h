@@ -40,6 +40,10 @@ struct FullTransportOptions {
   // lower buys smaller errors at g 0.6-0.9 for ~20 % more time per photon; 0.9 is what the
   // report and the tests measure.
   double camera_lobe_from_g = 0.9;
+  // The largest albedo beta / sigma the estimate may reach (1..1.2; the Monte Carlo follows,
+  // MonteCarloSettings::max_albedo). 1: the physical bound, which censors the estimator where a
+  // truth sits on it (milk: sigma and beta biased up by about one sd; docs/FULL_TRANSPORT.md).
+  double max_albedo = 1;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

@@ -55,6 +55,7 @@ void check_settings(const Scene& scene, const MonteCarloSettings& s) {
     throw Error(kExitInternal, "Monte Carlo: camera_lobe_percent must be 0..50");
   if (!(s.camera_lobe_from_g >= 0.3 && s.camera_lobe_from_g <= 0.95))
     throw Error(kExitInternal, "Monte Carlo: camera_lobe_from_g must be 0.3..0.95");
+  if (!(s.max_albedo >= 1 && s.max_albedo <= 1.2)) throw Error(kExitInternal, "Monte Carlo: max_albedo must be 1..1.2");
   if (scene.source.emission.coefficients.size() > P_EMISSION_TERMS)
     throw Error(kExitUsage, scene.origin + ": the Monte Carlo takes at most 4 emission coefficients");
 }
@@ -253,8 +254,9 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
   if (s.points_per_dispatch < 1 || s.points_per_dispatch > 65535)
     throw Error(kExitInternal, "Monte Carlo sweep: points_per_dispatch must be 1..65535");
   for (const auto& m : media)
-    if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
-      throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 and |g| < 1");
+    if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= s.max_albedo * m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
+      throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 (beta <= " + std::to_string(s.max_albedo) +
+                                  " sigma with max_albedo) and |g| < 1");
   if (s.reference)
     for (const auto& m : media)
       if (!(m.sigma_ref > 0 && m.sigma_ref <= 10 && std::abs(m.g_ref) < 1))

@@ -372,6 +372,60 @@ TEST(MonteCarlo, TangentsAreTheLimitOfDifferencesOnTheSamePaths) {
   }
 }
 
+// MonteCarloSettings::max_albedo: the full-transport fit's estimator free across albedo 1
+// (FullTransportOptions::max_albedo). A medium at albedo 1 exactly (milk-like: sigma L 3.75 in
+// this tank, g 0.86, the paths' weights still falling at the walls) and its neighbours at
+// albedo e^{+-h} on the same reference paths: the model continues through 1 along its tangent
+// in log beta (the quotient converges to it as h^2) - nothing clamps the albedo or ends a path
+// differently above 1. Beyond max_albedo, or above 1 without it, the medium is refused.
+TEST(MonteCarlo, AlbedoPastOneContinuesAlongItsTangent) {
+  const Scene scene = centre_scene(0.0125, 0.0125, 0.86);
+  MonteCarloSettings set;
+  set.photons = 20000;
+  set.bins = 12;
+  set.tent = set.forced = set.reference = true;
+  set.max_albedo = 1.05;
+  const SweepMedium m{0.0125, 0.0125, 0.86, 0.0125, 0.86};
+  set.tangents = true;
+  const auto tan = run_monte_carlo_sweep(context(), scene, {m}, set);
+  set.tangents = false;
+  auto quotient = [&](double h) {
+    SweepMedium up = m, down = m;
+    up.beta *= std::exp(h), down.beta *= std::exp(-h);
+    const auto r = run_monte_carlo_sweep(context(), scene, {up, down}, set);
+    std::vector<double> q;
+    for (int b = 0; b < set.bins; ++b) q.push_back((r[0].radiance[1][b] - r[1].radiance[1][b]) / (2 * h));
+    return q;
+  };
+  const double h = 0.04;  // albedo 1.041 above, within max_albedo
+  const auto d1 = quotient(h), d2 = quotient(h / 2);
+  double top = 0;
+  for (double v : tan[2].radiance[1]) top = std::max(top, std::abs(v));
+  ASSERT_GT(top, 0);
+  double e1 = 0, e2 = 0, er = 0;
+  for (int b = 0; b < set.bins; ++b) {
+    const double t = tan[2].radiance[1][b];
+    ASSERT_TRUE(std::isfinite(t));
+    e1 = std::max(e1, std::abs(d1[b] - t) / top);
+    e2 = std::max(e2, std::abs(d2[b] - t) / top);
+    er = std::max(er, std::abs((4 * d2[b] - d1[b]) / 3 - t) / top);
+  }
+  std::printf("albedo 1 +- h, higher orders: |quotient - tangent| / max |tangent|: h %.2f %.2e, h %.2f %.2e, extrapolated %.2e\n", h,
+              e1, h / 2, e2, er);
+  // A clamp at 1 would make the quotient half the tangent (e ~ 0.5).
+  EXPECT_LT(e1, 0.05);
+  EXPECT_LT(e2, 0.35 * e1);  // ~ a quarter: h^2
+  EXPECT_LT(er, 0.2 * e2);
+  SweepMedium over = m;
+  over.beta = 1.06 * m.sigma;
+  EXPECT_THROW(run_monte_carlo_sweep(context(), scene, {over}, set), Error);
+  set.max_albedo = 1;
+  over.beta = 1.001 * m.sigma;
+  EXPECT_THROW(run_monte_carlo_sweep(context(), scene, {over}, set), Error);
+  set.max_albedo = 1.3;
+  EXPECT_THROW(run_monte_carlo_sweep(context(), scene, {m}, set), Error);
+}
+
 // The camera lobe (MonteCarloSettings::camera_lobe_percent, shaders/monte_carlo.glsl) at g
 // near +-1. Its expectation: the lobe at 10 % against the lobe at 30 % on another seed (two
 // mixtures, so a weight that did not undo the mixture would differ between them; each
