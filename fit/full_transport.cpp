@@ -73,7 +73,9 @@ Params clamp(Params p, double lam = 0) {
   // beta <= sigma: the Monte Carlo cannot continue past albedo 1 (in a thick tank its orders
   // diverge), and a model whose single scattering grows with beta while its higher orders stay
   // at albedo 1 sent milk-like fits wandering to beta 1.6 sigma (the outer iteration limit).
-  // Far below sigma the scattering is invisible anyway.
+  // Far below sigma the scattering is invisible anyway. lam > 0 (an experiment, dilute tanks
+  // only): the estimator free across albedo 1, so that it is not censored where a truth sits on
+  // it (docs/FULL_TRANSPORT.md, "Milk (lowfat)'s bias taken apart").
   p.lb = std::clamp(p.lb, p.ls + std::log(1e-6), p.ls + lam);
   p.t = std::clamp(p.t, -kAtanhMax, kAtanhMax);
   return p;
@@ -1131,13 +1133,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    if (at_bound) {
-      char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: the albedo ran to its bound %g (scattering = %g x extinction): the extinction's error "
-                    "is one-sided (it is at least the scattering / %g; the data allow it above by about its error); its errors are "
-                    "those of an estimate censored at the bound", ch.c_str(), ft.max_albedo, ft.max_albedo, ft.max_albedo);
-      result.warnings.push_back(buf);
-    }
+    if (at_bound && ft.max_albedo == 1)
+      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
+                                "error is one-sided (it is at least the scattering; the data allow it above by about its error); "
+                                "its errors are those of an estimate censored at the bound");
+    else if (at_bound)
+      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound " + std::to_string(ft.max_albedo) +
+                                " (max_albedo): its errors are those of an estimate censored at the bound");
   }
   if (target_missed) {
     char buf[200];

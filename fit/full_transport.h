@@ -41,8 +41,10 @@ struct FullTransportOptions {
   // report and the tests measure.
   double camera_lobe_from_g = 0.9;
   // The largest albedo beta / sigma the estimate may reach (1..1.2; the Monte Carlo follows,
-  // MonteCarloSettings::max_albedo). 1: the physical bound, which censors the estimator where a
-  // truth sits on it (milk: sigma and beta biased up by about one sd; docs/FULL_TRANSPORT.md).
+  // MonteCarloSettings::max_albedo): an experiment (dilute-bench --max-albedo), for dilute tanks
+  // only - where a path loses less at the walls than albedo > 1 adds, the orders diverge. 1: the
+  // physical bound, which censors the estimator where a truth sits on it; freeing it did not
+  // remove milk (lowfat)'s upward bias (docs/FULL_TRANSPORT.md, "Milk (lowfat)'s bias taken apart").
   double max_albedo = 1;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
