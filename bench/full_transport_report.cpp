@@ -325,6 +325,8 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     runs.push_back(row);
     std::printf("seed %2d: sigma %.6f %.6f %.6f  beta %.6f %.6f %.6f  g %.4f %.4f %.4f  (%.1f s)\n", k, row[0][0], row[1][0], row[2][0],
                 row[0][1], row[1][1], row[2][1], row[0][2], row[1][2], row[2][2], secs);
+    for (const auto& w : r.warnings)
+      if (w.rfind("channel ", 0) == 0) std::printf("  warning: %s\n", w.c_str());
     std::fflush(stdout);
   }
   std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,mean_reported_sd_mc,ratio,bias_in_sd\n";
