@@ -955,7 +955,9 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(1.0, 1.2));
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
-    f->add_flag("--self", fo.self, "Photographs of the fit's own model (its seed) with photon noise: the optimiser alone");
+    f->add_flag("--self", fo.self,
+                "Photographs of the fit's own model on its seed, with photon noise (they share the fit's Monte Carlo noise: not an "
+                "independent test, docs/FULL_TRANSPORT.md)");
     f->add_flag("--seed-per-medium", fo.seed_per_medium,
                 "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");

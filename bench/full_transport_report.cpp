@@ -169,7 +169,7 @@ int run_full_transport(const FullReportOptions& o) {
     Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at);
     ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
-    if (o.self) {  // the fit's own model: what the optimiser does, without the Monte Carlo's noise
+    if (o.self) {  // the fit's own model on its seed (which shares the fit's Monte Carlo noise: see full-seeds)
       fit::FullTransportOptions ft;
       ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
       ft.seed = fit_seed;

@@ -26,7 +26,7 @@ struct FullReportOptions {
   // full-seeds: which noise changes from seed to seed ("both"; "photo": the photograph only,
   // the fit's Monte Carlo seed fixed; "fit": the fit's seed only, one photograph).
   std::string vary = "both";
-  bool self = false;     // photographs of the fit's own model (its seed), noisy: isolates the optimiser
+  bool self = false;     // photographs of the fit's own model on its seed, noisy (sharing the fit's Monte Carlo noise)
   // full: the fit's Monte Carlo seed 1 + the medium's index instead of 1 for every medium, so
   // that the media's Monte Carlo errors are independent (tallies over channels then count).
   bool seed_per_medium = false;

@@ -197,8 +197,14 @@ Scene tank(int pixels, const Medium& m) {
 // in itself): the fit samples in a reference medium near its iterate, i.e. on other paths, so
 // the image is another realisation of its Monte Carlo and the estimate must land within its
 // reported error (which is the Monte Carlo's, there being no photon noise), that error small
-// enough to mean something. The model's truth against independent all-orders photographs with
-// photon noise is the report's (docs/FULL_TRANSPORT.md).
+// enough to mean something. Not an independent realisation, though (measured 2026-12-20): with
+// common random numbers the paths move continuously with the medium, so a reference near the
+// truth traces nearly the image's own, the image's noise correlates with the model's, and the
+// halves' pairing no longer removes the simulated-least-squares bias - on milk (lowfat) at 2^19
+// R came out +2.9 % in all 12 seeds (an independent image seed: +0.8 +- 1.3 %). These tests
+// check the optimiser on such images; the estimator's bias is measured on independent ones
+// (docs/FULL_TRANSPORT.md, "Milk (lowfat)'s bias taken apart"), and the model's truth against
+// independent all-orders photographs with photon noise is the report's.
 // sd_limits: the reported sd must be below these fractions of sigma and beta (the errors must
 // mean something).
 // The fit's own model at `truth` as the image (ft's photons and seed), and the mask of the
