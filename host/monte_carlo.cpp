@@ -254,9 +254,11 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
   if (s.points_per_dispatch < 1 || s.points_per_dispatch > 65535)
     throw Error(kExitInternal, "Monte Carlo sweep: points_per_dispatch must be 1..65535");
   for (const auto& m : media)
-    if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= s.max_albedo * m.sigma && std::abs(m.g) < 1 && m.sigma <= 10))
-      throw Error(kExitUsage, "Monte Carlo: a medium needs 0 <= beta <= sigma <= 10 mm^-1 (beta <= " + std::to_string(s.max_albedo) +
-                                  " sigma with max_albedo) and |g| < 1");
+    if (!(m.sigma >= 0 && m.beta >= 0 && m.beta <= s.max_albedo * m.sigma && std::abs(m.g) < 1 && m.sigma <= 10)) {
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "Monte Carlo: a medium needs 0 <= beta <= %g sigma, sigma <= 10 mm^-1 and |g| < 1", s.max_albedo);
+      throw Error(kExitUsage, buf);
+    }
   if (s.reference)
     for (const auto& m : media)
       if (!(m.sigma_ref > 0 && m.sigma_ref <= 10 && std::abs(m.g_ref) < 1))
@@ -288,6 +290,18 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
     if (s.stop && s.stop->load()) break;
   }
   out.resize(media.size() * (s.tangents ? 4 : 1));  // stopped: the points not reached are empty (photons 0)
+  // Above albedo 1 a path gains at each collision: where it loses less at the walls (a thick
+  // medium) its weight grows until the bounce limit, to infinity in float32. Refused rather than
+  // returned (only then: below 1 the weights cannot grow).
+  bool past_one = false;
+  for (const auto& m : media) past_one = past_one || m.beta > m.sigma;
+  if (past_one)
+    for (const auto& p : out)
+      for (const auto& r : p.radiance)
+        for (double v : r)
+          if (!std::isfinite(v))
+            throw Error(kExitUsage, "Monte Carlo: the higher orders diverged at albedo above 1 (a medium too thick for it; "
+                                    "max_albedo > 1 is for dilute tanks)");
   const double seconds = since(t0);
   for (auto& p : out) p.seconds = seconds;
   return out;

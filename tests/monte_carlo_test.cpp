@@ -424,6 +424,18 @@ TEST(MonteCarlo, AlbedoPastOneContinuesAlongItsTangent) {
   EXPECT_THROW(run_monte_carlo_sweep(context(), scene, {over}, set), Error);
   set.max_albedo = 1.3;
   EXPECT_THROW(run_monte_carlo_sweep(context(), scene, {m}, set), Error);
+  // A thick medium (sigma 0.2 mm^-1, sigma L 50) at albedo 1.2: the orders diverge (a path
+  // gains more per collision than the walls take), refused with a message, not returned as inf.
+  set.max_albedo = 1.2;
+  set.photons = 2048;
+  set.tangents = false;
+  const Scene thick = centre_scene(0.2, 0.2, 0.0);
+  try {
+    run_monte_carlo_sweep(context(), thick, {{0.2, 0.24, 0.0, 0.2, 0.0}}, set);
+    ADD_FAILURE() << "a diverging sweep was returned";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("diverged"), std::string::npos) << e.what();
+  }
 }
 
 // The camera lobe (MonteCarloSettings::camera_lobe_percent, shaders/monte_carlo.glsl) at g
