@@ -953,6 +953,13 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0.3, 0.95));
     f->add_option("--max-albedo", fo.max_albedo, "The fit's largest albedo beta / sigma (default 1, the physical bound)")
         ->check(CLI::Range(1.0, 1.2));
+    f->add_option("--independent-steps", fo.independent_steps,
+                   "The fit's last steps on independent Monte Carlos (default 1; 0: its fixed point; FullTransportOptions::independent_steps)")
+        ->check(CLI::Range(0, 4));
+    f->add_flag("--bounded-albedo", fo.bounded_albedo,
+                "The fit's estimate censored at albedo 1 (not freed past it where it meets the bound; FullTransportOptions::free_albedo)");
+    f->add_flag("--steps-only", fo.steps_only, "No fixed point: the fit's independent steps from its start alone (with --start-at-truth: "
+                "where they land from the truth)");
     f->add_option("--media", fo.media, "Media by name (Table 1, or 'outside N'); default: 11 Table 1 media and 4 outside");
     f->add_option("--out", fo.out_dir, "Output directory (must exist)");
     f->add_flag("--self", fo.self,

@@ -172,6 +172,7 @@ int run_full_transport(const FullReportOptions& o) {
     if (o.self) {  // the fit's own model on its seed (which shares the fit's Monte Carlo noise: see full-seeds)
       fit::FullTransportOptions ft;
       ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
+      ft.independent_steps = o.independent_steps, ft.fixed_point = !o.steps_only, ft.free_albedo = !o.bounded_albedo;
       ft.seed = fit_seed;
       ph.image = fit::full_transport_prediction(fm, ph.mask, ft, truth);
       expose(ph.image, 7 + at);
@@ -183,6 +184,7 @@ int run_full_transport(const FullReportOptions& o) {
     const double t_single = since(t0);
     fit::FullTransportOptions ft;
     ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
+    ft.independent_steps = o.independent_steps, ft.fixed_point = !o.steps_only, ft.free_albedo = !o.bounded_albedo;
     ft.seed = fit_seed;
     ft.target_error_percent = o.target_error_percent, ft.max_photons = std::max(o.max_photons, o.photons);
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
@@ -273,6 +275,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
     fit::FullTransportOptions ft;
     ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
+    ft.independent_steps = o.independent_steps, ft.fixed_point = !o.steps_only, ft.free_albedo = !o.bounded_albedo;
     ft.seed = 2000 + uint32_t(kf);
     if (o.self || o.self_independent) {
       // The fit's own model at the truth, with photon noise: its seed (--self; the photograph

@@ -18,7 +18,10 @@ struct FullReportOptions {
   uint64_t max_photons = uint64_t(1) << 25;     // and its --max-photons
   double lobe_from_g = 0.9;                     // the fit's camera lobe's ramp start (the photographs keep 0.9)
   double max_albedo = 1;                        // the fit's FullTransportOptions::max_albedo
+  int independent_steps = 1;                    // the fit's FullTransportOptions::independent_steps
   bool self_independent = false;                // full-seeds: the own model's photograph from an independent seed at truth_photons
+  bool bounded_albedo = false;                  // the fit's FullTransportOptions::free_albedo off
+  bool steps_only = false;                      // full-seeds: no fixed point, the independent steps from the start alone
   bool start_at_truth = false;                  // full-seeds: the fit started at the truth (no start grid)
   bool rms_check = false;                       // full-seeds: the full model's rms at the estimate and at the truth
   std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set

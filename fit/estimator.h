@@ -43,8 +43,12 @@ struct ChannelResult {
   // typical for normal batch means; above 0.6 the fit warns that the error is not reliable).
   double mc_top_batch_share = 0;
   // Full transport: the lowest rms the outer iteration met at full photons (the estimate's
-  // rms_error_percent above 1.5x it is warned: a possible false fixed point).
+  // fixed point's rms above 1.5x it is warned: a possible false fixed point).
   double outer_best_rms_percent = 0;
+  // Full transport: the rms at the outer iteration's fixed point, before the independent last
+  // steps (FullTransportOptions::independent_steps; rms_error_percent is at the estimate, on the
+  // last step's Monte Carlo).
+  double fixed_point_rms_percent = 0;
 };
 
 struct FitResult {

@@ -54,6 +54,9 @@ constexpr double kRunaway = 3 * kRefMove;
 constexpr double kTestedG = 0.95, kTestedShareAtG = 0.1;
 // The estimate's rms over the best full-photon outer iterate's beyond which the fit warns.
 constexpr double kLeftBetter = 1.5;
+// How far past albedo 1 the independent steps' estimate may go (FullTransportOptions::free_albedo):
+// several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
+constexpr double kFreeAlbedo = 1.1;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -280,6 +283,9 @@ class FullModel {
   }
 
   size_t pixels() const { return geo_.index.size(); }
+  // The largest albedo the Monte Carlo may be asked for (ft.max_albedo, raised where the fit
+  // frees a channel past albedo 1).
+  void set_max_albedo(double a) { max_albedo_ = a; }
   uint64_t photons_used() const { return photons_used_; }
   int evaluations() const { return evaluations_; }
 
@@ -295,14 +301,18 @@ class FullModel {
     s.forced = true;
     s.reference = true;
     s.camera_lobe_from_g = ft_.camera_lobe_from_g;
-    s.max_albedo = ft_.max_albedo;
+    s.max_albedo = max_albedo_;
     return s;
   }
 
   // tangents: four profiles per medium (MonteCarloSettings::tangents).
   std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons, bool tangents = false) {
+    return simulate(media, photons, tangents, ft_.seed);
+  }
+  std::vector<MonteCarloProfile> simulate(const std::vector<SweepMedium>& media, uint64_t photons, bool tangents, uint32_t seed) {
     photons_used_ += photons * media.size();
     MonteCarloSettings s = mc_settings(photons);
+    s.seed = seed;
     s.tangents = tangents;
     return run_monte_carlo_sweep(ctx_, scene_, media, s);
   }
@@ -328,7 +338,7 @@ class FullModel {
                  uint64_t photons) {
     std::vector<SweepMedium> media;
     for (int c = 0; c < 3; ++c)
-      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), ref[c], ft_.max_albedo));
+      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), ref[c], max_albedo_));
     const auto mc = simulate(media, photons, true);
     size_t next = 0;
     for (int c = 0; c < 3; ++c) {
@@ -340,14 +350,7 @@ class FullModel {
           for (double& v : m[h][k]) v *= scale_[c];
         }
       Linear& L = lin_[c];
-      L.x0 = x0[c];
-      L.m0 = mc[next].radiance[1];
-      for (double& v : L.m0) v *= scale_[c];
-      L.se = mc[next].std_error[1];
-      for (double& v : L.se) v *= scale_[c];
-      L.batches = mc[next].batch_multiple;
-      for (auto& bm : L.batches)
-        for (double& v : bm) v *= scale_[c];
+      set_value(L, x0[c], mc[next], scale_[c]);
       next += 4;
       const size_t n = geo_.index.size();
       for (int h = 0; h < 2; ++h) {
@@ -358,6 +361,63 @@ class FullModel {
           double d0, d1;  // the interpolation's derivatives in its two bins
           L.M0[h][i] = interpolate_log_log(m[h][0][k0], m[h][0][k0 + 1], geo_.t[i], &d0, &d1);
           for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * m[h][1 + j][k0] + d1 * m[h][1 + j][k0 + 1];
+        }
+      }
+      L.valid = true;
+    }
+  }
+
+  // The linear model's point, value, its errors and batches (scaled to the channel's intensity).
+  static void set_value(Linear& L, const Params& x0, const MonteCarloProfile& p, double scale) {
+    L.x0 = x0;
+    L.m0 = p.radiance[1];
+    L.se = p.std_error[1];
+    L.batches = p.batch_multiple;
+    for (double& v : L.m0) v *= scale;
+    for (double& v : L.se) v *= scale;
+    for (auto& bm : L.batches)
+      for (double& v : bm) v *= scale;
+  }
+
+  // The linear model for the last steps (FullTransportOptions::independent_steps): at x0, each
+  // medium sampled in itself, its value from one Monte Carlo (seed value_seed) and its slopes
+  // from another (slope_seed), both independent of the fit's. Both halves of the value go with
+  // the one slope, so no value meets a slope drawn with it, in the step or in its normal matrix.
+  void linearize_independent(const std::array<Params, 3>& x0, const std::array<bool, 3>& active, uint64_t photons,
+                             uint32_t value_seed, uint32_t slope_seed) {
+    std::vector<SweepMedium> media;
+    for (int c = 0; c < 3; ++c)
+      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), x0[c], max_albedo_));
+    const auto value = simulate(media, photons, false, value_seed);
+    const auto slope = simulate(media, photons, true, slope_seed);
+    size_t next = 0;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      std::array<std::vector<double>, 2> v;  // [half][bin]
+      for (int h = 0; h < 2; ++h) {
+        v[h] = half_mean(value[next].batch_multiple, h, value[next].radiance[1]);
+        for (double& q : v[h]) q *= scale_[c];
+      }
+      // [value, d/d log sigma, log beta, atanh g][bin]: all the slope's batches (its value only
+      // for the interpolation's weights, so that the slopes owe nothing to the value's draw)
+      std::array<std::vector<double>, 4> d;
+      for (int j = 0; j < 4; ++j) {
+        d[j] = slope[4 * next + j].radiance[1];
+        for (double& q : d[j]) q *= scale_[c];
+      }
+      Linear& L = lin_[c];
+      set_value(L, x0[c], value[next], scale_[c]);
+      ++next;
+      const size_t n = geo_.index.size();
+      for (int h = 0; h < 2; ++h) {
+        L.M0[h].resize(n);
+        for (auto& q : L.dM[h]) q.resize(n);
+        for (size_t i = 0; i < n; ++i) {
+          const int k0 = geo_.k0[i];
+          double d0, d1;  // the interpolation's derivatives in its two bins
+          L.M0[h][i] = interpolate_log_log(v[h][k0], v[h][k0 + 1], geo_.t[i]);
+          interpolate_log_log(d[0][k0], d[0][k0 + 1], geo_.t[i], &d0, &d1);
+          for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * d[1 + j][k0] + d1 * d[1 + j][k0 + 1];
         }
       }
       L.valid = true;
@@ -592,6 +652,7 @@ class FullModel {
   vk::Context& ctx_;
   const Scene& scene_;
   const FullTransportOptions& ft_;
+  double max_albedo_ = ft_.max_albedo;
   PixelGeometry geo_;
   std::unique_ptr<ForwardModel> single_;
   double h_single_ = 1e-4;
@@ -804,6 +865,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   if (ft.photons > kMaxPhotons || (ft.target_error_percent > 0 && ft.max_photons > kMaxPhotons))
     throw Error(kExitUsage, "the full-transport fit takes at most 2^31 photons per medium and evaluation");
   if (!(ft.max_albedo >= 1 && ft.max_albedo <= 1.2)) throw Error(kExitUsage, "the full-transport fit's max_albedo must be 1..1.2");
+  if (ft.independent_steps < 0 || ft.independent_steps > 4) throw Error(kExitUsage, "the full-transport fit takes 0..4 independent steps");
   FitResult result;
   result.method = o.method;
   result.weighting = o.weighting;
@@ -992,7 +1054,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     second[c] = start.cost[c][1] < 2 * start.cost[c][0];
     any_second = any_second || second[c];
   }
-  solve(a, all, "best start", ft.photons, 3, false);
+  if (!ft.fixed_point) {  // the independent steps from the start alone (a diagnostic)
+    for (int c = 0; c < 3; ++c) a[c].stopped = "no fixed point (independent steps from the start)";
+    any_second = false;
+  } else
+    solve(a, all, "best start", ft.photons, 3, false);
   if (any_second) {
     solve(b, second, "other sign of g", ft.photons, 3, false);
     final_eval(a, second, ft.photons);
@@ -1068,6 +1134,50 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     }
   }
 
+  // The independent last steps (FullTransportOptions::independent_steps), per photon count (the
+  // channels refitted at more photons step at theirs). The fixed point's own rms stays what the
+  // false-fixed-point check compares (the step's is another draw's).
+  std::array<double, 3> fixed_point_rms;
+  for (int c = 0; c < 3; ++c) fixed_point_rms[c] = rms_percent(a[c].at);
+  static const uint32_t kStepKeys[4][2] = {{0x9e3779b9u, 0x85ebca6bu}, {0xc2b2ae35u, 0x27d4eb2fu},
+                                            {0x165667b1u, 0xd3a2646cu}, {0xfd7046c5u, 0xb55a4f09u}};
+  // free_albedo: the steps' estimate free past albedo 1 (up to kFreeAlbedo). The fixed point stays
+  // bounded: a thick medium's orders diverge past 1, and a wandering iterate may meet one; the
+  // steps start at a converged estimate, and one step from the bound kills its censoring at first
+  // order (a Newton step from any nearby start). A later step's Monte Carlo past 1 that diverges
+  // ends the steps there (warned).
+  bool steps_diverged = false;
+  const bool free_steps = ft.free_albedo && ft.max_albedo == 1;
+  if (free_steps && ft.independent_steps > 0) {
+    fm.set_max_albedo(kFreeAlbedo);
+    for (auto& q : a) q.lam = std::log(kFreeAlbedo);
+  }
+  for (int step = 0; step < ft.independent_steps && !steps_diverged; ++step) {
+    const uint32_t value_seed = ft.seed ^ kStepKeys[step][0], slope_seed = ft.seed ^ kStepKeys[step][1];
+    for (int c0 = 0; c0 < 3 && !steps_diverged; ++c0) {
+      std::array<bool, 3> group{};
+      bool first = true;
+      for (int c = 0; c < 3; ++c) group[c] = photons[c] == photons[c0], first = first && !(group[c] && c < c0);
+      if (!first) continue;
+      std::array<Params, 3> x;
+      std::array<std::string, 3> stopped;
+      for (int c = 0; c < 3; ++c) x[c] = a[c].x, stopped[c] = a[c].stopped;
+      if (ft.progress) ft.progress("full transport: the independent last step at " + std::to_string(photons[c0]) + " photons");
+      try {
+        fm.linearize_independent(x, group, photons[c0], value_seed, slope_seed);
+      } catch (const DivergedError&) {
+        steps_diverged = true;
+        if (step == 0)  // nothing stepped: the fixed point, bounded, is the estimate
+          for (auto& q : a) q.lam = std::log(ft.max_albedo);
+        break;
+      }
+      run_lm(inner, a, group, ft.max_iterations, 1e-8, "independent last step", ft);
+      const auto e = fm.inner_eval(std::array<Params, 3>{a[0].x, a[1].x, a[2].x}, group, true);
+      for (int c = 0; c < 3; ++c)
+        if (group[c]) a[c].at = e[c], a[c].stopped = stopped[c];
+    }
+  }
+
   for (int c = 0; c < 3; ++c) {
     ChannelResult& r = result.channels[c];
     const LmState& s = a[c];
@@ -1078,6 +1188,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.stopped = s.stopped;
     r.rms_error_percent = rms_percent(s.at);
     r.outer_best_rms_percent = std::isfinite(s.best_rms) ? s.best_rms : 0;
+    r.fixed_point_rms_percent = fixed_point_rms[c];
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
     const bool at_bound = at_albedo_bound(s.x, s.lam);
     const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);
@@ -1111,11 +1222,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // leave a point that fits far better (milk-like own-model seed 15: rms 0.57 % at sigma -1.1 %
     // left for 2.31 % at +7.8 %, reported converged; docs/FULL_TRANSPORT.md). Never above 1.014x
     // on the 45 channels of the 15-media report.
-    if (std::isfinite(s.best_rms) && r.rms_error_percent > kLeftBetter * s.best_rms) {
+    if (std::isfinite(s.best_rms) && fixed_point_rms[c] > kLeftBetter * s.best_rms) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the full-transport iteration "
                     "passed (%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be a false fixed point, off by more than "
-                    "its error", ch.c_str(), r.rms_error_percent, s.best_rms, s.best_x.sigma(), s.best_x.beta(), s.best_x.g());
+                    "its error", ch.c_str(), fixed_point_rms[c], s.best_rms, s.best_x.sigma(), s.best_x.beta(), s.best_x.g());
       result.warnings.push_back(buf);
     }
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
@@ -1133,14 +1244,28 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    if (at_bound && ft.max_albedo == 1)
+    const double bound = std::exp(s.lam);
+    if (at_bound && s.lam == 0)
       result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
                                 "error is one-sided (it is at least the scattering; the data allow it above by about its error); "
                                 "its errors are those of an estimate censored at the bound");
-    else if (at_bound)
-      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound " + std::to_string(ft.max_albedo) +
-                                " (max_albedo): its errors are those of an estimate censored at the bound");
+    else if (at_bound) {
+      char buf[300];
+      std::snprintf(buf, sizeof buf, "channel %s: the albedo ran to its bound %.3g: its errors are those of an estimate censored at "
+                    "the bound", ch.c_str(), bound);
+      result.warnings.push_back(buf);
+    } else if (r.scattering > r.extinction) {
+      char buf[500];
+      std::snprintf(buf, sizeof buf, "channel %s: the albedo came out above 1 (scattering / extinction %.5f, scattering - extinction "
+                    "%.3g mm^-1, extinction's sd %.3g): the estimate is left free past 1 so that a truth at albedo 1 is not "
+                    "biased up; a medium's albedo is at most 1 (for rendering take scattering = extinction)", ch.c_str(),
+                    r.scattering / r.extinction, r.scattering - r.extinction, r.sd_extinction);
+      result.warnings.push_back(buf);
+    }
   }
+  if (steps_diverged)
+    result.warnings.push_back("full transport: an independent last step's Monte Carlo diverged past albedo 1 (a medium too thick "
+                              "for it): the estimate is the previous step's");
   if (target_missed) {
     char buf[200];
     std::snprintf(buf, sizeof buf, "full transport: --target-error %g %% not reached in every channel at --max-photons %.3g "

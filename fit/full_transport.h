@@ -43,9 +43,24 @@ struct FullTransportOptions {
   // The largest albedo beta / sigma the estimate may reach (1..1.2; the Monte Carlo follows,
   // MonteCarloSettings::max_albedo): an experiment (dilute-bench --max-albedo), for dilute tanks
   // only - where a path loses less at the walls than albedo > 1 adds, the orders diverge. 1: the
-  // physical bound, which censors the estimator where a truth sits on it; freeing it did not
-  // remove milk (lowfat)'s upward bias (docs/FULL_TRANSPORT.md, "Milk (lowfat)'s bias taken apart").
+  // physical bound for the fixed point (free_albedo frees the last steps past it; freeing the
+  // fixed point too showed its own pull: docs/FULL_TRANSPORT.md, "The independent last step").
   double max_albedo = 1;
+  // With max_albedo 1 and independent_steps > 0: the independent steps' estimate is free past
+  // albedo 1 (up to 1.1; the fixed point stays bounded), so that a truth at or near albedo 1 (the
+  // milks: 0.9994-0.9998) is not biased up by the bound's censoring - sigma +0.4 of its error, a
+  // third to a half of the draws on the bound. The estimate may then have beta > sigma (warned).
+  // false: censored at 1.
+  bool free_albedo = true;
+  // The estimate: this many last inner solves from the fit's fixed point, each on a linear model
+  // whose value and slopes come from two further Monte Carlos at the estimate, independent of the
+  // fit's seed, of each other and of the earlier steps' (~1.2 outer iterations' time each). At
+  // the fixed point the model's value noise meets its own slope (the noise's derivative, drawn
+  // with it), a second-order pull on the estimate: milk (lowfat) G's sigma -2.8 % at the fixed
+  // point, -0.3 % after one step (docs/FULL_TRANSPORT.md, "The independent last step"). 0: the
+  // fixed point (the fits before the fifteenth session).
+  int independent_steps = 1;
+  bool fixed_point = true;  // false: no fixed-point iteration, the independent steps from the start alone (a diagnostic)
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

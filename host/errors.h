@@ -29,5 +29,10 @@ struct NoDeviceError : Error {
 struct OutputError : Error {
   explicit OutputError(const std::string& what) : Error(kExitOutput, what) {}
 };
+// The Monte Carlo's orders diverged (albedo above 1 in a medium too thick for it): a caller
+// that tried albedo past 1 can fall back.
+struct DivergedError : Error {
+  explicit DivergedError(const std::string& what) : Error(kExitUsage, what) {}
+};
 
 }  // namespace dilute

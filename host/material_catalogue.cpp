@@ -248,8 +248,11 @@ void save_fit_result(const std::string& result_path, const std::string& name, st
   json ext = json::array(), sca = json::array(), g = json::array(), rms = 0.0;
   try {
     for (const auto& ch : r["channels"]) {
-      ext.push_back(ch.at("extinction").get<double>());
-      sca.push_back(ch.at("scattering").get<double>());
+      // The full-transport fit's estimate may have albedo above 1 (left free past it so that a
+      // truth at 1 is not biased up; docs/FULL_TRANSPORT.md): a material has it at most 1.
+      const double e = ch.at("extinction").get<double>();
+      ext.push_back(e);
+      sca.push_back(std::min(ch.at("scattering").get<double>(), e));
       g.push_back(ch.at("g"));
       rms = std::max(rms.get<double>(), ch.value("rms_error_percent", 0.0));
     }

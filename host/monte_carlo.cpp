@@ -300,7 +300,7 @@ std::vector<MonteCarloProfile> run_monte_carlo_sweep(vk::Context& ctx, const Sce
       for (const auto& r : p.radiance)
         for (double v : r)
           if (!std::isfinite(v))
-            throw Error(kExitUsage, "Monte Carlo: the higher orders diverged at albedo above 1 (a medium too thick for it; "
+            throw DivergedError("Monte Carlo: the higher orders diverged at albedo above 1 (a medium too thick for it; "
                                     "max_albedo > 1 is for dilute tanks)");
   const double seconds = since(t0);
   for (auto& p : out) p.seconds = seconds;

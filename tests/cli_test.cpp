@@ -61,6 +61,13 @@ class Cli : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir); }
   void write(const std::string& name, const std::string& text) { std::ofstream(dir / name) << text; }
+  // The paper's tank with a catalogue material at a volume (ml), the camera over its face.
+  void write_material_scene(const std::string& name, const std::string& material, double volume_ml, const std::string& pixels,
+                            double mm_per_pixel) {
+    write(name, R"({"tank": {"size_mm": [300, 300, 250]}, "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
+        "medium": {"material": ")" + material + R"(", "volume_ml": )" + std::to_string(volume_ml) + R"(},
+        "camera": {"pixels": )" + pixels + R"(, "mm_per_pixel": )" + std::to_string(mm_per_pixel) + "}}");
+  }
   // The scene without a medium: what a fit starts from.
   void write_start_scene() {
     write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
@@ -217,10 +224,7 @@ TEST_F(Cli, AFittedResultJoinsTheUserCatalogue) {
   ASSERT_EQ(r.code, 0) << r.err;
   auto shown = nlohmann::json::parse(r.out);
   EXPECT_NEAR(shown["extinction"][0].get<double>(), 2 * 0.008, 1e-8) << r.out;  // 2 x the fitted sigma
-  write("use.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [0, 150, 125], "intensity": 1},
-      "medium": {"material": "My Syrup", "volume_ml": 12},
-      "camera": {"pixels": [64, 48], "mm_per_pixel": 4.6875}})");
+  write_material_scene("use.json", "My Syrup", 12, "[64, 48]", 4.6875);
   r = run("render " + path("use.json") + " -o " + path("again.exr"), env);
   EXPECT_EQ(r.code, 0) << r.err;
   r = run("material list", env);
@@ -229,6 +233,27 @@ TEST_F(Cli, AFittedResultJoinsTheUserCatalogue) {
   r = run("material show \"Orange juice\"", env);
   EXPECT_EQ(r.code, 4);
   EXPECT_NE(r.err.find("Orange Powder"), std::string::npos) << r.err;
+}
+
+// A full-transport estimate may have albedo above 1 (left free past it: docs/FULL_TRANSPORT.md);
+// saved as a material it takes albedo 1 (scattering = extinction), so that a scene using it is
+// valid.
+TEST_F(Cli, AFitResultWithAlbedoAboveOneJoinsTheCatalogueAtAlbedoOne) {
+  write("free.json", R"({"channels": [
+      {"extinction": 0.0100, "scattering": 0.0101, "g": 0.9, "rms_error_percent": 1.0},
+      {"extinction": 0.0110, "scattering": 0.0100, "g": 0.9, "rms_error_percent": 1.0},
+      {"extinction": 0.0120, "scattering": 0.0120, "g": 0.85, "rms_error_percent": 1.0}]})");
+  const std::string env = "DILUTE_MATERIALS=" + path("mine.json");
+  Result r = run("material save " + path("free.json") + " --name \"Free Milk\" --volume-ml 10", env);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = run("material show \"free milk\" --volume-ml 10", env);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto shown = nlohmann::json::parse(r.out);
+  EXPECT_NEAR(shown["scattering"][0].get<double>(), 0.0100, 1e-12) << r.out;  // clamped to the extinction
+  EXPECT_NEAR(shown["scattering"][1].get<double>(), 0.0100, 1e-12) << r.out;  // below it: kept
+  write_material_scene("use_free.json", "Free Milk", 10, "[32, 24]", 9.375);
+  r = run("render " + path("use_free.json") + " -o " + path("free.exr"), env);
+  EXPECT_EQ(r.code, 0) << r.err;
 }
 
 TEST_F(Cli, FitBadInputsGiveOneLineNonZeroExitAndNoOutput) {

@@ -255,7 +255,7 @@ struct MilkLike {
 };
 
 void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
-                            uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.05, 0.15}) {
+                            uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.08, 0.15}) {
   const fit::FitResult r = fit_own_image(truth, start, photons, 3);
   EXPECT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
@@ -270,8 +270,12 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
     EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
     EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
-    // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-14) sigma
-    // 2.1-3.2 %, beta 2.4-8.2 %, g 0.003-0.004 over the three channels.
+    // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-20, with the
+    // independent last step) sigma 3.4-5.4 %, beta 3.4-13 %, g 0.004-0.007 over the three
+    // channels; at the fixed point alone 1.3-3.5 %, 3.1-4.6 %, 0.002-0.004 (its normal matrix
+    // averages the two halves' slopes, whose difference - noise - adds to it along the
+    // sigma-beta valley; the step's has one slope, independent of its value).
+    // sd_limits default {0.08, 0.15}.
     EXPECT_LT(ch.sd_extinction, sd_limits[0] * truth.extinction[c]) << c;
     EXPECT_LT(ch.sd_scattering, sd_limits[1] * truth.scattering[c]) << c;
     EXPECT_LT(ch.sd_g, 0.01) << c;
@@ -280,10 +284,12 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_GT(ch.sd_mc_extinction, 0) << "the model's own Monte Carlo noise is part of the error";
     EXPECT_GE(ch.sd_extinction, ch.sd_mc_extinction);
     EXPECT_EQ(ch.photons_per_evaluation, photons) << c;
-    // Converged near the truth, it fits about as well as the best outer iterate (no warning of a
-    // false fixed point); the iterate's rms is reported.
+    // Converged near the truth, its fixed point fits about as well as the best outer iterate (no
+    // warning of a false fixed point); the iterate's rms is reported. (The estimate's own rms is
+    // on the independent step's Monte Carlo, which does not share the image's noise.)
     EXPECT_GT(ch.outer_best_rms_percent, 0) << c;
-    EXPECT_LE(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
+    EXPECT_LE(ch.fixed_point_rms_percent, 1.5 * ch.outer_best_rms_percent) << c;
+    EXPECT_GT(ch.rms_error_percent, 0) << c;
   }
   for (int c = 0; c < 3; ++c) EXPECT_FALSE(channel_warned(r, c, {"false fixed point"})) << c;
   EXPECT_GT(*r.channels[1].higher_order_share, min_share);
@@ -420,30 +426,36 @@ TEST(FullTransport, WarnsWhereTheIterationLeftAPointThatFitsBetter) {
   const fit::FitResult r = fit_own_image(milk.truth, milk.start(), 1 << 20, 15);
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
-    std::printf("channel %d: sigma %.6g, rms %.3f %%, best outer rms %.3f %%\n", c, ch.extinction, ch.rms_error_percent,
-                ch.outer_best_rms_percent);
+    std::printf("channel %d: sigma %.6g, rms %.3f %% at the fixed point, best outer rms %.3f %%\n", c, ch.extinction,
+                ch.fixed_point_rms_percent, ch.outer_best_rms_percent);
     ASSERT_GT(ch.outer_best_rms_percent, 0) << c;
-    EXPECT_GT(ch.rms_error_percent, 1.5 * ch.outer_best_rms_percent) << c;
+    EXPECT_GT(ch.fixed_point_rms_percent, 1.5 * ch.outer_best_rms_percent) << c;
     EXPECT_TRUE(channel_warned(r, c, {"false fixed point"})) << c;
   }
 }
 
-// A grey medium (albedo 1) fitted on its own model from the truth: a channel that lands on the
-// bound beta = sigma (here R) says so, and its errors are the censored estimate's
-// (estimate_covariance): finite, positive, the Monte Carlo's part within them, and large enough
-// to cover the estimate. (Whether they match the spread over seeds is the report's:
-// docs/FULL_TRANSPORT.md, "outside 1".)
-TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
+// A grey medium (albedo 1) fitted on its own model from the truth, with the albedo bounded at 1
+// (free_albedo off): a channel that lands on the bound beta = sigma (here R) says so, and its
+// errors are the censored estimate's (estimate_covariance): finite, positive, the Monte Carlo's
+// part within them, and large enough to cover the estimate. (Whether they match the spread over
+// seeds is the report's: docs/FULL_TRANSPORT.md, "outside 1".)
+fit::FitResult fit_grey_at_albedo_one(bool free_albedo) {
   const Medium truth{{0.004, 0.004, 0.004}, {0.004, 0.004, 0.004}, {0.8, 0.5, 0.2}};
   Scene s = tank(32, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 16;
   ft.seed = 5;
+  ft.free_albedo = free_albedo;
   const auto [img, mask] = own_model_image(fm, ft, truth);
   fit::FitOptions opt;
   opt.start = truth, opt.global_start = false;
-  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  return fit::fit_full_transport(fm, img, mask, opt, ft);
+}
+
+TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
+  const Medium truth{{0.004, 0.004, 0.004}, {0.004, 0.004, 0.004}, {0.8, 0.5, 0.2}};
+  const fit::FitResult r = fit_grey_at_albedo_one(false);
   int on_bound = 0;
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
@@ -461,6 +473,42 @@ TEST(FullTransport, AtTheAlbedoBoundTheErrorsAreTheCensoredEstimates) {
                 ch.sd_extinction, ch.sd_mc_extinction, ch.g, ch.sd_g);
   }
   EXPECT_GE(on_bound, 1) << "a grey medium's own image, from the truth, leaves no channel on the bound";
+}
+
+// The same with the default free_albedo: the independent last step is free past the bound, so
+// no channel stays on it censored; an estimate above albedo 1 says so, and all are within their
+// (free) errors.
+TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
+  const Medium truth{{0.004, 0.004, 0.004}, {0.004, 0.004, 0.004}, {0.8, 0.5, 0.2}};
+  const fit::FitResult bounded = fit_grey_at_albedo_one(false), r = fit_grey_at_albedo_one(true);
+  int freed = 0, above = 0;
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = r.channels[c];
+    const bool was_on = bounded.channels[c].scattering >= bounded.channels[c].extinction;
+    freed += was_on;
+    std::printf("channel %c: bounded sigma %.5g beta %.5g; free sigma %.5g (sd %.2g) beta %.5g (sd %.2g) g %.4f (sd %.2g)\n", "RGB"[c],
+                bounded.channels[c].extinction, bounded.channels[c].scattering, ch.extinction, ch.sd_extinction, ch.scattering,
+                ch.sd_scattering, ch.g, ch.sd_g);
+    EXPECT_FALSE(channel_warned(r, c, {"ran to its bound 1 ("})) << c;  // not censored at albedo 1
+    for (double sd : {ch.sd_extinction, ch.sd_scattering, ch.sd_g}) EXPECT_TRUE(std::isfinite(sd) && sd > 0) << c;
+    EXPECT_NEAR(ch.extinction, truth.extinction[c], 3.5 * ch.sd_extinction) << c;
+    EXPECT_NEAR(ch.scattering, truth.scattering[c], 3.5 * ch.sd_scattering) << c;
+    EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
+    if (ch.scattering >= 1.1 * ch.extinction * (1 - 1e-9)) {
+      // At 2^16 photons the free estimate's albedo spreads by ~8 %: it can meet the free bound
+      // 1.1 (here R: sigma -13 %, 1.8 sd), where it is censored again, and says so.
+      ++above;
+      EXPECT_TRUE(channel_warned(r, c, {"ran to its bound 1.1"})) << c;
+    } else if (ch.scattering > ch.extinction) {
+      ++above;
+      EXPECT_TRUE(channel_warned(r, c, {"albedo came out above 1"})) << c;
+    } else {
+      EXPECT_FALSE(channel_warned(r, c, {"albedo came out above 1"})) << c;
+    }
+  }
+  for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
+  EXPECT_GE(freed, 1) << "no channel met the bound when bounded: the test does not exercise the freedom";
+  std::printf("%d channels met the bound, %d came out above albedo 1\n", freed, above);
 }
 
 // The hard cases (the promise that they stay numerically stable), each on its own model's image
