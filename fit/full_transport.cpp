@@ -1147,6 +1147,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // order (a Newton step from any nearby start). A later step's Monte Carlo past 1 that diverges
   // ends the steps there (warned).
   bool steps_diverged = false;
+  std::array<bool, 3> step_left{};  // a step that left the linear model's reach was not taken
   const bool free_steps = ft.free_albedo && ft.max_albedo == 1;
   if (free_steps && ft.independent_steps > 0) {
     fm.set_max_albedo(kFreeAlbedo);
@@ -1171,7 +1172,15 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
           for (auto& q : a) q.lam = std::log(ft.max_albedo);
         break;
       }
+      const std::array<LmState, 3> before = a;
       run_lm(inner, a, group, ft.max_iterations, 1e-8, "independent last step", ft);
+      // A step beyond the outer iteration's bound has left the linear model's reach (a few
+      // photons: at 2^14 on a 32^2 milk-like image one ran from g +0.6 to -0.56): the start stays.
+      for (int c = 0; c < 3; ++c)
+        if (group[c] && (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
+                         std::abs(a[c].x.t - x[c].t) > kStepT)) {
+          a[c] = before[c], step_left[c] = true;
+        }
       const auto e = fm.inner_eval(std::array<Params, 3>{a[0].x, a[1].x, a[2].x}, group, true);
       for (int c = 0; c < 3; ++c)
         if (group[c]) a[c].at = e[c], a[c].stopped = stopped[c];
@@ -1244,6 +1253,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
+    if (step_left[c])
+      result.warnings.push_back("channel " + ch + ": an independent last step ran beyond the outer iteration's step bound (the "
+                                "linear model's reach; too few photons?): not taken - the estimate is the one before it, "
+                                "and its error may be too small");
     const double bound = std::exp(s.lam);
     if (at_bound && s.lam == 0)
       result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
