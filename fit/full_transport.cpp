@@ -1174,8 +1174,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       }
       const std::array<LmState, 3> before = a;
       run_lm(inner, a, group, ft.max_iterations, 1e-8, "independent last step", ft);
-      // A step beyond the outer iteration's bound has left the linear model's reach (a few
-      // photons: at 2^14 on a 32^2 milk-like image one ran from g +0.6 to -0.56): the start stays.
+      // A step beyond the outer iteration's bound has left the linear model's reach (few photons:
+      // at 2^14 on a dense 32^2 image binned to 192 pixels one ran -32 % in sigma to albedo 1.1,
+      // from a fixed point already far off): the start stays.
       for (int c = 0; c < 3; ++c)
         if (group[c] && (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
                          std::abs(a[c].x.t - x[c].t) > kStepT)) {
