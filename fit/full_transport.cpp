@@ -352,18 +352,24 @@ class FullModel {
       Linear& L = lin_[c];
       set_value(L, x0[c], mc[next], scale_[c]);
       next += 4;
-      const size_t n = geo_.index.size();
-      for (int h = 0; h < 2; ++h) {
-        L.M0[h].resize(n);
-        for (auto& d : L.dM[h]) d.resize(n);
-        for (size_t i = 0; i < n; ++i) {
-          const int k0 = geo_.k0[i];
-          double d0, d1;  // the interpolation's derivatives in its two bins
-          L.M0[h][i] = interpolate_log_log(m[h][0][k0], m[h][0][k0 + 1], geo_.t[i], &d0, &d1);
-          for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * m[h][1 + j][k0] + d1 * m[h][1 + j][k0 + 1];
-        }
-      }
+      for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, m[h][0], m[h]);
       L.valid = true;
+    }
+  }
+
+  // Half h of the linear model over the used pixels: its value interpolated from the radial
+  // profile `value`, its slopes from tangent[1..3] through the interpolation's derivatives in its
+  // two bins, taken at tangent[0] (the profile the tangents were drawn with).
+  void spread_over_pixels(Linear& L, int h, const std::vector<double>& value, const std::array<std::vector<double>, 4>& tangent) const {
+    const size_t n = geo_.index.size();
+    L.M0[h].resize(n);
+    for (auto& d : L.dM[h]) d.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      const int k0 = geo_.k0[i];
+      double d0, d1;
+      L.M0[h][i] = interpolate_log_log(value[k0], value[k0 + 1], geo_.t[i]);
+      interpolate_log_log(tangent[0][k0], tangent[0][k0 + 1], geo_.t[i], &d0, &d1);
+      for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * tangent[1 + j][k0] + d1 * tangent[1 + j][k0 + 1];
     }
   }
 
@@ -408,18 +414,7 @@ class FullModel {
       Linear& L = lin_[c];
       set_value(L, x0[c], value[next], scale_[c]);
       ++next;
-      const size_t n = geo_.index.size();
-      for (int h = 0; h < 2; ++h) {
-        L.M0[h].resize(n);
-        for (auto& q : L.dM[h]) q.resize(n);
-        for (size_t i = 0; i < n; ++i) {
-          const int k0 = geo_.k0[i];
-          double d0, d1;  // the interpolation's derivatives in its two bins
-          L.M0[h][i] = interpolate_log_log(v[h][k0], v[h][k0 + 1], geo_.t[i]);
-          interpolate_log_log(d[0][k0], d[0][k0 + 1], geo_.t[i], &d0, &d1);
-          for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * d[1 + j][k0] + d1 * d[1 + j][k0 + 1];
-        }
-      }
+      for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, v[h], d);
       L.valid = true;
     }
   }
@@ -1166,10 +1161,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       if (ft.progress) ft.progress("full transport: the independent last step at " + std::to_string(photons[c0]) + " photons");
       try {
         fm.linearize_independent(x, group, photons[c0], value_seed, slope_seed);
-      } catch (const DivergedError&) {
+      } catch (const DivergedError&) {  // not at the first step: it starts at the bounded fixed point
         steps_diverged = true;
-        if (step == 0)  // nothing stepped: the fixed point, bounded, is the estimate
-          for (auto& q : a) q.lam = std::log(ft.max_albedo);
         break;
       }
       const std::array<LmState, 3> before = a;

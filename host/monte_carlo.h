@@ -55,11 +55,11 @@ struct MonteCarloSettings {
   // (bench/monte_carlo_bench BM_CameraLobe); the fit's default stays at 0.9, where it is measured.
   int camera_lobe_percent = 10;
   double camera_lobe_from_g = 0.9;
-  // A sweep's media may have beta up to this times sigma (1..1.2): no physical medium does; an
-  // experiment of the full-transport fit, free to cross albedo 1 where a truth sits on it (the
-  // bound censors the estimator there; freeing it did not remove milk's bias,
-  // docs/FULL_TRANSPORT.md). The weights then grow at a collision: in a dilute tank a path still
-  // loses more at the walls; where it does not, the sweep is refused as diverged.
+  // A sweep's media may have beta up to this times sigma (1..1.2): no physical medium does, but
+  // the full-transport fit's last steps are free to cross albedo 1 where a truth sits near it
+  // (the bound censors the estimator there: docs/FULL_TRANSPORT.md, "The independent last
+  // step"). The weights then grow at a collision: in a dilute tank a path still loses more at the
+  // walls; where it does not, the sweep is refused as diverged (DivergedError).
   double max_albedo = 1;
   uint64_t photons_per_dispatch = 1 << 18;
   int points_per_dispatch = 4096;  // sweeps: media per dispatch (larger grids run in chunks)
