@@ -110,6 +110,13 @@ CLI::App* add_fit_command(CLI::App& app, FitCommand& a) {
                 "Full transport: above this many used pixels the image is fitted in k x k blocks, the smallest k that fits "
                 "(default 2^20: ~200 MB; fewer: faster, the radial profile's detail near the source coarser)")
       ->check(CLI::Range(uint64_t(16), uint64_t(1) << 28));
+  f->add_option("--independent-steps", a.independent_steps,
+                "Full transport: last solves on Monte Carlos independent of the fit's seed, from its fixed point (default 1; "
+                "0: the fixed point, whose value noise meets its own slope - docs/FULL_TRANSPORT.md)")
+      ->check(CLI::Range(0, 4));
+  f->add_flag("--bounded-albedo", a.bounded_albedo,
+              "Full transport: the estimate censored at albedo 1 (default: the last steps free past 1, to 1.1, so that a "
+              "truth near 1 is not biased up; an estimate above 1 is warned)");
   f->add_option("--mc-seed", a.mc_seed, "Full transport: the Monte Carlo's seed (the same for every iterate)");
   f->add_option("--transport-tolerance", a.transport_tolerance,
                 "Auto: the share of the light at rho >= 5 mm that single scattering may miss (default 0.05)")
@@ -224,6 +231,8 @@ int run_fit(const FitCommand& a) {
       ft.target_error_percent = a.target_error_percent;
       ft.max_photons = std::max(a.max_photons, a.photons);
       ft.max_pixels = size_t(a.max_pixels);
+      ft.independent_steps = a.independent_steps;
+      ft.free_albedo = !a.bounded_albedo;
       if (isatty(STDERR_FILENO))
         ft.progress = [](const std::string& line) { std::fprintf(stderr, "\r\033[K%s", line.c_str()); };
       result = fit::fit_full_transport(fm, image, mask.mask, opt, ft);

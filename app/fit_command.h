@@ -20,6 +20,8 @@ struct FitCommand {
   double target_error_percent = -1;            // full transport: refit at more photons until met
   uint64_t max_photons = uint64_t(1) << 25;
   uint64_t max_pixels = uint64_t(1) << 20;  // full transport: binned k x k above this many used pixels
+  int independent_steps = 1;    // full transport: last steps on independent Monte Carlos (0: the fixed point)
+  bool bounded_albedo = false;  // full transport: the estimate censored at albedo 1 (else free past it to 1.1)
   double transport_tolerance = 0.05;  // auto: share of higher orders single scattering may miss
   double exclude_mm = -1;  // < 0: default (the bulb's radius, if any, + 3 pixels)
   int device = -1;

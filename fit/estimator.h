@@ -49,6 +49,7 @@ struct ChannelResult {
   // steps (FullTransportOptions::independent_steps; rms_error_percent is at the estimate, on the
   // last step's Monte Carlo).
   double fixed_point_rms_percent = 0;
+  int independent_steps_taken = 0;  // full transport: of FullTransportOptions::independent_steps (one off its reach is not)
 };
 
 struct FitResult {

@@ -1143,6 +1143,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // ends the steps there (warned).
   bool steps_diverged = false;
   std::array<bool, 3> step_left{};  // a step that left the linear model's reach was not taken
+  std::array<int, 3> steps_taken{};
   const bool free_steps = ft.free_albedo && ft.max_albedo == 1;
   if (free_steps && ft.independent_steps > 0) {
     fm.set_max_albedo(kFreeAlbedo);
@@ -1170,11 +1171,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       // A step beyond the outer iteration's bound has left the linear model's reach (few photons:
       // at 2^14 on a dense 32^2 image binned to 192 pixels one ran -32 % in sigma to albedo 1.1,
       // from a fixed point already far off): the start stays.
-      for (int c = 0; c < 3; ++c)
-        if (group[c] && (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
-                         std::abs(a[c].x.t - x[c].t) > kStepT)) {
+      for (int c = 0; c < 3; ++c) {
+        if (!group[c]) continue;
+        if (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
+            std::abs(a[c].x.t - x[c].t) > kStepT)
           a[c] = before[c], step_left[c] = true;
-        }
+        else
+          ++steps_taken[c];
+      }
       const auto e = fm.inner_eval(std::array<Params, 3>{a[0].x, a[1].x, a[2].x}, group, true);
       for (int c = 0; c < 3; ++c)
         if (group[c]) a[c].at = e[c], a[c].stopped = stopped[c];
@@ -1192,6 +1196,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     r.rms_error_percent = rms_percent(s.at);
     r.outer_best_rms_percent = std::isfinite(s.best_rms) ? s.best_rms : 0;
     r.fixed_point_rms_percent = fixed_point_rms[c];
+    r.independent_steps_taken = steps_taken[c];
     r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
     const bool at_bound = at_albedo_bound(s.x, s.lam);
     const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);

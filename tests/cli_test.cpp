@@ -742,10 +742,27 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
     const double top = ch["uncertainty"]["monte_carlo"]["top_batch_share"].get<double>();
     EXPECT_TRUE(top > 0 && top <= 1) << ch.dump();
     EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 16384) << "no --target-error: the photons stay";
+    const int taken = ch["independent_steps_taken"].get<int>();
+    EXPECT_TRUE(taken == 0 || taken == 1) << "the default: one independent last step (0 where it left its reach, warned)";
+  }
+  // --independent-steps 0: the estimate is the fixed point - the default run's, on the same seed.
+  r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --photons 16384 --max-pixels 256 " +
+          "--independent-steps 0 --bounded-albedo -o " + path("steps0.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j0 = nlohmann::json::parse(std::ifstream(path("steps0.json")));
+  for (int c = 0; c < 3; ++c) {
+    const auto &ch0 = j0["channels"][c], &ch = j["channels"][c];
+    EXPECT_EQ(ch0["independent_steps_taken"], 0) << ch0.dump();
+    EXPECT_EQ(ch0["rms_error_percent"], ch0["fixed_point_rms_percent"]) << ch0.dump();
+    std::printf("channel %d: fixed point's rms %.9g %% (steps 0) vs %.9g %% (the default's)\n", c,
+                ch0["fixed_point_rms_percent"].get<double>(), ch["fixed_point_rms_percent"].get<double>());
+    EXPECT_NEAR(ch0["fixed_point_rms_percent"].get<double>(), ch["fixed_point_rms_percent"].get<double>(),
+                1e-6 * ch["fixed_point_rms_percent"].get<double>());
   }
   for (const std::string& bad : std::vector<std::string>{" --transport full --method paper", " --transport auto --method nelder-mead",
                                 " --transport full --photons 100", " --transport full --target-error 0",
-                                " --transport full --target-error 1 --max-photons 10"}) {
+                                " --transport full --target-error 1 --max-photons 10", " --transport full --independent-steps 5",
+                                " --transport full --independent-steps -1"}) {
     r = run(fit + bad + " -o " + path("bad.json"));
     EXPECT_EQ(r.code, 2) << bad << ": " << r.err;
     EXPECT_FALSE(fs::exists(path("bad.json"))) << bad;
