@@ -204,7 +204,10 @@ Scene tank(int pixels, const Medium& m) {
 // R came out +2.9 % in all 12 seeds (an independent image seed: +0.8 +- 1.3 %). These tests
 // check the optimiser on such images; the estimator's bias is measured on independent ones
 // (docs/FULL_TRANSPORT.md, "Milk (lowfat)'s bias taken apart"), and the model's truth against
-// independent all-orders photographs with photon noise is the report's.
+// independent all-orders photographs with photon noise is the report's. recovers_its_own_model
+// below therefore draws its image on a seed of its own at 4x the fit's photons: the estimate
+// must land within its reported error on an independent realisation (the image's noise, a
+// quarter of the fit's in variance, in no reported error: ~1.12x the reported spread expected).
 // sd_limits: the reported sd must be below these fractions of sigma and beta (the errors must
 // mean something).
 // The fit's own model at `truth` as the image (ft's photons and seed), and the mask of the
@@ -217,9 +220,12 @@ std::pair<RgbImage, std::vector<uint8_t>> own_model_image(ForwardModel& fm, cons
   return {std::move(img), std::move(mask)};
 }
 
-// The full fit of a 40 x 40 image of its own model at `truth` (the image and the fit on one
-// seed), from `start` or the grid.
-fit::FitResult fit_own_image(const Medium& truth, const std::optional<Medium>& start, uint64_t photons, uint64_t seed) {
+// The full fit of a 40 x 40 image of its own model at `truth`, from `start` or the grid. The
+// image on the fit's seed and photons (image_seed 0), or on image_seed at 4x the photons: an
+// independent realisation, whose noise (a quarter of the fit's in variance) is in no reported
+// error.
+fit::FitResult fit_own_image(const Medium& truth, const std::optional<Medium>& start, uint64_t photons, uint32_t seed,
+                             uint32_t image_seed = 0) {
   Scene s = tank(40, truth);
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   fit::FullTransportOptions ft;
@@ -227,7 +233,9 @@ fit::FitResult fit_own_image(const Medium& truth, const std::optional<Medium>& s
   ft.start_photons = 1 << 14;
   ft.seed = seed;
   if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
-  const auto [img, mask] = own_model_image(fm, ft, truth);
+  fit::FullTransportOptions image_ft = ft;
+  if (image_seed) image_ft.seed = image_seed, image_ft.photons = 4 * photons;
+  const auto [img, mask] = own_model_image(fm, image_ft, truth);
   fit::FitOptions opt;
   if (start) opt.start = start, opt.global_start = false;
   return fit::fit_full_transport(fm, img, mask, opt, ft);
@@ -256,7 +264,7 @@ struct MilkLike {
 
 void recovers_its_own_model(const Medium& truth, double min_share, const std::optional<Medium>& start = std::nullopt,
                             uint64_t photons = 1 << 18, std::array<double, 2> sd_limits = {0.08, 0.15}) {
-  const fit::FitResult r = fit_own_image(truth, start, photons, 3);
+  const fit::FitResult r = fit_own_image(truth, start, photons, 3, 1009);
   EXPECT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
@@ -272,7 +280,9 @@ void recovers_its_own_model(const Medium& truth, double min_share, const std::op
     EXPECT_NEAR(ch.g, truth.g[c], 3.5 * ch.sd_g) << c;
     // The errors must mean something: at 2^18 photons, 40 x 40, measured (2026-12-20, with the
     // independent last step) sigma 3.4-5.4 %, beta 3.4-13 %, g 0.004-0.007 over the three
-    // channels; at the fixed point alone 1.3-3.5 %, 3.1-4.6 %, 0.002-0.004 (its normal matrix
+    // channels; on the independent image (2026-12-21) 3.2-4.3 %, 3.4-11 %, 0.003-0.009, the
+    // errors within 1.5 of them; the milk-like case at 2^20 7.2 %, 4.7 %, 0.006, within 0.5 of
+    // them. At the fixed point alone 1.3-3.5 %, 3.1-4.6 %, 0.002-0.004 (its normal matrix
     // averages the two halves' slopes, whose difference - noise - adds to it along the
     // sigma-beta valley; the step's has one slope, independent of its value).
     // sd_limits default {0.08, 0.15}.
