@@ -5,6 +5,9 @@
 #include <new>
 #include <string>
 
+#include <dlfcn.h>
+#include <link.h>
+
 #include "errors.h"
 
 namespace dilute::vk {
@@ -34,7 +37,30 @@ Fault injected_fault() {
 
 namespace {
 
+// The shared objects loaded now (their paths; the program itself and the vDSO have none).
+std::vector<std::string> loaded_objects() {
+  std::vector<std::string> out;
+  dl_iterate_phdr(
+      [](dl_phdr_info* info, size_t, void* data) {
+        if (info->dlpi_name && info->dlpi_name[0] == '/') static_cast<std::vector<std::string>*>(data)->push_back(info->dlpi_name);
+        return 0;
+      },
+      &out);
+  return out;
+}
+
+// Keeps what the loader loaded since `before` (the Vulkan drivers and their libraries) resident
+// past vkDestroyInstance. Why: lavapipe (Mesa 22.3.6-1+deb12u2) allocates a block once, in a
+// pthread_once at its first enumeration, held by its globals; unloaded, the block is unreachable
+// and LeakSanitizer reports it (128 bytes in every process: the sanitized suite failed on it).
+// Resident, its globals still hold it; and a second instance does not load the driver again.
+void keep_resident_since(const std::vector<std::string>& before) {
+  for (const std::string& path : loaded_objects())
+    if (std::find(before.begin(), before.end(), path) == before.end()) dlopen(path.c_str(), RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+}
+
 VkInstance create_instance() {
+  const std::vector<std::string> before = loaded_objects();
   VkApplicationInfo app{VK_STRUCTURE_TYPE_APPLICATION_INFO};
   app.pApplicationName = "dilute";
   app.apiVersion = VK_API_VERSION_1_1;
@@ -45,6 +71,9 @@ VkInstance create_instance() {
   if (r == VK_ERROR_INCOMPATIBLE_DRIVER || r == VK_ERROR_INITIALIZATION_FAILED)
     throw NoDeviceError("no Vulkan implementation found (install mesa-vulkan-drivers for lavapipe)");
   check(r, "vkCreateInstance");
+  uint32_t n = 0;  // the drivers' one-time set-up runs at the first enumeration
+  vkEnumeratePhysicalDevices(instance, &n, nullptr);
+  keep_resident_since(before);
   return instance;
 }
 
