@@ -983,7 +983,7 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0, 1000));
   auto* seeds = app.add_subcommand("full-seeds", "Issue 8: the full-transport fit's reported errors against its spread over seeds");
   add_full(seeds);
-  seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20)")->check(CLI::Range(3, 1000));
+  seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20; 1: that seed's estimate alone, no spread)")->check(CLI::Range(1, 1000));
   seeds->add_flag("--self-independent", fo.self_independent,
                   "Photographs of the fit's own model from an independent seed at --truth-photons (the estimator alone)");
   seeds->add_flag("--start-at-truth", fo.start_at_truth, "Start the fit at the truth instead of its start grid");

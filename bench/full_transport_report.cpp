@@ -303,6 +303,9 @@ int run_full_transport_seeds(const FullReportOptions& o) {
       for (int c = 0; c < 3; ++c) {
         est.extinction[c] = r.channels[c].extinction, est.scattering[c] = r.channels[c].scattering, est.g[c] = r.channels[c].g;
         at.photons = std::max(at.photons, r.channels[c].photons_per_evaluation);
+        // An estimate freed past albedo 1 is sampled as such (bounded at 1, its Monte Carlo
+        // would be the albedo-1 medium's beside its own single scattering: rms +30 %).
+        at.max_albedo = std::clamp(r.channels[c].scattering / r.channels[c].extinction, at.max_albedo, 1.2);
       }
       rms[0] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, est);
       rms[1] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, cs.medium);
@@ -331,6 +334,13 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     for (const auto& w : r.warnings)
       if (w.rfind("channel ", 0) == 0) std::printf("  warning: %s\n", w.c_str());
     std::fflush(stdout);
+  }
+  if (runs.size() < 2) {  // one seed (a regression check of a given draw): no spread to compare
+    if (!o.out_dir.empty()) {
+      write_text_atomically(o.out_dir + "/full_seeds.csv", csv);
+      std::printf("one seed, no spread; wrote %s/full_seeds.csv\n", o.out_dir.c_str());
+    }
+    return kExitOk;
   }
   std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,mean_reported_sd_mc,ratio,bias_in_sd\n";
   const char* pname[3] = {"sigma", "beta", "g"};

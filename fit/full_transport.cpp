@@ -602,24 +602,43 @@ class FullModel {
   // A coarse grid over dilute media (sigma 1e-4 .. 0.1 mm^-1, g -0.8 .. 0.95), then per channel
   // a finer one around its best node (sigma within 1.8x, g within 0.15): the full model's cost
   // has separate basins 10 % apart in sigma (seen on sea water), which the coarse grid alone
-  // cannot tell apart.
+  // cannot tell apart. The second start is a finer grid of its own around the coarse grid's best
+  // node of the other sign of g, within that sign: the full model has a basin per sign far apart
+  // in sigma and albedo too ("outside 2" photograph 13: the truth's sigma 0.002, albedo 1, g -0.3;
+  // the other at sigma 0.004, albedo 0.68, g +0.17, rms 3 % above the truth's), and the first
+  // fine grid's nodes of the other sign lie in its own basin (g -0.05 there slid to +0.16).
   Start grid_start() {
     std::vector<double> sigmas, gs = {-0.8, -0.5, -0.2, 0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95};
     for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
     const Start coarse = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
-    std::array<std::vector<double>, 3> fs, fg;
+    // Around coarse node k of each channel; `one_sign`: g kept on that node's side of 0.
+    const auto fine_around = [&](int k, bool one_sign) {
+      std::array<std::vector<double>, 3> fs, fg;
+      for (int c = 0; c < 3; ++c) {
+        const Params& b = coarse.x[c][k];
+        const double lo = one_sign && b.g() >= 0 ? 0.0 : -0.95, hi = one_sign && b.g() < 0 ? -0.01 : 0.97;
+        for (int i = -4; i <= 4; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, i / 4.0), kSigmaLo, kSigmaHi));
+        for (int i = -3; i <= 3; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
+        fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
+      }
+      return grid_search(fs, fg, 2 * ft_.start_photons);
+    };
+    Start best = fine_around(0, false);
+    std::array<bool, 3> has_other{};
+    for (int c = 0; c < 3; ++c) has_other[c] = coarse.cost[c][1] < HUGE_VAL;
+    if (!std::any_of(has_other.begin(), has_other.end(), [](bool b) { return b; })) return best;
+    const Start other = fine_around(1, true);
     for (int c = 0; c < 3; ++c) {
-      const Params& b = coarse.x[c][0];
-      for (int i = -4; i <= 4; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, i / 4.0), kSigmaLo, kSigmaHi));
-      for (int i = -3; i <= 3; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, -0.95, 0.97));
-      fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
+      if (!has_other[c]) continue;
+      // The other grid's best (all its nodes have the coarse node's sign), the better one first.
+      best.x[c][1] = other.x[c][0], best.cost[c][1] = other.cost[c][0];
+      if (best.cost[c][1] < best.cost[c][0]) {
+        std::swap(best.x[c][0], best.x[c][1]);
+        std::swap(best.cost[c][0], best.cost[c][1]);
+        best.share[c] = other.share[c];
+      }
     }
-    Start fine = grid_search(fs, fg, 2 * ft_.start_photons);
-    // The other sign of g: the coarse grid's (the fine one stays near the best sign).
-    for (int c = 0; c < 3; ++c)
-      if ((fine.x[c][0].t >= 0) == (fine.x[c][1].t >= 0) || !(fine.cost[c][1] < HUGE_VAL))
-        fine.x[c][1] = coarse.x[c][1], fine.cost[c][1] = coarse.cost[c][1] * fine.cost[c][0] / coarse.cost[c][0];
-    return fine;
+    return best;
   }
 
  private:
@@ -876,7 +895,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // The grid's start, or (global_start off) the given one.
   FullModel::Start start;
   if (o.global_start || !o.start) {
-    if (ft.progress) ft.progress("full transport: start grid (1040 + 1512 media x " + std::to_string(ft.start_photons) + " photons)");
+    if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then two finer ones x " + std::to_string(2 * ft.start_photons) + ")");
     start = fm.grid_start();
   } else {
     for (int c = 0; c < 3; ++c) {

@@ -1,0 +1,55 @@
+// The issue-8 seed study's draw on which the full-transport fit landed in the wrong basin:
+// "outside 2" (sigma = beta = 0.002 mm^-1, g -0.3; 64^2, photograph 13 at 2^24 photons, fit seed
+// 2013 at 2^21). The start grid's best node lay in a second basin (sigma 0.0042, albedo 0.67,
+// g +0.15) and its second start, the finer grid's best node of the other sign (g -0.05), slid into
+// the same one: all three channels converged at sigma 0.00405 (+102 %, ~50 reported sd), g +0.17,
+// unwarned, although the truth fits the photograph better (rms 0.824 % against 0.852 %, R). The
+// second start now refines the coarse grid's best node of the other sign within that sign.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(FullSeedsReport, OutsideTwoPhotographThirteenLandsInTheTruthsBasin) {
+  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const std::string cmd = std::string(DILUTE_BENCH) +
+                          " full-seeds --media \"outside 2\" --seeds 1 --first-index 13 --pixels 64 --truth-photons 16777216"
+                          " --photons 2097152 --out " + dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
+  std::ifstream in(dir / "full_seeds.csv");
+  std::string line;
+  std::getline(in, line);
+  ASSERT_EQ(line.rfind("seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,", 0), 0u) << line;
+  int rows = 0;
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::vector<std::string> f;
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    ASSERT_GE(f.size(), 8u) << line;
+    ++rows;
+    EXPECT_EQ(f[0], "13");
+    const double sigma = std::stod(f[2]), beta = std::stod(f[3]), g = std::stod(f[4]);
+    const double sd_sigma = std::stod(f[5]), sd_beta = std::stod(f[6]), sd_g = std::stod(f[7]);
+    // Within 4 reported sd (measured after the change, 2026-12-22: sigma +5.3/+1.4/+4.8 %, 0.2-1.0
+    // sd; the wrong basin was ~50 sd away in sigma, 100 in g).
+    EXPECT_NEAR(sigma, 0.002, 4 * sd_sigma) << line;
+    EXPECT_NEAR(beta, 0.002, 4 * sd_beta) << line;
+    EXPECT_NEAR(g, -0.3, 4 * sd_g) << line;
+  }
+  EXPECT_EQ(rows, 3);
+  fs::remove_all(dir);
+}
+
+}  // namespace
