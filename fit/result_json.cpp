@@ -28,10 +28,12 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
                         {"stopped", ch.stopped},
                         {"uncertainty", u},
                         {"higher_order_share", ch.higher_order_share ? json(*ch.higher_order_share) : json(nullptr)}};
-    if (r.transport == "full")
-      one["monte_carlo_photons_per_evaluation"] = ch.photons_per_evaluation, one["outer_best_rms_percent"] = ch.outer_best_rms_percent;
-    if (r.transport == "full")
-      one["fixed_point_rms_percent"] = ch.fixed_point_rms_percent, one["independent_steps_taken"] = ch.independent_steps_taken;
+    if (r.transport == "full") {
+      one["monte_carlo_photons_per_evaluation"] = ch.photons_per_evaluation;
+      one["outer_best_rms_percent"] = ch.outer_best_rms_percent;
+      one["fixed_point_rms_percent"] = ch.fixed_point_rms_percent;
+      one["independent_steps_taken"] = ch.independent_steps_taken;
+    }
     channels.push_back(one);
   }
   json j = {{"channels", channels},
