@@ -58,6 +58,14 @@ constexpr double kLeftBetter = 1.5;
 // several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
 constexpr double kFreeAlbedo = 1.1;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
+// The second start stops at its first full-photon outer iteration where its rms there is above
+// this times the first start's converged rms: its basin plainly fits worse (the other sign of g
+// of a forward-scattering medium, e.g. Head & Shoulders G at g -0.93: 2.75 % against 0.93 %,
+// 2.46 % once converged), so its remaining outer iterations (~70 % of its solve) buy nothing.
+// The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
+// iterate there is within 10 % of its converged rms by that iteration.
+constexpr double kAbandonRms = 1.5;
+const std::string kAbandoned = "abandoned: its basin fits plainly worse than the first start's";
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
@@ -611,17 +619,29 @@ class FullModel {
     std::vector<double> sigmas, gs = {-0.8, -0.5, -0.2, 0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95};
     for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
     const Start coarse = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
-    // Around coarse node k of each channel; `one_sign`: g kept on that node's side of 0.
-    const auto fine_around = [&](int k, bool one_sign) {
+    if (ft_.progress)
+      for (int c = 0; c < 3; ++c) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "full transport: coarse grid %s: sigma %.4g g %.2f cost %.4g; other sign sigma %.4g g %.2f cost %.4g",
+                      kChannelName[c], coarse.x[c][0].sigma(), coarse.x[c][0].g(), coarse.cost[c][0], coarse.x[c][1].sigma(),
+                      coarse.x[c][1].g(), coarse.cost[c][1]);
+        ft_.progress(buf);
+      }
+    // Around coarse node k of each channel (sigma within 1.78x, g within 0.15 in 9 x 7 nodes at
+    // 2x the coarse photons); `other`: the other sign's second start, kept on that node's side of
+    // g = 0 and coarser (sigma steps 1.33x, 5 x 5 nodes at the coarse photons: a fifth of the
+    // first's Monte Carlo; which basin wins is the full solve's to say, not the grid's).
+    const auto fine_around = [&](int k, bool other) {
       std::array<std::vector<double>, 3> fs, fg;
+      const int ns = other ? 2 : 4, ng = other ? 2 : 3;
       for (int c = 0; c < 3; ++c) {
         const Params& b = coarse.x[c][k];
-        const double lo = one_sign && b.g() >= 0 ? 0.0 : -0.95, hi = one_sign && b.g() < 0 ? -0.01 : 0.97;
-        for (int i = -4; i <= 4; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, i / 4.0), kSigmaLo, kSigmaHi));
-        for (int i = -3; i <= 3; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
+        const double lo = other && b.g() >= 0 ? 0.0 : -0.95, hi = other && b.g() < 0 ? -0.01 : 0.97;
+        for (int i = -ns; i <= ns; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, double(i) / ns), kSigmaLo, kSigmaHi));
+        for (int i = -ng; i <= ng; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
         fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
       }
-      return grid_search(fs, fg, 2 * ft_.start_photons);
+      return grid_search(fs, fg, other ? ft_.start_photons : 2 * ft_.start_photons);
     };
     Start best = fine_around(0, false);
     std::array<bool, 3> has_other{};
@@ -963,8 +983,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // model's noise moves the fixed point farther than kRefMove (beer B's g by 0.04 in atanh g), a
   // following reference random-walks there, and over the 15 media it was worse (beer B beta +109 %
   // against +16 %, "outside 1" R and G no longer converging).
+  // abandon_above (rms %, per channel; a second start): a channel whose rms at its first
+  // full-photon outer iteration is above it, and which is no longer travelling, stops there
+  // (kAbandoned).
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
-                   int coarse_outers, bool follow) {
+                   int coarse_outers, bool follow, const std::array<double, 3>* abandon_above = nullptr) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     std::array<std::optional<Params>, 3> last;            // per channel: the last outer iteration's x
@@ -1009,6 +1032,18 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
                    x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
+        const bool at_step_bound = std::abs(f(0)) >= kStepLs - 1e-9 || std::abs(f(1)) >= kStepLb - 1e-9 || std::abs(f(2)) >= kStepT - 1e-9;
+        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] && !at_step_bound) {
+          converged[c] = true, st[c].stopped = kAbandoned;
+          if (ft.progress) {
+            char buf[300];
+            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f, rms %.3f %% against "
+                          "the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(),
+                          st[c].x_rms, (*abandon_above)[c] / kAbandonRms);
+            ft.progress(buf);
+          }
+          continue;
+        }
         if (ft.progress) {
           char buf[400];
           std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
@@ -1074,11 +1109,15 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   } else
     solve(a, all, "best start", ft.photons, 3, false);
   if (any_second) {
-    solve(b, second, "other sign of g", ft.photons, 3, false);
-    final_eval(a, second, ft.photons);
-    final_eval(b, second, ft.photons);
+    std::array<double, 3> worse;
+    for (int c = 0; c < 3; ++c) worse[c] = kAbandonRms * a[c].best_rms;
+    solve(b, second, "other sign of g", ft.photons, 3, false, &worse);
+    std::array<bool, 3> kept = second;
+    for (int c = 0; c < 3; ++c) kept[c] = second[c] && b[c].stopped != kAbandoned;
+    final_eval(a, kept, ft.photons);
+    final_eval(b, kept, ft.photons);
     for (int c = 0; c < 3; ++c)
-      if (second[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
+      if (kept[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
   }
   final_eval(a, all, ft.photons);
   std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};

@@ -778,6 +778,47 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   EXPECT_NE(a["transport_why"].get<std::string>().find("holds no multiple scattering"), std::string::npos) << a["transport_why"];
 }
 
+// --bounded-albedo reaches the library: on an all-orders rendering of a medium at albedo 1 the
+// default estimate (its independent last step free past 1) comes out above 1 in some channel
+// (about half the draws: the test asks that one does, or it would not exercise the flag; the
+// channels differ, so they are three draws - a grey medium renders three equal ones), and with
+// the flag every channel stays at or below 1, those on the bound saying so. Measured
+// (2026-12-22): free albedo 0.913, 0.927, 1.0006; bounded B 1 exactly.
+TEST_F(Cli, FitWithTheFullTransportFreesTheAlbedoUnlessBounded) {
+  write("grey.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": [0.004, 0.005, 0.006], "scattering": [0.004, 0.005, 0.006], "g": [0.5, 0.4, 0.3]},
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
+  nlohmann::json all = nlohmann::json::parse(std::ifstream(path("grey.json")));
+  all["effects"] = {"single", "multiple"};
+  write("grey_all.json", all.dump());
+  ASSERT_EQ(run("render " + path("grey_all.json") + " -o " + path("grey_all.exr") + " --photons 4194304").code, 0);
+  const std::string fit = "fit " + path("grey_all.exr") + " --scene " + path("grey.json") + " --transport full --photons 65536";
+  Result r = run(fit + " -o " + path("free.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json free = nlohmann::json::parse(std::ifstream(path("free.json")));
+  r = run(fit + " --bounded-albedo -o " + path("bounded.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string said = r.out + r.err;
+  const nlohmann::json bounded = nlohmann::json::parse(std::ifstream(path("bounded.json")));
+  int above = 0;
+  for (int c = 0; c < 3; ++c) {
+    const auto &f = free["channels"][c], &b = bounded["channels"][c];
+    const double fa = f["albedo"].get<double>(), ba = b["albedo"].get<double>();
+    std::printf("channel %d: albedo free %.5f (sigma %.5g sd %.2g, beta %.5g sd %.2g), bounded %.5f\n", c, fa,
+                f["extinction"].get<double>(), f["uncertainty"]["extinction"].get<double>(), f["scattering"].get<double>(),
+                f["uncertainty"]["scattering"].get<double>(), ba);
+    EXPECT_LE(ba, 1 + 1e-12) << b.dump();
+    if (fa > 1) {
+      ++above;
+      EXPECT_DOUBLE_EQ(ba, 1.0) << "censored at the bound: " << b.dump();
+    }
+  }
+  ASSERT_GE(above, 1) << "no channel came out above albedo 1 free: the test does not exercise --bounded-albedo";
+  EXPECT_NE(said.find("the albedo ran to its bound 1 ("), std::string::npos) << said;
+  EXPECT_EQ(said.find("the albedo came out above 1"), std::string::npos) << said;
+}
+
 TEST_F(Cli, NoVulkanDeviceExitsWithCode3) {
   Result r = run("render " + path("scene.json") + " -o " + path("o.exr"), "VK_ICD_FILENAMES=/nonexistent.json VK_DRIVER_FILES=/nonexistent.json");
   EXPECT_EQ(r.code, 3) << r.err;
