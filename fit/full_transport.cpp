@@ -915,7 +915,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // The grid's start, or (global_start off) the given one.
   FullModel::Start start;
   if (o.global_start || !o.start) {
-    if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then two finer ones x " + std::to_string(2 * ft.start_photons) + ")");
+    if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then a finer one x " +
+                                 std::to_string(2 * ft.start_photons) + " and the other sign of g's x " + std::to_string(ft.start_photons) + ")");
     start = fm.grid_start();
   } else {
     for (int c = 0; c < 3; ++c) {
