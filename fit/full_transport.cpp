@@ -1115,8 +1115,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     solve(b, second, "other sign of g", ft.photons, 3, false, &worse);
     std::array<bool, 3> kept = second;
     for (int c = 0; c < 3; ++c) kept[c] = second[c] && b[c].stopped != kAbandoned;
-    final_eval(a, kept, ft.photons);
-    final_eval(b, kept, ft.photons);
+    if (std::any_of(kept.begin(), kept.end(), [](bool k) { return k; })) {  // none: nothing to compare (or simulate)
+      final_eval(a, kept, ft.photons);
+      final_eval(b, kept, ft.photons);
+    }
     for (int c = 0; c < 3; ++c)
       if (kept[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
   }

@@ -12,6 +12,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -47,6 +48,43 @@ TEST(FullSeedsReport, OutsideTwoPhotographThirteenLandsInTheTruthsBasin) {
     EXPECT_NEAR(sigma, 0.002, 4 * sd_sigma) << line;
     EXPECT_NEAR(beta, 0.002, 4 * sd_beta) << line;
     EXPECT_NEAR(g, -0.3, 4 * sd_g) << line;
+  }
+  EXPECT_EQ(rows, 3);
+  fs::remove_all(dir);
+}
+
+// "outside 3" (sigma 0.01, albedo 0.5, g 0.5; photograph 0, fit seed 2000): the second start (g
+// -0.55) is solved and stopped at its first full-photon outer iteration in all three channels
+// (rms 2.1 % against the first start's 0.75 %). With every second start stopped, the fit ran a
+// Monte Carlo of no medium and exited 2 ("Monte Carlo sweep: no medium"; 2026-12-22, before the
+// guard): found by a seed study, not by the suite.
+TEST(FullSeedsReport, OutsideThreeStopsItsPlainlyWorseSecondStartsAndFits) {
+  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds3_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const std::string cmd = std::string(DILUTE_BENCH) +
+                          " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 --truth-photons 16777216 --photons 2097152"
+                          " --verbose --out " + dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  std::ifstream log(dir / "log.txt");
+  const std::string said((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd << "\n" << said.substr(said.size() > 2000 ? said.size() - 2000 : 0);
+  size_t stopped = 0;
+  for (size_t at = said.find("abandoned at"); at != std::string::npos; at = said.find("abandoned at", at + 1)) ++stopped;
+  EXPECT_EQ(stopped, 3u) << "the test no longer exercises the early stop of every second start";
+  std::ifstream in(dir / "full_seeds.csv");
+  std::string line;
+  std::getline(in, line);
+  int rows = 0;
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::vector<std::string> f;
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    ASSERT_GE(f.size(), 8u) << line;
+    ++rows;
+    // Measured (2026-12-22): sigma +1.2, +0.7, +1.3 % (2.2, 1.3, 2.4 sd; sd 0.54 %), g 0.499 (1.5 sd).
+    EXPECT_NEAR(std::stod(f[2]), 0.01, 4 * std::stod(f[5])) << line;
+    EXPECT_NEAR(std::stod(f[3]), 0.005, 4 * std::stod(f[6])) << line;
+    EXPECT_NEAR(std::stod(f[4]), 0.5, 4 * std::stod(f[7])) << line;
   }
   EXPECT_EQ(rows, 3);
   fs::remove_all(dir);
