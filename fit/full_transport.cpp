@@ -65,7 +65,6 @@ constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher
 // The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
-const std::string kAbandoned = "abandoned: its basin fits plainly worse than the first start's";
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
@@ -210,6 +209,7 @@ struct LmState {
   bool done = false;
   int iterations = 0;
   std::string stopped;
+  bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms)
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
   Params best_x;                            // where it was
@@ -629,11 +629,14 @@ class FullModel {
       }
     // Around coarse node k of each channel (sigma within 1.78x, g within 0.15 in 9 x 7 nodes at
     // 2x the coarse photons); `other`: the other sign's second start, kept on that node's side of
-    // g = 0 and coarser (sigma steps 1.33x, 5 x 5 nodes at the coarse photons: a fifth of the
-    // first's Monte Carlo; which basin wins is the full solve's to say, not the grid's).
+    // g = 0 and coarser in g (9 x 5 nodes at the coarse photons: a third of the first's Monte
+    // Carlo; which basin wins is the full solve's to say, not the grid's). Its sigma steps as
+    // fine as the first's (1.155x; 1.33x until the eighteenth session): at g -0.95 (albedo 0.9,
+    // 32^2) the 1.33x grid's node began the solve so far from its basin's floor that the early
+    // stop ended it, and the fit converged at g +0.90, sigma 3x, unwarned.
     const auto fine_around = [&](int k, bool other) {
       std::array<std::vector<double>, 3> fs, fg;
-      const int ns = other ? 2 : 4, ng = other ? 2 : 3;
+      const int ns = 4, ng = other ? 2 : 3;
       for (int c = 0; c < 3; ++c) {
         const Params& b = coarse.x[c][k];
         const double lo = other && b.g() >= 0 ? 0.0 : -0.95, hi = other && b.g() < 0 ? -0.01 : 0.97;
@@ -726,6 +729,13 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   const EstimateCovariance bound{P * data, P * s.at.mc * P};
   constexpr double kCensored = 0.5 - 0.5 / 3.14159265358979323846;
   return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
+}
+
+// Whether the outer step from `from` to `to` is at its bound in any coordinate: the iteration is
+// still travelling, not settling.
+bool step_at_bound(const Params& from, const Params& to) {
+  return std::abs(to.ls - from.ls) >= kStepLs - 1e-9 || std::abs(to.lb - from.lb) >= kStepLb - 1e-9 ||
+         std::abs(to.t - from.t) >= kStepT - 1e-9;
 }
 
 bool far_from_reference(const LmState& s, double distance = kRefMove) {
@@ -986,14 +996,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // against +16 %, "outside 1" R and G no longer converging).
   // abandon_above (rms %, per channel; a second start): a channel whose rms at its first
   // full-photon outer iteration is above it, and which is no longer travelling, stops there
-  // (kAbandoned).
+  // (LmState::abandoned).
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
                    int coarse_outers, bool follow, const std::array<double, 3>* abandon_above = nullptr) {
     std::array<bool, 3> converged{};
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     std::array<std::optional<Params>, 3> last;            // per channel: the last outer iteration's x
     for (int c = 0; c < 3; ++c)
-      if (active[c]) st[c].best_rms = HUGE_VAL;
+      if (active[c]) st[c].best_rms = HUGE_VAL, st[c].abandoned = false;
     for (int outer = 0; outer < kMaxOuter; ++outer) {
       std::array<bool, 3> live{};
       bool any = false;
@@ -1015,8 +1025,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         if (live[c] && follow && q.references >= kMaxReferences && !q.recentre && q.recentres < kMaxRecentres &&
             far_from_reference(q, kRunaway))
           q.recentre = true, ++q.recentres;
-        const bool travelling = last[c] && (std::abs(q.x.ls - last[c]->ls) >= kStepLs - 1e-9 ||
-                                            std::abs(q.x.lb - last[c]->lb) >= kStepLb - 1e-9 || std::abs(q.x.t - last[c]->t) >= kStepT - 1e-9);
+        const bool travelling = last[c] && step_at_bound(*last[c], q.x);
         const bool travel_move = live[c] && !follow && q.has_ref && travelling && far_from_reference(q);
         if (live[c] && (!q.has_ref || stage || q.recentre || (q.references < kMaxReferences && far_from_reference(q)) || travel_move))
           q.ref = q.x, q.has_ref = true, q.references += !travel_move, q.recentre = false, hx[c].clear(), hf[c].clear();
@@ -1033,9 +1042,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
                    x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
-        const bool at_step_bound = std::abs(f(0)) >= kStepLs - 1e-9 || std::abs(f(1)) >= kStepLb - 1e-9 || std::abs(f(2)) >= kStepT - 1e-9;
-        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] && !at_step_bound) {
-          converged[c] = true, st[c].stopped = kAbandoned;
+        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
+          converged[c] = true, st[c].abandoned = true, st[c].stopped = "abandoned: its basin fits plainly worse than the first start's";
           if (ft.progress) {
             char buf[300];
             std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f, rms %.3f %% against "
@@ -1101,7 +1109,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     a[c].x = start.x[c][0];
     b[c].x = start.x[c][1];
     a[c].lam = b[c].lam = std::log(ft.max_albedo);
-    second[c] = start.cost[c][1] < 2 * start.cost[c][0];
+    // The second start is solved whatever its grid cost (until the eighteenth session only within
+    // 2x of the first's): a node's cost measures how near the grid came to its basin's floor, not
+    // the floor. A medium of albedo 0.9, g 0.3 (sigma 0.02, 32^2) had its other-sign node at
+    // 2.4x and the wrong basin unsolved-against (sigma -28 %, ~40 sd, unwarned), although the
+    // truth's fits better (rms 0.34 % against 0.46 %); where the other basin is plainly worse the
+    // early stop (kAbandonRms) ends it after its first full-photon outer iteration.
+    second[c] = start.cost[c][1] < HUGE_VAL;
     any_second = any_second || second[c];
   }
   if (!ft.fixed_point) {  // the independent steps from the start alone (a diagnostic)
@@ -1114,7 +1128,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c) worse[c] = kAbandonRms * a[c].best_rms;
     solve(b, second, "other sign of g", ft.photons, 3, false, &worse);
     std::array<bool, 3> kept = second;
-    for (int c = 0; c < 3; ++c) kept[c] = second[c] && b[c].stopped != kAbandoned;
+    for (int c = 0; c < 3; ++c) kept[c] = second[c] && !b[c].abandoned;
     if (std::any_of(kept.begin(), kept.end(), [](bool k) { return k; })) {  // none: nothing to compare (or simulate)
       final_eval(a, kept, ft.photons);
       final_eval(b, kept, ft.photons);

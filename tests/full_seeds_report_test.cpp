@@ -7,8 +7,8 @@
 // second start now refines the coarse grid's best node of the other sign within that sign.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
-#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -21,36 +21,58 @@ namespace {
 
 namespace fs = std::filesystem;
 
-TEST(FullSeedsReport, OutsideTwoPhotographThirteenLandsInTheTruthsBasin) {
+// One row of full_seeds.csv: seed, channel, the estimate and its reported sd.
+struct Row {
+  std::string line, seed;
+  double sigma = 0, beta = 0, g = 0, sd_sigma = 0, sd_beta = 0, sd_g = 0;
+};
+
+struct Study {
+  std::string log;  // the bench's stdout and stderr
+  std::vector<Row> rows;
+};
+
+// Runs `dilute-bench full-seeds ARGS` into a fresh temporary directory and reads its log and rows;
+// fails the test (fatally) when the bench exits non-zero or writes a malformed CSV.
+void run_full_seeds(const std::string& args, Study& out) {
   const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_" + std::to_string(getpid()));
+  fs::remove_all(dir);
   fs::create_directories(dir);
-  const std::string cmd = std::string(DILUTE_BENCH) +
-                          " full-seeds --media \"outside 2\" --seeds 1 --first-index 13 --pixels 64 --truth-photons 16777216"
-                          " --photons 2097152 --out " + dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
+  const std::string cmd = std::string(DILUTE_BENCH) + " full-seeds " + args + " --out " + dir.string() + " > " +
+                          (dir / "log.txt").string() + " 2>&1";
   const int status = std::system(cmd.c_str());
-  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd;
+  std::ifstream log(dir / "log.txt");
+  out.log.assign(std::istreambuf_iterator<char>(log), std::istreambuf_iterator<char>());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
+      << cmd << "\n" << out.log.substr(out.log.size() > 2000 ? out.log.size() - 2000 : 0);
   std::ifstream in(dir / "full_seeds.csv");
   std::string line;
   std::getline(in, line);
   ASSERT_EQ(line.rfind("seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,", 0), 0u) << line;
-  int rows = 0;
   while (std::getline(in, line)) {
     std::stringstream ss(line);
     std::vector<std::string> f;
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
     ASSERT_GE(f.size(), 8u) << line;
-    ++rows;
-    EXPECT_EQ(f[0], "13");
-    const double sigma = std::stod(f[2]), beta = std::stod(f[3]), g = std::stod(f[4]);
-    const double sd_sigma = std::stod(f[5]), sd_beta = std::stod(f[6]), sd_g = std::stod(f[7]);
+    out.rows.push_back({line, f[0], std::stod(f[2]), std::stod(f[3]), std::stod(f[4]), std::stod(f[5]), std::stod(f[6]),
+                        std::stod(f[7])});
+  }
+  fs::remove_all(dir);
+}
+
+TEST(FullSeedsReport, OutsideTwoPhotographThirteenLandsInTheTruthsBasin) {
+  Study s;
+  ASSERT_NO_FATAL_FAILURE(run_full_seeds(
+      "--media \"outside 2\" --seeds 1 --first-index 13 --pixels 64 --truth-photons 16777216 --photons 2097152", s));
+  ASSERT_EQ(s.rows.size(), 3u);
+  for (const Row& r : s.rows) {
+    EXPECT_EQ(r.seed, "13");
     // Within 4 reported sd (measured after the change, 2026-12-22: sigma +5.3/+1.4/+4.8 %, 0.2-1.0
     // sd; the wrong basin was ~50 sd away in sigma, 100 in g).
-    EXPECT_NEAR(sigma, 0.002, 4 * sd_sigma) << line;
-    EXPECT_NEAR(beta, 0.002, 4 * sd_beta) << line;
-    EXPECT_NEAR(g, -0.3, 4 * sd_g) << line;
+    EXPECT_NEAR(r.sigma, 0.002, 4 * r.sd_sigma) << r.line;
+    EXPECT_NEAR(r.beta, 0.002, 4 * r.sd_beta) << r.line;
+    EXPECT_NEAR(r.g, -0.3, 4 * r.sd_g) << r.line;
   }
-  EXPECT_EQ(rows, 3);
-  fs::remove_all(dir);
 }
 
 // "outside 3" (sigma 0.01, albedo 0.5, g 0.5; photograph 0, fit seed 2000): the second start (g
@@ -59,35 +81,19 @@ TEST(FullSeedsReport, OutsideTwoPhotographThirteenLandsInTheTruthsBasin) {
 // Monte Carlo of no medium and exited 2 ("Monte Carlo sweep: no medium"; 2026-12-22, before the
 // guard): found by a seed study, not by the suite.
 TEST(FullSeedsReport, OutsideThreeStopsItsPlainlyWorseSecondStartsAndFits) {
-  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds3_" + std::to_string(getpid()));
-  fs::create_directories(dir);
-  const std::string cmd = std::string(DILUTE_BENCH) +
-                          " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 --truth-photons 16777216 --photons 2097152"
-                          " --verbose --out " + dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
-  const int status = std::system(cmd.c_str());
-  std::ifstream log(dir / "log.txt");
-  const std::string said((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << cmd << "\n" << said.substr(said.size() > 2000 ? said.size() - 2000 : 0);
+  Study s;
+  ASSERT_NO_FATAL_FAILURE(
+      run_full_seeds("--media \"outside 3\" --seeds 1 --pixels 64 --truth-photons 16777216 --photons 2097152 --verbose", s));
   size_t stopped = 0;
-  for (size_t at = said.find("abandoned at"); at != std::string::npos; at = said.find("abandoned at", at + 1)) ++stopped;
+  for (size_t at = s.log.find("abandoned at"); at != std::string::npos; at = s.log.find("abandoned at", at + 1)) ++stopped;
   EXPECT_EQ(stopped, 3u) << "the test no longer exercises the early stop of every second start";
-  std::ifstream in(dir / "full_seeds.csv");
-  std::string line;
-  std::getline(in, line);
-  int rows = 0;
-  while (std::getline(in, line)) {
-    std::stringstream ss(line);
-    std::vector<std::string> f;
-    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    ASSERT_GE(f.size(), 8u) << line;
-    ++rows;
+  ASSERT_EQ(s.rows.size(), 3u);
+  for (const Row& r : s.rows) {
     // Measured (2026-12-22): sigma +1.2, +0.7, +1.3 % (2.2, 1.3, 2.4 sd; sd 0.54 %), g 0.499 (1.5 sd).
-    EXPECT_NEAR(std::stod(f[2]), 0.01, 4 * std::stod(f[5])) << line;
-    EXPECT_NEAR(std::stod(f[3]), 0.005, 4 * std::stod(f[6])) << line;
-    EXPECT_NEAR(std::stod(f[4]), 0.5, 4 * std::stod(f[7])) << line;
+    EXPECT_NEAR(r.sigma, 0.01, 4 * r.sd_sigma) << r.line;
+    EXPECT_NEAR(r.beta, 0.005, 4 * r.sd_beta) << r.line;
+    EXPECT_NEAR(r.g, 0.5, 4 * r.sd_g) << r.line;
   }
-  EXPECT_EQ(rows, 3);
-  fs::remove_all(dir);
 }
 
 }  // namespace

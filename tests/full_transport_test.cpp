@@ -5,6 +5,7 @@
 // docs/FULL_TRANSPORT.md), too long for a test.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -13,6 +14,7 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "batch_share.h"
 #include "cpu_reference.h"
@@ -537,26 +539,41 @@ TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
 // at the outer iteration limit (float32 B at seed 11: g 0.12 against 0.3, warned).
 // The hard cases' and the sphere's recipe: the scene's own full model at `truth` as the image
 // (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
-// `fit_photons` (seed 8).
-fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons) {
+// `fit_photons` (seed 8). from_grid: from the start grid instead, the fit's progress lines
+// kept in `said`.
+fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
+                                        bool from_grid = false, std::vector<std::string>* said = nullptr) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
   ft.seed = 7;
-  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  const bool verbose = std::getenv("DILUTE_TEST_VERBOSE");
+  if (verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
   const auto [img, mask] = own_model_image(fm, ft, truth);
   ft.seed = 8;
   ft.photons = fit_photons;
+  if (said)
+    ft.progress = [said, verbose](const std::string& l) {
+      said->push_back(l);
+      if (verbose) std::fprintf(stderr, "%s\n", l.c_str());
+    };
   fit::FitOptions opt;
-  opt.start = truth, opt.global_start = false;
+  if (!from_grid) opt.start = truth, opt.global_start = false;
   return fit::fit_full_transport(fm, img, mask, opt, ft);
 }
 
 enum class Ask { Within, WithinOrWarned, StableAndWarned };
-void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what) {
+void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what,
+                          uint64_t photons = 1 << 16, bool from_grid = false) {
   SCOPED_TRACE(what);
-  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, precision, 1 << 16);
+  std::vector<std::string> said;
+  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, precision, photons, from_grid, &said);
   ASSERT_EQ(r.transport, "full");
+  for (int c = 0; c < 3 && from_grid; ++c) {
+    const std::string tag = std::string("other sign of g, channel ") + "RGB"[c] + ": abandoned";
+    const bool stopped = std::any_of(said.begin(), said.end(), [&](const std::string& l) { return l.find(tag) != std::string::npos; });
+    std::printf("%s, channel %c: the second start %s\n", what, "RGB"[c], stopped ? "stopped early (plainly worse)" : "solved to the end");
+  }
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
     std::printf("%s, channel %c: sigma %.5g (true %.5g) sd %.2g, beta %.5g (%.5g) sd %.2g, g %.4f (%.4f) sd %.2g, %s, top batch %.2f, share %.2f\n",
@@ -618,6 +635,21 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
                        {Ask::StableAndWarned, Ask::StableAndWarned, Ask::Within}, "g 0.98, g -0.95, albedo 0.01");
   recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
                        {Ask::Within, Ask::WithinOrWarned, Ask::WithinOrWarned}, "float32: sigma 2e-4, 0.004, 0.02");
+}
+
+// The same hard cases from the start grid, at the fit's default 2^21 photons: the grid and its
+// second start (the other sign of g) must find the truth's basin or say that they did not.
+// Measured before the second start was solved whatever its grid cost (2026-12-22, eighteenth
+// session): g -0.95 (G) landed at g +0.90, sigma 3x, and float32 B (sigma 0.02, albedo 0.9,
+// g 0.3) at sigma -28 %, g -0.09 (~40 sd), both converged and unwarned - the second start's grid
+// node cost 2.4x the first's and was not solved, although its basin fits better (rms 0.34 %
+// against 0.46 %, B). At 2^16 photons the Monte Carlo's noise hides that difference (B: 1.60 %
+// against 1.30 %: the wrong basin wins), so this test runs at the default.
+TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
+  recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
+                       {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
+  recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
+                       {Ask::Within, Ask::Within, Ask::Within}, "grid: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true);
 }
 
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
