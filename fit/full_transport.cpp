@@ -1103,6 +1103,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       if (active[c]) st[c].at = e[c];
   };
   std::array<LmState, 3> a, b;
+  // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
+  std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
+  std::array<Params, 3> other_best_x;
   std::array<bool, 3> all{true, true, true}, second{};
   bool any_second = false;
   for (int c = 0; c < 3; ++c) {
@@ -1133,8 +1136,13 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       final_eval(a, kept, ft.photons);
       final_eval(b, kept, ft.photons);
     }
-    for (int c = 0; c < 3; ++c)
-      if (kept[c] && b[c].at.mean_cost < a[c].at.mean_cost) a[c] = b[c];
+    for (int c = 0; c < 3; ++c) {
+      if (!kept[c]) continue;
+      const bool b_wins = b[c].at.mean_cost < a[c].at.mean_cost;
+      const LmState& loser = b_wins ? a[c] : b[c];
+      other_best_rms[c] = loser.best_rms, other_best_x[c] = loser.best_x;
+      if (b_wins) a[c] = b[c];
+    }
   }
   final_eval(a, all, ft.photons);
   std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
@@ -1310,6 +1318,18 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the full-transport iteration "
                     "passed (%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be a false fixed point, off by more than "
                     "its error", ch.c_str(), fixed_point_rms[c], s.best_rms, s.best_x.sigma(), s.best_x.beta(), s.best_x.g());
+      result.warnings.push_back(buf);
+    }
+    // The same across the two starts: the losing start can have passed a point that fits far
+    // better than where either ended (g -0.95 at albedo 0.9, 32^2, fit seed 10: the second start
+    // reached rms 1.97 % near the truth, wandered towards g -0.97 and stopped at the outer limit
+    // at 4.5 %, and the first start's 3.19 % at sigma 3x, g +0.90 won).
+    if (std::isfinite(other_best_rms[c]) && fixed_point_rms[c] > kLeftBetter * other_best_rms[c]) {
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the fit's other start passed "
+                    "(%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be in the wrong basin, off by more than its error",
+                    ch.c_str(), fixed_point_rms[c], other_best_rms[c], other_best_x[c].sigma(), other_best_x[c].beta(),
+                    other_best_x[c].g());
       result.warnings.push_back(buf);
     }
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {

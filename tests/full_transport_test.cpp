@@ -539,10 +539,10 @@ TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
 // at the outer iteration limit (float32 B at seed 11: g 0.12 against 0.3, warned).
 // The hard cases' and the sphere's recipe: the scene's own full model at `truth` as the image
 // (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
-// `fit_photons` (seed 8). from_grid: from the start grid instead, the fit's progress lines
+// `fit_photons` (fit_seed, 8). from_grid: from the start grid instead, the fit's progress lines
 // kept in `said`.
 fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
-                                        bool from_grid = false, std::vector<std::string>* said = nullptr) {
+                                        bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
@@ -550,7 +550,7 @@ fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Pre
   const bool verbose = std::getenv("DILUTE_TEST_VERBOSE");
   if (verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
   const auto [img, mask] = own_model_image(fm, ft, truth);
-  ft.seed = 8;
+  ft.seed = fit_seed;
   ft.photons = fit_photons;
   if (said)
     ft.progress = [said, verbose](const std::string& l) {
@@ -588,7 +588,7 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
                         std::abs(ch.scattering - truth.scattering[c]) <= 3.5 * ch.sd_scattering &&
                         std::abs(ch.g - truth.g[c]) <= 3.5 * ch.sd_g;
     const bool warned =
-        channel_warned(r, c, {"did not converge", "heavy-tailed", "outside what the full transport is tested accurate on"});
+        channel_warned(r, c, {"did not converge", "heavy-tailed", "outside what the full transport is tested accurate on", "wrong basin"});
     if (ask[c] == Ask::WithinOrWarned) {
       EXPECT_TRUE(within || warned) << c << ": off by more than 3.5 sd, unwarned";
     } else if (ask[c] == Ask::Within) {
@@ -650,6 +650,24 @@ TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
                        {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
   recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
                        {Ask::Within, Ask::Within, Ask::Within}, "grid: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true);
+}
+
+// The hard case from the grid at fit seed 10 (2026-12-22, eighteenth session): G (g -0.95) has
+// its second start reach rms 1.97 % near the truth, wander towards g -0.97 and stop at the outer
+// limit at 4.5 %, so the first start's 3.19 % at sigma 3x, g +0.90 wins - converged, in the
+// wrong basin. The fit must say so: the estimate fits worse than a point its other start passed.
+// (Float32 B of the other hard-case medium at this seed has both starts in the wrong basin,
+// g < 0: nothing the fit saw fits better, and nothing warns - docs/FULL_TRANSPORT.md.)
+TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
+  const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
+  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 10);
+  for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
+  const auto& g = r.channels[1];
+  std::printf("G: sigma %.5g (true 0.01), g %.4f (true -0.95), sd %.2g\n", g.extinction, g.g, g.sd_extinction);
+  EXPECT_TRUE(channel_warned(r, 1, {"wrong basin"}))
+      << "G unwarned: if it now lands in the truth's basin (g " << g.g << "), this draw no longer exercises the warning";
+  // B (albedo 0.01) lands within its error, its second start stopped early: no such warning.
+  EXPECT_FALSE(channel_warned(r, 2, {"wrong basin"}));
 }
 
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
