@@ -644,7 +644,10 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
 // g 0.3) at sigma -28 %, g -0.09 (~40 sd), both converged and unwarned - the second start's grid
 // node cost 2.4x the first's and was not solved, although its basin fits better (rms 0.34 %
 // against 0.46 %, B). At 2^16 photons the Monte Carlo's noise hides that difference (B: 1.60 %
-// against 1.30 %: the wrong basin wins), so this test runs at the default.
+// against 1.30 %: the wrong basin wins), so this test runs at the default. Seed 8 is the hard
+// cases' seed; over fit seeds 9-11 the mended fit passes at 9 and 11 and fails at 10 (float32 B
+// at sigma -29 %, unwarned: both starts in a basin that straddles g = 0; G warned, next test) -
+// an open defect (docs/FULL_TRANSPORT.md, "Hard cases from the start grid").
 TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
   recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
                        {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
