@@ -1115,7 +1115,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // The second start is solved whatever its grid cost (until the eighteenth session only within
     // 2x of the first's): a node's cost measures how near the grid came to its basin's floor, not
     // the floor. A medium of albedo 0.9, g 0.3 (sigma 0.02, 32^2) had its other-sign node at
-    // 2.4x and the wrong basin unsolved-against (sigma -28 %, ~40 sd, unwarned), although the
+    // 2.3x, so only the wrong basin was solved (sigma -28 %, ~40 sd, unwarned), although the
     // truth's fits better (rms 0.34 % against 0.46 %); where the other basin is plainly worse the
     // early stop (kAbandonRms) ends it after its first full-photon outer iteration.
     second[c] = start.cost[c][1] < HUGE_VAL;

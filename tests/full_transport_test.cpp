@@ -642,7 +642,7 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
 // Measured before the second start was solved whatever its grid cost (2026-12-22, eighteenth
 // session): g -0.95 (G) landed at g +0.90, sigma 3x, and float32 B (sigma 0.02, albedo 0.9,
 // g 0.3) at sigma -28 %, g -0.09 (~40 sd), both converged and unwarned - the second start's grid
-// node cost 2.4x the first's and was not solved, although its basin fits better (rms 0.34 %
+// node cost 2.3-2.9x the first's and was not solved, although its basin fits better (rms 0.34 %
 // against 0.46 %, B). At 2^16 photons the Monte Carlo's noise hides that difference (B: 1.60 %
 // against 1.30 %: the wrong basin wins), so this test runs at the default. Seed 8 is the hard
 // cases' seed; over fit seeds 9-11 the mended fit passes at 9 and 11 and fails at 10 (float32 B
