@@ -1106,7 +1106,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
   std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
   std::array<Params, 3> other_best_x;
-  std::array<bool, 3> all{true, true, true}, second{};
+  std::array<bool, 3> all{true, true, true}, second{}, rest = all;
   bool any_second = false;
   for (int c = 0; c < 3; ++c) {
     a[c].x = start.x[c][0];
@@ -1143,8 +1143,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       other_best_rms[c] = loser.best_rms, other_best_x[c] = loser.best_x;
       if (b_wins) a[c] = b[c];
     }
+    for (int c = 0; c < 3; ++c) rest[c] = !kept[c];
   }
-  final_eval(a, all, ft.photons);
+  // The kept channels' winners were evaluated above (the same seed and photons: a channel's
+  // random numbers do not depend on which channels share the dispatch), so only the rest.
+  if (std::any_of(rest.begin(), rest.end(), [](bool r) { return r; })) final_eval(a, rest, ft.photons);
   std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
   // --target-error: each channel whose Monte Carlo error is above the target, refitted from its
   // estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
