@@ -65,6 +65,8 @@ constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher
 // The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
+// The first start's fine grid reaches this far in g from its coarse node (3 steps of 0.05).
+constexpr double kFineG = 0.15;
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
@@ -518,9 +520,37 @@ class FullModel {
     std::array<std::array<double, 2>, 3> cost;
     std::array<double, 3> share{};
   };
+  // A grid's (sigma, g) node at its best albedo: where, its cost and predicted share there.
+  struct GridNode {
+    Params x;
+    double cost = HUGE_VAL, share = 0;
+  };
+  using Grid = std::array<std::vector<GridNode>, 3>;  // per channel
+
+  // Per channel the best node of each sign of g among those `admit(c, g)` lets in, the better
+  // sign first (cost HUGE_VAL: no node of that sign).
+  static Start best_of_each_sign(const Grid& grid, const std::function<bool(int, double)>& admit = {}) {
+    Start st;
+    for (int c = 0; c < 3; ++c) {
+      std::array<const GridNode*, 2> best{};  // per sign of g: [0] g < 0, [1] g >= 0
+      for (const GridNode& n : grid[c]) {
+        const int sign = n.x.g() >= 0;
+        if ((!admit || admit(c, n.x.g())) && (!best[sign] || n.cost < best[sign]->cost)) best[sign] = &n;
+      }
+      const GridNode none;
+      const int k = (best[1] ? best[1]->cost : HUGE_VAL) <= (best[0] ? best[0]->cost : HUGE_VAL);
+      const GridNode& first = best[k] ? *best[k] : none;
+      const GridNode& second = best[1 - k] ? *best[1 - k] : none;
+      st.x[c] = {first.x, second.x};
+      st.cost[c] = {first.cost, second.cost};
+      st.share[c] = first.share;
+    }
+    return st;
+  }
+
   // Per channel the grid sigmas[c] x gs[c] x kAlbedoNodes (channels with the same grid share
   // one simulation).
-  Start grid_search(const std::array<std::vector<double>, 3>& sigmas, const std::array<std::vector<double>, 3>& gs,
+  Grid grid_search(const std::array<std::vector<double>, 3>& sigmas, const std::array<std::vector<double>, 3>& gs,
                     uint64_t photons) {
     static const std::vector<double> nodes = {0.05, 0.15, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0};  // albedo
     std::vector<SweepMedium> media;
@@ -551,7 +581,7 @@ class FullModel {
     for (int i = 1; i <= 100; ++i) scan.push_back(0.01 * i);
     for (double w : {0.995, 0.998, 0.999}) scan.push_back(w);
     std::sort(scan.begin(), scan.end());
-    Start st;
+    Grid grid;
     for (int c = 0; c < 3; ++c) {
       std::vector<std::pair<double, double>> sg;
       for (double s : sigmas[c])
@@ -568,10 +598,10 @@ class FullModel {
         for (int k = 0; k < 3 && q + k < sg.size(); ++k)
           for (const auto& v : rad) unit[q + k].push_back(v[k] / (sg[q + k].first * scene_.source.intensity[k]));
       }
-      std::array<double, 2> best{HUGE_VAL, HUGE_VAL}, share{};  // per sign of g: [0] g < 0, [1] g >= 0
-      std::array<Params, 2> bx{};
+      grid[c].resize(sg.size());
       for (size_t q = 0; q < sg.size(); ++q) {
         const auto& [s, g] = sg[q];
+        GridNode& node = grid[c][q];
         const size_t base = first[c] + q * nodes.size();
         for (double w : scan) {
           // M(albedo): log-log between nodes (M ~ albedo^2 where second order dominates);
@@ -591,20 +621,15 @@ class FullModel {
             cost += geo_.count[b] * bin_weight_[c][b] * r * r;
             if (geo_.rho[b] >= kShareRho) far_m += geo_.count[b] * mv, far_all += geo_.count[b] * pred;
           }
-          const int sign = g >= 0;
-          if (cost < best[sign]) {
-            best[sign] = cost;
-            bx[sign] = clamp({std::log(s), std::log(w * s), std::atanh(g)});
-            share[sign] = far_all > 0 ? far_m / far_all : 0;
+          if (cost < node.cost) {
+            node.cost = cost;
+            node.x = clamp({std::log(s), std::log(w * s), std::atanh(g)});
+            node.share = far_all > 0 ? far_m / far_all : 0;
           }
         }
       }
-      const int k = best[1] <= best[0];  // the better sign first
-      st.x[c] = {bx[k], bx[1 - k]};
-      st.cost[c] = {best[k], best[1 - k]};
-      st.share[c] = share[k];
     }
-    return st;
+    return grid;
   }
 
   // A coarse grid over dilute media (sigma 1e-4 .. 0.1 mm^-1, g -0.8 .. 0.95), then per channel
@@ -618,7 +643,8 @@ class FullModel {
   Start grid_start() {
     std::vector<double> sigmas, gs = {-0.8, -0.5, -0.2, 0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95};
     for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
-    const Start coarse = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
+    const Grid coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
+    const Start coarse = best_of_each_sign(coarse_grid);
     if (ft_.progress)
       for (int c = 0; c < 3; ++c) {
         char buf[200];
@@ -634,26 +660,41 @@ class FullModel {
     // fine as the first's (1.155x; 1.33x until the eighteenth session): at g -0.95 (albedo 0.9,
     // 32^2) the 1.33x grid's node began the solve so far from its basin's floor that the early
     // stop ended it, and the fit converged at g +0.90, sigma 3x, unwarned.
-    const auto fine_around = [&](int k, bool other) {
+    const auto fine_around = [&](const std::array<Params, 3>& centre, bool other) {
       std::array<std::vector<double>, 3> fs, fg;
       const int ns = 4, ng = other ? 2 : 3;
       for (int c = 0; c < 3; ++c) {
-        const Params& b = coarse.x[c][k];
+        const Params& b = centre[c];
         const double lo = other && b.g() >= 0 ? 0.0 : -0.95, hi = other && b.g() < 0 ? -0.01 : 0.97;
         for (int i = -ns; i <= ns; ++i) fs[c].push_back(std::clamp(b.sigma() * std::pow(1.78, double(i) / ns), kSigmaLo, kSigmaHi));
         for (int i = -ng; i <= ng; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
         fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
       }
-      return grid_search(fs, fg, other ? ft_.start_photons : 2 * ft_.start_photons);
+      return best_of_each_sign(grid_search(fs, fg, other ? ft_.start_photons : 2 * ft_.start_photons));
     };
-    Start best = fine_around(0, false);
+    Start best = fine_around({coarse.x[0][0], coarse.x[1][0], coarse.x[2][0]}, false);
+    // The second start's centre: the coarse grid's best node of the other sign than the first
+    // start's (the fine grid's best, which may have crossed g = 0) and outside the g the first
+    // fine grid covered. Until the nineteenth session the other sign was the coarse node's: a
+    // coarse best at g 0.0 whose fine grid's best was g -0.05 sent the second start to g -0.2
+    // too (albedo 0.9, g 0.3, float32, 32^2, fit seed 10: both starts in a basin at g -0.1 that
+    // straddles g = 0, sigma -29 %, unwarned). Only a coarse best at g 0.0 with a fine best below
+    // zero is chosen differently (any other coarse node's fine grid stays on its side of zero).
+    std::array<Params, 3> centre;
     std::array<bool, 3> has_other{};
-    for (int c = 0; c < 3; ++c) has_other[c] = coarse.cost[c][1] < HUGE_VAL;
+    const Start others = best_of_each_sign(coarse_grid, [&](int c, double g) {
+      return (g < 0) != (best.x[c][0].g() < 0) && std::abs(g - coarse.x[c][0].g()) > kFineG + 1e-9;
+    });
+    for (int c = 0; c < 3; ++c) {
+      // All admitted nodes have one sign: the best is first, the second slot empty.
+      has_other[c] = others.cost[c][0] < HUGE_VAL;
+      centre[c] = has_other[c] ? others.x[c][0] : coarse.x[c][0];
+    }
     if (!std::any_of(has_other.begin(), has_other.end(), [](bool b) { return b; })) return best;
-    const Start other = fine_around(1, true);
+    const Start other = fine_around(centre, true);
     for (int c = 0; c < 3; ++c) {
       if (!has_other[c]) continue;
-      // The other grid's best (all its nodes have the coarse node's sign), the better one first.
+      // The other grid's best (all its nodes have the centre's sign), the better one first.
       best.x[c][1] = other.x[c][0], best.cost[c][1] = other.cost[c][0];
       if (best.cost[c][1] < best.cost[c][0]) {
         std::swap(best.x[c][0], best.x[c][1]);

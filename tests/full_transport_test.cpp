@@ -541,8 +541,8 @@ TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
 // (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
 // `fit_photons` (fit_seed, 8). from_grid: from the start grid instead, the fit's progress lines
 // kept in `said`.
-fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
-                                        bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8) {
+fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
+                                    bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
@@ -564,10 +564,10 @@ fit::FitResult fit_own_image_from_truth(const Scene& s, const Medium& truth, Pre
 
 enum class Ask { Within, WithinOrWarned, StableAndWarned };
 void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what,
-                          uint64_t photons = 1 << 16, bool from_grid = false) {
+                          uint64_t photons = 1 << 16, bool from_grid = false, uint32_t fit_seed = 8) {
   SCOPED_TRACE(what);
   std::vector<std::string> said;
-  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, precision, photons, from_grid, &said);
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, precision, photons, from_grid, &said, fit_seed);
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3 && from_grid; ++c) {
     const std::string tag = std::string("other sign of g, channel ") + "RGB"[c] + ": abandoned";
@@ -612,7 +612,7 @@ TEST(FullTransport, FitsASphereSourceWithinItsErrors) {
   s.source.kind = Source::Kind::Sphere;
   s.source.radius_mm = 5;
   s.source.samples = {4, 4};
-  const fit::FitResult r = fit_own_image_from_truth(s, truth, Precision::FP64, 1 << 18);
+  const fit::FitResult r = fit_hard_case_recipe(s, truth, Precision::FP64, 1 << 18);
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3; ++c) {
     const auto& ch = r.channels[c];
@@ -645,14 +645,26 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
 // node cost 2.3-2.9x the first's and was not solved, although its basin fits better (rms 0.34 %
 // against 0.46 %, B). At 2^16 photons the Monte Carlo's noise hides that difference (B: 1.60 %
 // against 1.30 %: the wrong basin wins), so this test runs at the default. Seed 8 is the hard
-// cases' seed; over fit seeds 9-11 the mended fit passes at 9 and 11 and fails at 10 (float32 B
-// at sigma -29 %, unwarned: both starts in a basin that straddles g = 0; G warned, next test) -
-// an open defect (docs/FULL_TRANSPORT.md, "Hard cases from the start grid").
+// cases' seed; over fit seeds 9-11 the mended fit passed at 9 and 11 and failed at 10 (float32 B
+// at sigma -29 %, unwarned: both starts in a basin that straddles g = 0 - mended in the nineteenth
+// session, next test; G in the wrong basin, warned, the test after it).
 TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
   recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
                        {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
   recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
                        {Ask::Within, Ask::Within, Ask::Within}, "grid: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true);
+}
+
+// Float32 B of the hard cases (sigma 0.02, albedo 0.9, g 0.3) from the grid at fit seed 10
+// (2026-12-22, nineteenth session): the coarse grid's best node is g 0.0, its finer grid's best
+// g -0.05, and the cost along sigma 0.01-0.018 is flat over g -0.2 .. 0.3 at the grid's photons.
+// With the second start on the other side of the coarse node (g -0.2) both starts lay in a basin
+// at g -0.1 that straddles g = 0: sigma -29 %, unwarned. The second start now takes the other
+// sign of the first start's g, outside the g its finer grid covered (g 0.25), and the fit must
+// land in the truth's basin, within its errors.
+TEST(FullTransport, ASecondStartAcrossGZeroFromTheFirstStartsSide) {
+  recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
+                       {Ask::Within, Ask::Within, Ask::Within}, "grid, fit seed 10: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true, 10);
 }
 
 // The hard case from the grid at fit seed 10 (2026-12-22, eighteenth session): G (g -0.95) has
@@ -663,7 +675,7 @@ TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
 // g < 0: nothing the fit saw fits better, and nothing warns - docs/FULL_TRANSPORT.md.)
 TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
-  const fit::FitResult r = fit_own_image_from_truth(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 10);
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 10);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
   const auto& g = r.channels[1];
   std::printf("G: sigma %.5g (true 0.01), g %.4f (true -0.95), sd %.2g\n", g.extinction, g.g, g.sd_extinction);
