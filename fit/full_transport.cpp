@@ -65,8 +65,9 @@ constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher
 // The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
-// The first start's fine grid reaches this far in g from its coarse node (3 steps of 0.05).
-constexpr double kFineG = 0.15;
+// The second start's coarse node is at least this far in g from the first start: the basin at
+// g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 ("Hard cases from the start grid").
+constexpr double kOtherSideG = 0.25;
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
@@ -674,16 +675,18 @@ class FullModel {
     };
     Start best = fine_around({coarse.x[0][0], coarse.x[1][0], coarse.x[2][0]}, false);
     // The second start's centre: the coarse grid's best node of the other sign than the first
-    // start's (the fine grid's best, which may have crossed g = 0) and outside the g the first
-    // fine grid covered. Until the nineteenth session the other sign was the coarse node's: a
-    // coarse best at g 0.0 whose fine grid's best was g -0.05 sent the second start to g -0.2
-    // too (albedo 0.9, g 0.3, float32, 32^2, fit seed 10: both starts in a basin at g -0.1 that
-    // straddles g = 0, sigma -29 %, unwarned). Only a coarse best at g 0.0 with a fine best below
-    // zero is chosen differently (any other coarse node's fine grid stays on its side of zero).
+    // start's g (the fine grid's best, which may have crossed g = 0) and at least kOtherSideG
+    // from it. Until the nineteenth session the other sign was the coarse node's, at any
+    // distance: a medium of albedo 0.9, g 0.3 (float32, 32^2) has a basin at g -0.1 that
+    // straddles g = 0, and at fit seeds 10, 14 and 16 both starts began in it (first start
+    // g -0.05 / -0.15 / -0.05; the second at g -0.2 from a coarse best of g 0.0, or at g 0.05 /
+    // 0.0 from the coarse node g 0.0 of the other sign, which slid to g -0.1): sigma -29 %,
+    // unwarned. A coarse best at g <= -0.5 or >= 0.3 gets the same centre as before.
     std::array<Params, 3> centre;
     std::array<bool, 3> has_other{};
     const Start others = best_of_each_sign(coarse_grid, [&](int c, double g) {
-      return (g < 0) != (best.x[c][0].g() < 0) && std::abs(g - coarse.x[c][0].g()) > kFineG + 1e-9;
+      const double g1 = best.x[c][0].g();
+      return (g < 0) != (g1 < 0) && std::abs(g - g1) > kOtherSideG - 1e-9;
     });
     for (int c = 0; c < 3; ++c) {
       // All admitted nodes have one sign: the best is first, the second slot empty.

@@ -659,9 +659,10 @@ TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
 // (2026-12-22, nineteenth session): the coarse grid's best node is g 0.0, its finer grid's best
 // g -0.05, and the cost along sigma 0.01-0.018 is flat over g -0.2 .. 0.3 at the grid's photons.
 // With the second start on the other side of the coarse node (g -0.2) both starts lay in a basin
-// at g -0.1 that straddles g = 0: sigma -29 %, unwarned. The second start now takes the other
-// sign of the first start's g, outside the g its finer grid covered (g 0.25), and the fit must
-// land in the truth's basin, within its errors.
+// at g -0.1 that straddles g = 0: sigma -29 %, unwarned (also at fit seeds 14 and 16, from a
+// second start at g 0.05 / 0.0; six other seeds of 8-16 were right). The second start now takes
+// the other sign of the first start's g, at least 0.25 from it (g 0.25 here), and the fit must
+// land in the truth's basin, within its errors (seeds 8-16 all did, by hand).
 TEST(FullTransport, ASecondStartAcrossGZeroFromTheFirstStartsSide) {
   recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
                        {Ask::Within, Ask::Within, Ask::Within}, "grid, fit seed 10: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true, 10);
