@@ -66,7 +66,8 @@ constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
 // The second start's coarse node is at least this far in g from the first start: the basin at
-// g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 ("Hard cases from the start grid").
+// g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
+// that straddles g = 0").
 constexpr double kOtherSideG = 0.25;
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
@@ -1190,7 +1191,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c) rest[c] = !kept[c];
   }
   // The kept channels' winners were evaluated above (the same seed and photons: a channel's
-  // random numbers do not depend on which channels share the dispatch), so only the rest.
+  // random numbers do not depend on which channels share the dispatch; its float32 render may
+  // move at rounding level with the other channels' media), so only the rest.
   if (std::any_of(rest.begin(), rest.end(), [](bool r) { return r; })) final_eval(a, rest, ft.photons);
   std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
   // --target-error: each channel whose Monte Carlo error is above the target, refitted from its
