@@ -58,17 +58,25 @@ constexpr double kLeftBetter = 1.5;
 // several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
 constexpr double kFreeAlbedo = 1.1;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
-// The second start stops at its first full-photon outer iteration where its rms there is above
-// this times the first start's converged rms: its basin plainly fits worse (the other sign of g
+// The second start stops at its first full-photon outer iteration where its rms there, and its
+// inner solve's at the step's end, are above this times the first start's converged rms: its
+// basin plainly fits worse (the other sign of g
 // of a forward-scattering medium, e.g. Head & Shoulders G at g -0.93: 2.75 % against 0.93 %,
 // 2.46 % once converged), so its remaining outer iterations (~70 % of its solve) buy nothing.
 // The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
+// A third solve where the two starts' winner ends fitting worse than this times the losing
+// start's best full-photon point (both rms, %).
+constexpr double kSolveAgain = 1.2;
 // The second start's coarse node is at least this far in g from the first start: the basin at
 // g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
 // that straddles g = 0").
 constexpr double kOtherSideG = 0.25;
+// The inner solve stops where the cost falls (or its quadratic model says it would fall) by less
+// than this, relative: a parameter change of ~5e-7 on a cost at rms 1 % (the outer step's
+// tolerance is 2e-4).
+constexpr double kInnerGain = 1e-9;
 constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
 constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
 constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
@@ -214,6 +222,7 @@ struct LmState {
   int iterations = 0;
   std::string stopped;
   bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms)
+  double predicted_gain = HUGE_VAL;          // the trial's relative decrease of the cost, by the quadratic model
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
   Params best_x;                            // where it was
@@ -529,16 +538,21 @@ class FullModel {
   };
   using Grid = std::array<std::vector<GridNode>, 3>;  // per channel
 
-  // Per channel the best node of each sign of g among those `admit(c, g)` lets in, the better
-  // sign first (cost HUGE_VAL: no node of that sign).
-  static Start best_of_each_sign(const Grid& grid, const std::function<bool(int, double)>& admit = {}) {
+  // The lowest-cost node whose g `admit` lets in (the first of equals; none: nullptr).
+  static const GridNode* best_node(const std::vector<GridNode>& nodes, const std::function<bool(double)>& admit) {
+    const GridNode* best = nullptr;
+    for (const GridNode& n : nodes)
+      if (admit(n.x.g()) && (!best || n.cost < best->cost)) best = &n;
+    return best;
+  }
+
+  // Per channel the best node of each sign of g, the better sign first (cost HUGE_VAL: no node
+  // of that sign).
+  static Start best_of_each_sign(const Grid& grid) {
     Start st;
     for (int c = 0; c < 3; ++c) {
-      std::array<const GridNode*, 2> best{};  // per sign of g: [0] g < 0, [1] g >= 0
-      for (const GridNode& n : grid[c]) {
-        const int sign = n.x.g() >= 0;
-        if ((!admit || admit(c, n.x.g())) && (!best[sign] || n.cost < best[sign]->cost)) best[sign] = &n;
-      }
+      const std::array<const GridNode*, 2> best = {best_node(grid[c], [](double g) { return g < 0; }),
+                                                   best_node(grid[c], [](double g) { return g >= 0; })};
       const GridNode none;
       const int k = (best[1] ? best[1]->cost : HUGE_VAL) <= (best[0] ? best[0]->cost : HUGE_VAL);
       const GridNode& first = best[k] ? *best[k] : none;
@@ -683,16 +697,16 @@ class FullModel {
     // g -0.05 / -0.15 / -0.05; the second at g -0.2 from a coarse best of g 0.0, or at g 0.05 /
     // 0.0 from the coarse node g 0.0 of the other sign, which slid to g -0.1): sigma -29 %,
     // unwarned. A coarse best at g <= -0.5 or >= 0.3 gets the same centre as before.
+    // The coarse g nodes -0.8 and 0.95 are at least 0.75 from any g of the other sign, so every
+    // channel has such a node; one whose cost is not finite (no finite cost on the whole grid)
+    // keeps the coarse best as its centre and no second start.
     std::array<Params, 3> centre;
     std::array<bool, 3> has_other{};
-    const Start others = best_of_each_sign(coarse_grid, [&](int c, double g) {
-      const double g1 = best.x[c][0].g();
-      return (g < 0) != (g1 < 0) && std::abs(g - g1) > kOtherSideG - 1e-9;
-    });
     for (int c = 0; c < 3; ++c) {
-      // All admitted nodes have one sign: the best is first, the second slot empty.
-      has_other[c] = others.cost[c][0] < HUGE_VAL;
-      centre[c] = has_other[c] ? others.x[c][0] : coarse.x[c][0];
+      const double g1 = best.x[c][0].g();
+      const GridNode* n = best_node(coarse_grid[c], [&](double g) { return (g < 0) != (g1 < 0) && std::abs(g - g1) > kOtherSideG - 1e-9; });
+      has_other[c] = n && n->cost < HUGE_VAL;
+      centre[c] = has_other[c] ? n->x : coarse.x[c][0];
     }
     if (!std::any_of(has_other.begin(), has_other.end(), [](bool b) { return b; })) return best;
     const Start other = fine_around(centre, true);
@@ -810,6 +824,9 @@ void propose(LmState& s) {
   if (!d.allFinite()) d.setZero();
   for (int i = 0; i < 3; ++i) d(i) = std::clamp(d(i), -1.0, 1.0);
   s.trial = clamp({s.x.ls + d(0), s.x.lb + d(1), s.x.t + d(2)}, s.lam);
+  // The quadratic model's decrease of the cost along the step taken (after the clamps).
+  const Eigen::Vector3d taken(s.trial.ls - s.x.ls, s.trial.lb - s.x.lb, s.trial.t - s.x.t);
+  s.predicted_gain = (2 * s.at.b.dot(taken) - taken.dot(s.at.H * taken)) / s.at.cost;
 }
 
 // Levenberg-Marquardt on the channels in `active`, in lockstep (one Monte Carlo dispatch for
@@ -846,11 +863,14 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
         s.x = s.trial, s.at = e[c];
         s.lambda = std::max(s.lambda / 10, 1e-9);
         if (step < tolerance) s.done = true, s.stopped = "step below tolerance";
-        else if (gain < 1e-9) s.done = true, s.stopped = "cost settled";
+        else if (gain < kInnerGain) s.done = true, s.stopped = "cost settled";
         if (!s.done) slopes[c] = any_slopes = true;  // (done: `at` keeps no Jacobian; final_eval makes one)
       } else {
+        // Rejected although the model promised less than the cost's own rounding (float32
+        // renders): a larger lambda only shrinks that promise (up to 17 more renders to 1e8).
+        const bool settled = s.predicted_gain >= 0 && s.predicted_gain < kInnerGain;
         s.lambda *= 10;
-        if (s.lambda > 1e8 || step < tolerance) s.done = true, s.stopped = "no further decrease";
+        if (s.lambda > 1e8 || step < tolerance || settled) s.done = true, s.stopped = "no further decrease";
         if (!s.done) propose(s);  // from x, whose Jacobian it has
       }
     }
@@ -1040,8 +1060,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // following reference random-walks there, and over the 15 media it was worse (beer B beta +109 %
   // against +16 %, "outside 1" R and G no longer converging).
   // abandon_above (rms %, per channel; a second start): a channel whose rms at its first
-  // full-photon outer iteration is above it, and which is no longer travelling, stops there
-  // (LmState::abandoned).
+  // full-photon outer iteration and its inner solve's rms there are both above it, and which is
+  // no longer travelling, stops there (LmState::abandoned).
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
                    int coarse_outers, bool follow, const std::array<double, 3>* abandon_above = nullptr) {
     std::array<bool, 3> converged{};
@@ -1087,13 +1107,19 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
                    x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
         const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
-        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
+        // Both the rms at x and the inner solve's (the linear model's at the step's end) above:
+        // at g -0.95, albedo 0.9 (32^2, fit seed 16) the second start's first full-photon outer
+        // had rms 5.13 % at x against the bar 4.97 %, but its step led to an inner 2.74 %, on the
+        // way into the truth's basin (which fits better than the first start's 3.3 %); stopped
+        // on x's rms alone, the first start's sigma 5x, g +0.93 stood, unwarned.
+        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] &&
+            rms_percent(st[c].at) > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
           converged[c] = true, st[c].abandoned = true, st[c].stopped = "abandoned: its basin fits plainly worse than the first start's";
           if (ft.progress) {
             char buf[300];
-            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f, rms %.3f %% against "
-                          "the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(),
-                          st[c].x_rms, (*abandon_above)[c] / kAbandonRms);
+            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f, rms %.3f %% (inner "
+                          "%.3f %%) against the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(), x[c].beta(),
+                          x[c].g(), st[c].x_rms, rms_percent(st[c].at), (*abandon_above)[c] / kAbandonRms);
             ft.progress(buf);
           }
           continue;
@@ -1189,6 +1215,35 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       if (b_wins) a[c] = b[c];
     }
     for (int c = 0; c < 3; ++c) rest[c] = !kept[c];
+    // The losing start can have passed a point that fits far better than where either start
+    // ended: at g -0.95, albedo 0.9 (32^2) the second start reaches the truth's basin (rms
+    // 2.4 %), then its outer iteration wanders along g to the outer limit (g -0.96, 3-4.5 %) and
+    // the first start's wrong basin (sigma 3x, g +0.89, 3.2 %) wins. A third solve from that
+    // point, with its own references, settles where the wandering one did not.
+    std::array<bool, 3> again{};
+    std::array<LmState, 3> third;
+    for (int c = 0; c < 3; ++c) {
+      again[c] = ft.solve_from_other_best && kept[c] && std::isfinite(other_best_rms[c]) &&
+                 rms_percent(a[c].at) > kSolveAgain * other_best_rms[c];
+      third[c].x = again[c] ? other_best_x[c] : a[c].x, third[c].lam = a[c].lam;
+    }
+    if (std::any_of(again.begin(), again.end(), [](bool g) { return g; })) {
+      solve(third, again, "the other start's best point", ft.photons, 0, false);
+      final_eval(third, again, ft.photons);
+      for (int c = 0; c < 3; ++c) {
+        if (!again[c]) continue;
+        if (ft.progress) {
+          char buf[300];
+          std::snprintf(buf, sizeof buf, "full transport, channel %s: from the other start's best point (rms %.3f %%) to rms %.3f %%, "
+                        "against the winner's %.3f %%: %s", kChannelName[c], other_best_rms[c], rms_percent(third[c].at),
+                        rms_percent(a[c].at), third[c].at.mean_cost < a[c].at.mean_cost ? "kept" : "not kept");
+          ft.progress(buf);
+        }
+        // Kept: the start it left is now the other start (its best point the wrong-basin
+        // warning's measure); the point it came from is its own first outer iteration.
+        if (third[c].at.mean_cost < a[c].at.mean_cost) other_best_rms[c] = a[c].best_rms, other_best_x[c] = a[c].best_x, a[c] = third[c];
+      }
+    }
   }
   // The kept channels' winners were evaluated above (the same seed and photons: a channel's
   // random numbers do not depend on which channels share the dispatch; its float32 render may
@@ -1362,25 +1417,20 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // leave a point that fits far better (milk-like own-model seed 15: rms 0.57 % at sigma -1.1 %
     // left for 2.31 % at +7.8 %, reported converged; docs/FULL_TRANSPORT.md). Never above 1.014x
     // on the 45 channels of the 15-media report.
-    if (std::isfinite(s.best_rms) && fixed_point_rms[c] > kLeftBetter * s.best_rms) {
+    const auto fits_worse_than = [&](const char* who_passed, double rms, const Params& x, const char* what_it_may_be) {
+      if (!std::isfinite(rms) || !(fixed_point_rms[c] > kLeftBetter * rms)) return;
       char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the full-transport iteration "
-                    "passed (%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be a false fixed point, off by more than "
-                    "its error", ch.c_str(), fixed_point_rms[c], s.best_rms, s.best_x.sigma(), s.best_x.beta(), s.best_x.g());
+      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point %s passed (%.3g %% at sigma "
+                    "%.5g, beta %.5g mm^-1, g %.4f): it may be %s, off by more than its error", ch.c_str(), fixed_point_rms[c],
+                    who_passed, rms, x.sigma(), x.beta(), x.g(), what_it_may_be);
       result.warnings.push_back(buf);
-    }
+    };
+    fits_worse_than("the full-transport iteration", s.best_rms, s.best_x, "a false fixed point");
     // The same across the two starts: the losing start can have passed a point that fits far
     // better than where either ended (g -0.95 at albedo 0.9, 32^2, fit seed 10: the second start
     // reached rms 1.97 % near the truth, wandered towards g -0.97 and stopped at the outer limit
     // at 4.5 %, and the first start's 3.19 % at sigma 3x, g +0.90 won).
-    if (std::isfinite(other_best_rms[c]) && fixed_point_rms[c] > kLeftBetter * other_best_rms[c]) {
-      char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point the fit's other start passed "
-                    "(%.3g %% at sigma %.5g, beta %.5g mm^-1, g %.4f): it may be in the wrong basin, off by more than its error",
-                    ch.c_str(), fixed_point_rms[c], other_best_rms[c], other_best_x[c].sigma(), other_best_x[c].beta(),
-                    other_best_x[c].g());
-      result.warnings.push_back(buf);
-    }
+    fits_worse_than("the fit's other start", other_best_rms[c], other_best_x[c], "in the wrong basin");
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: g %.3f with %.0f %% of the light in higher orders: outside what the full "

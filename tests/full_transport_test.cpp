@@ -540,9 +540,11 @@ TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
 // The hard cases' and the sphere's recipe: the scene's own full model at `truth` as the image
 // (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
 // `fit_photons` (fit_seed, 8). from_grid: from the start grid instead, the fit's progress lines
-// kept in `said`.
+// kept in `said`; solve_from_other_best: FullTransportOptions' (false: the winner of the two
+// starts stands).
 fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
-                                    bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8) {
+                                    bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8,
+                                    bool solve_from_other_best = true) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
@@ -552,6 +554,7 @@ fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precisi
   const auto [img, mask] = own_model_image(fm, ft, truth);
   ft.seed = fit_seed;
   ft.photons = fit_photons;
+  ft.solve_from_other_best = solve_from_other_best;
   if (said)
     ft.progress = [said, verbose](const std::string& l) {
       said->push_back(l);
@@ -567,7 +570,7 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
                           uint64_t photons = 1 << 16, bool from_grid = false, uint32_t fit_seed = 8) {
   SCOPED_TRACE(what);
   std::vector<std::string> said;
-  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, precision, photons, from_grid, &said, fit_seed);
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, precision, photons, from_grid, from_grid ? &said : nullptr, fit_seed);
   ASSERT_EQ(r.transport, "full");
   for (int c = 0; c < 3 && from_grid; ++c) {
     const std::string tag = std::string("other sign of g, channel ") + "RGB"[c] + ": abandoned";
@@ -647,7 +650,9 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
 // against 1.30 %: the wrong basin wins), so this test runs at the default. Seed 8 is the hard
 // cases' seed; over fit seeds 9-11 the mended fit passed at 9 and 11 and failed at 10 (float32 B
 // at sigma -29 %, unwarned: both starts in a basin that straddles g = 0 - mended in the nineteenth
-// session, next test; G in the wrong basin, warned, the test after it).
+// session, next test; G in the wrong basin, warned - since the twentieth session's inner-solve
+// stop seed 10 lands right, and seeds 11, 13, 16 needed the third solve from the losing start's
+// best point or the finer early stop: the tests after it).
 TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
   recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
                        {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
@@ -668,15 +673,16 @@ TEST(FullTransport, ASecondStartAcrossGZeroFromTheFirstStartsSide) {
                        {Ask::Within, Ask::Within, Ask::Within}, "grid, fit seed 10: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true, 10);
 }
 
-// The hard case from the grid at fit seed 10 (2026-12-22, eighteenth session): G (g -0.95) has
-// its second start reach rms 1.97 % near the truth, wander towards g -0.97 and stop at the outer
-// limit at 4.5 %, so the first start's 3.19 % at sigma 3x, g +0.90 wins - converged, in the
-// wrong basin. The fit must say so: the estimate fits worse than a point its other start passed.
-// (Float32 B of the other hard-case medium at this seed has both starts in the wrong basin,
-// g < 0: nothing the fit saw fits better, and nothing warns - docs/FULL_TRANSPORT.md.)
+// The hard case from the grid at fit seed 11 (2026-12-22, twentieth session): G (g -0.95,
+// albedo 0.9) has its second start reach rms 1.55 % near the truth and wander off along g, so the
+// first start's 2.94 % at sigma 3x, g +0.90 wins. Without the third solve from the losing start's
+// best point (FullTransportOptions::solve_from_other_best false) that winner stands, and the fit
+// must say so: the estimate fits worse than a point its other start passed. (The same wrong basin
+// was warned at fit seeds 10, 12, 14 in the nineteenth session's code; its inner solve ended
+// later, and seed 10 was this test's draw.)
 TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
-  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 10);
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 11, false);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
   const auto& g = r.channels[1];
   std::printf("G: sigma %.5g (true 0.01), g %.4f (true -0.95), sd %.2g\n", g.extinction, g.g, g.sd_extinction);
@@ -684,6 +690,31 @@ TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
       << "G unwarned: if it now lands in the truth's basin (g " << g.g << "), this draw no longer exercises the warning";
   // B (albedo 0.01) lands within its error, its second start stopped early: no such warning.
   EXPECT_FALSE(channel_warned(r, 2, {"wrong basin"}));
+}
+
+// The same draw with the third solve (the default): from the second start's best point (rms
+// 1.55 %) it settles at 1.76 % and is kept; G must land in the truth's basin, within 3.5 sd.
+// Over fit seeds 8-16 this hard case now lands in the truth's basin at all nine (the nineteenth
+// session's code: five; docs/FULL_TRANSPORT.md, "A third solve").
+TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
+  const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
+  std::vector<std::string> said;
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, &said, 11);
+  for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
+  const auto kept = [&](char ch) {
+    const std::string tag = std::string("channel ") + ch + ": from the other start's best point";
+    return std::any_of(said.begin(), said.end(), [&](const std::string& l) {
+      return l.find(tag) != std::string::npos && l.find(": kept") != std::string::npos;
+    });
+  };
+  EXPECT_TRUE(kept('G')) << "the third solve did not run or was not kept: this draw no longer exercises it";
+  const auto& g = r.channels[1];
+  std::printf("G: sigma %.5g (true 0.01) sd %.2g, beta %.5g (0.009) sd %.2g, g %.4f (-0.95) sd %.2g\n", g.extinction,
+              g.sd_extinction, g.scattering, g.sd_scattering, g.g, g.sd_g);
+  EXPECT_NEAR(g.extinction, 0.01, 3.5 * g.sd_extinction);
+  EXPECT_NEAR(g.scattering, 0.009, 3.5 * g.sd_scattering);
+  EXPECT_NEAR(g.g, -0.95, 3.5 * g.sd_g);
+  EXPECT_FALSE(channel_warned(r, 1, {"wrong basin"}));
 }
 
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
