@@ -1427,9 +1427,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     };
     fits_worse_than("the full-transport iteration", s.best_rms, s.best_x, "a false fixed point");
     // The same across the two starts: the losing start can have passed a point that fits far
-    // better than where either ended (g -0.95 at albedo 0.9, 32^2, fit seed 10: the second start
-    // reached rms 1.97 % near the truth, wandered towards g -0.97 and stopped at the outer limit
-    // at 4.5 %, and the first start's 3.19 % at sigma 3x, g +0.90 won).
+    // better than where either ended (g -0.95 at albedo 0.9, 32^2, fit seed 11: rms 1.55 % near
+    // the truth against the winner's 2.94 % at sigma 3x, g +0.90). Since the twentieth session a
+    // third solve from that point usually mends it; this warns where that one too ends worse.
     fits_worse_than("the fit's other start", other_best_rms[c], other_best_x[c], "in the wrong basin");
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
       char buf[400];

@@ -717,6 +717,33 @@ TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
   EXPECT_FALSE(channel_warned(r, 1, {"wrong basin"}));
 }
 
+// The same hard case at fit seed 16 (twentieth session): the second start's first full-photon
+// outer iteration had rms 5.13 % at its iterate, above the early stop's bar (1.5 x the first
+// start's 3.31 %), while its step led to an inner 2.74 %, into the truth's basin. Stopped on the
+// iterate's rms alone, the first start's sigma 5.4x, g +0.93 stood, unwarned; the early stop now
+// asks the inner solve's rms too, and G must land in the truth's basin (g < 0, sigma and beta
+// within 3.5 sd; its g, at -0.960 against -0.95, is 3.7 sd off and warned as outside the tested
+// domain, |g| >= 0.95).
+TEST(FullTransport, TheEarlyStopSparesASecondStartOnItsWayDown) {
+  const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
+  std::vector<std::string> said;
+  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, &said, 16);
+  for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
+  const bool stopped = std::any_of(said.begin(), said.end(), [](const std::string& l) {
+    return l.find("other sign of g, channel G: abandoned") != std::string::npos;
+  });
+  EXPECT_FALSE(stopped) << "G's second start was stopped early";
+  const auto& g = r.channels[1];
+  std::printf("G: sigma %.5g (true 0.01) sd %.2g, beta %.5g (0.009) sd %.2g, g %.4f (-0.95) sd %.2g\n", g.extinction,
+              g.sd_extinction, g.scattering, g.sd_scattering, g.g, g.sd_g);
+  EXPECT_LT(g.g, 0) << "G in the wrong basin";
+  EXPECT_NEAR(g.extinction, 0.01, 3.5 * g.sd_extinction);
+  EXPECT_NEAR(g.scattering, 0.009, 3.5 * g.sd_scattering);
+  EXPECT_TRUE(channel_warned(r, 1, {"outside what the full transport is tested accurate on"}) ||
+              std::abs(g.g + 0.95) <= 3.5 * g.sd_g)
+      << "g off by more than 3.5 sd, unwarned";
+}
+
 // A full-resolution photograph is fitted in k x k blocks (pixel_binning.h): a block's mean is
 // the pixel of a camera with k times larger pixels, which the forward model renders by its own
 // footprint quadrature - an independent check of the block means and of the binned camera's
