@@ -34,6 +34,12 @@ const char* weighting_name(Weighting w) {
   return "?";
 }
 
+Medium start_medium(const FitOptions& o, const Scene& scene) {
+  if (o.start) return *o.start;
+  if (scene.medium) return *scene.medium;
+  return Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+}
+
 namespace {
 
 const char* kChannelName[3] = {"R", "G", "B"};
@@ -421,8 +427,7 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
   Evaluator eval(model, result.weighting, floor, o.method == Method::Paper, o.method == Method::LevenbergMarquardt);
 
   std::array<ChannelState, 3> st;
-  const Medium start = o.start ? *o.start : model.scene().medium ? *model.scene().medium
-                                                                  : Medium{{0.01, 0.01, 0.01}, {0.01, 0.01, 0.01}, {0.5, 0.5, 0.5}};
+  const Medium start = start_medium(o, model.scene());
   std::array<Shape, 3> from;
   for (int c = 0; c < 3; ++c)
     from[c] = clamp({std::log(std::max(start.extinction[c], kSigmaMin)), std::atanh(std::clamp(start.g[c], -0.999, 0.999))});

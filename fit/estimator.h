@@ -67,6 +67,10 @@ struct FitResult {
   uint64_t monte_carlo_photons = 0;  // full transport: photons simulated in all
 };
 
+// Where a fit without the global start begins: options.start, else the scene's medium, else
+// sigma 0.01, g 0.5 (both transports: `--start scene` means the same in each).
+Medium start_medium(const FitOptions& options, const Scene& scene);
+
 // The image and mask (1 = use) must match the model's camera.
 FitResult fit_image(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& options);
 // The same, freeing the host image once it is on the device and its start profile taken: a

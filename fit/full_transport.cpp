@@ -69,6 +69,11 @@ constexpr double kAbandonRms = 1.5;
 // A third solve where the two starts' winner ends fitting worse than this times the losing
 // start's best full-photon point (both rms, %).
 constexpr double kSolveAgain = 1.2;
+// Two ends this far apart (log sigma or atanh g) may lie in different basins; where the rms and the
+// rms without the model's noise (cross_rms_percent) order them differently, both are evaluated
+// again at kSettlePhotons x the photons (its noise variance 1/16) and that decides.
+constexpr double kApartBasins = 0.1;
+constexpr uint64_t kSettlePhotons = 16;
 // The second start's coarse node is at least this far in g from the first start: the basin at
 // g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
 // that straddles g = 0").
@@ -224,6 +229,7 @@ struct LmState {
   bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms)
   double predicted_gain = HUGE_VAL;          // the trial's relative decrease of the cost, by the quadratic model
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
+  double x_cross_rms = 0;                   // % : the same without the model's own Monte Carlo noise (cross_rms_percent)
   double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
   Params best_x;                            // where it was
   double lam = 0;                           // log of the largest albedo (FullTransportOptions::max_albedo)
@@ -231,6 +237,15 @@ struct LmState {
 
 // 100 sqrt(sum w r^2 / sum w E^2) of an evaluation.
 double rms_percent(const ChannelEval& e) { return e.ee > 0 ? 100 * std::sqrt(std::max(e.mean_cost, 0.0) / e.ee) : 0; }
+// The same from the halves' cross products: free of the model's own Monte Carlo noise in
+// expectation (photon noise and misfit only; negative where the misfit is below that noise's
+// scatter, then 0). The plain rms adds the model's noise variance, which is smaller where sigma
+// and the higher orders are: at 2^16 photons it made a wrong basin (sigma 1/3, g -0.53 against
+// +0.6) look better (rms 2.77 % against 3.68 %; 2.31 % against 2.04 % without the noise). Itself
+// too noisy to decide by (0-2.6 % between neighbouring outer iterations there), it says where the
+// plain rms may be wrong (kSettlePhotons). docs/FULL_TRANSPORT.md, "The model's noise deciding
+// between two basins".
+double cross_rms_percent(const ChannelEval& e) { return e.ee > 0 ? 100 * std::sqrt(std::max(e.cross_cost, 0.0) / e.ee) : 0; }
 
 // The higher orders linearised at x0 for one channel (FullModel::linearize), from two
 // independent halves of the Monte Carlo's batches (even, odd): half h's value goes with the
@@ -840,7 +855,7 @@ void run_lm(const Eval& eval, std::array<LmState, 3>& st, std::array<bool, 3> ac
   for (int c = 0; c < 3; ++c) at[c] = st[c].x;
   auto e = eval(at, active, true);
   for (int c = 0; c < 3; ++c)
-    if (active[c]) st[c].x_rms = rms_percent(e[c]), st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
+    if (active[c]) st[c].x_rms = rms_percent(e[c]), st[c].x_cross_rms = cross_rms_percent(e[c]), st[c].at = e[c], st[c].done = false, st[c].lambda = 1e-2, st[c].stopped.clear(), propose(st[c]);
   for (int it = 0; it < max_iterations; ++it) {
     std::array<bool, 3> live{};
     bool any = false;
@@ -987,15 +1002,16 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                binned ? binned->mask : mask, o.weighting, ft);
   result.binning = binned ? binned->factor : 1;
   result.pixels_used = fm.pixels();
-  // The grid's start, or (global_start off) the given one.
+  // The grid's start, or (global_start off) the given one, else the scene's medium: as the
+  // single-scattering fit's (`--start scene` had silently run the grid here).
   FullModel::Start start;
-  if (o.global_start || !o.start) {
+  if (o.global_start) {
     if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then a finer one x " +
                                  std::to_string(2 * ft.start_photons) + " and the other sign of g's x " + std::to_string(ft.start_photons) + ")");
     start = fm.grid_start();
   } else {
+    const Medium m = start_medium(o, scene);
     for (int c = 0; c < 3; ++c) {
-      const Medium& m = *o.start;
       start.x[c][0] = start.x[c][1] = clamp({std::log(std::max(m.extinction[c], kSigmaLo)), std::log(std::max(m.scattering[c], 1e-12)),
                                              std::atanh(std::clamp(m.g[c], -0.99, 0.99))});
       start.cost[c] = {0, HUGE_VAL};
@@ -1010,7 +1026,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         ft.progress(buf);
       }
   if (ft.auto_tolerance > 0) {
-    if (!(o.global_start || !o.start)) {  // a given start: its own share, from one Monte Carlo there
+    if (!o.global_start) {  // a given start: its own share, from one Monte Carlo there
       std::array<Params, 3> x0;
       for (int c = 0; c < 3; ++c) x0[c] = start.x[c][0];
       fm.linearize(x0, x0, {true, true, true}, std::max<uint64_t>(ft.start_photons, uint64_t(1) << 16));
@@ -1127,9 +1143,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         if (ft.progress) {
           char buf[400];
           std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
-                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), rms %.3f %% there, inner rms %.3f %% (%s)", label.c_str(), outer + 1,
+                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), rms %.3f %% there (%.3f %% without the model's noise), inner rms %.3f %% (%s)", label.c_str(), outer + 1,
                         kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
-                        ref[c].sigma(), ref[c].g(), st[c].x_rms, rms_percent(st[c].at), st[c].stopped.c_str());
+                        ref[c].sigma(), ref[c].g(), st[c].x_rms, st[c].x_cross_rms, rms_percent(st[c].at), st[c].stopped.c_str());
           ft.progress(buf);
         }
         if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
@@ -1177,6 +1193,55 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
   std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
   std::array<Params, 3> other_best_x;
+  // Per channel: where the two basins' order is the model's noise's (a warning, below).
+  std::array<std::string, 3> noise_decides;
+  std::array<bool, 3> settled{};  // a channel whose basins the model's noise ordered: its later comparisons at more photons too
+  // Which of two ends wins, per channel of `active`: y where it fits better by the rms at
+  // ft.photons. Where the two lie apart (kApartBasins: maybe in different basins) and the noise-free rms
+  // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
+  // are evaluated again at kSettlePhotons x the photons, each sampled in itself, and the rms there
+  // decides; where the two still disagree there, the fit warns. Their `at` stays at ft.photons.
+  const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active) {
+    std::array<bool, 3> y_wins{}, settle{};
+    bool any = false;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      y_wins[c] = y[c].at.mean_cost < x[c].at.mean_cost;
+      const bool apart = std::abs(x[c].x.ls - y[c].x.ls) > kApartBasins || std::abs(x[c].x.t - y[c].x.t) > kApartBasins;
+      settle[c] = ft.settle_basins && apart && (settled[c] || (y[c].at.cross_cost < x[c].at.cross_cost) != y_wins[c]);
+      any = any || settle[c];
+    }
+    if (!any) return y_wins;
+    const uint64_t more = std::min<uint64_t>(kMaxPhotons, kSettlePhotons * ft.photons);
+    std::array<LmState, 3> xs = x, ys = y;
+    for (int c = 0; c < 3; ++c) xs[c].has_ref = ys[c].has_ref = false;
+    final_eval(xs, settle, more);
+    final_eval(ys, settle, more);
+    for (int c = 0; c < 3; ++c) {
+      if (!settle[c]) continue;
+      settled[c] = true;
+      y_wins[c] = ys[c].at.mean_cost < xs[c].at.mean_cost;
+      const LmState &w = y_wins[c] ? ys[c] : xs[c], &l = y_wins[c] ? xs[c] : ys[c];
+      const bool still = (l.at.cross_cost < w.at.cross_cost);
+      char buf[700];
+      std::snprintf(buf, sizeof buf, "channel %s: two ends apart (sigma %.5g mm^-1, g %.4f: rms %.3g %%, %.3g %% without "
+                    "the model's noise; sigma %.5g mm^-1, g %.4f: %.3g %%, %.3g %%) at %.3g photons; at %.3g photons, each "
+                    "sampled in itself: %.3g %% (%.3g %%) and %.3g %% (%.3g %%)", kChannelName[c], x[c].x.sigma(), x[c].x.g(),
+                    rms_percent(x[c].at), cross_rms_percent(x[c].at), y[c].x.sigma(), y[c].x.g(), rms_percent(y[c].at),
+                    cross_rms_percent(y[c].at), double(ft.photons), double(more), rms_percent(xs[c].at), cross_rms_percent(xs[c].at),
+                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at));
+      if (ft.progress) ft.progress(std::string("full transport, ") + buf);
+      noise_decides[c].clear();
+      if (!still) continue;
+      std::snprintf(buf, sizeof buf, "channel %s: the fit's starts ended in two basins (sigma %.5g mm^-1, g %.4f: rms %.3g %%; sigma "
+                    "%.5g mm^-1, g %.4f: rms %.3g %%, both at %.3g photons) whose order the model's own Monte Carlo noise decides "
+                    "(without it %.3g %% and %.3g %%): the estimate (the first) may be in the wrong basin; more --photons tell "
+                    "them apart", kChannelName[c], w.x.sigma(), w.x.g(), rms_percent(w.at), l.x.sigma(), l.x.g(), rms_percent(l.at),
+                    double(more), cross_rms_percent(w.at), cross_rms_percent(l.at));
+      noise_decides[c] = buf;
+    }
+    return y_wins;
+  };
   std::array<bool, 3> all{true, true, true}, second{}, rest = all;
   bool any_second = false;
   for (int c = 0; c < 3; ++c) {
@@ -1207,41 +1272,52 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       final_eval(a, kept, ft.photons);
       final_eval(b, kept, ft.photons);
     }
+    const std::array<bool, 3> b_wins = decide(a, b, kept);
     for (int c = 0; c < 3; ++c) {
       if (!kept[c]) continue;
-      const bool b_wins = b[c].at.mean_cost < a[c].at.mean_cost;
-      const LmState& loser = b_wins ? a[c] : b[c];
+      const LmState& loser = b_wins[c] ? a[c] : b[c];
       other_best_rms[c] = loser.best_rms, other_best_x[c] = loser.best_x;
-      if (b_wins) a[c] = b[c];
+      if (b_wins[c]) a[c] = b[c];
     }
     for (int c = 0; c < 3; ++c) rest[c] = !kept[c];
     // The losing start can have passed a point that fits far better than where either start
     // ended: at g -0.95, albedo 0.9 (32^2) the second start reaches the truth's basin (rms
     // 2.4 %), then its outer iteration wanders along g to the outer limit (g -0.96, 3-4.5 %) and
     // the first start's wrong basin (sigma 3x, g +0.89, 3.2 %) wins. A third solve from that
-    // point, with its own references, settles where the wandering one did not.
-    std::array<bool, 3> again{};
+    // point, with its own references, settles where the wandering one did not. Since the
+    // comparison is settled at more photons (kSettlePhotons) that wandering start can be the
+    // winner (seed 11: its end 3.70 %, its best 1.55 %): the third solve begins at the better of
+    // the two starts' best points.
+    std::array<bool, 3> again{}, from_own{};
     std::array<LmState, 3> third;
     for (int c = 0; c < 3; ++c) {
-      again[c] = ft.solve_from_other_best && kept[c] && std::isfinite(other_best_rms[c]) &&
-                 rms_percent(a[c].at) > kSolveAgain * other_best_rms[c];
-      third[c].x = again[c] ? other_best_x[c] : a[c].x, third[c].lam = a[c].lam;
+      from_own[c] = a[c].best_rms < other_best_rms[c];
+      const double best = from_own[c] ? a[c].best_rms : other_best_rms[c];
+      again[c] = ft.solve_from_other_best && kept[c] && std::isfinite(best) && rms_percent(a[c].at) > kSolveAgain * best;
+      third[c].x = !again[c] ? a[c].x : from_own[c] ? a[c].best_x : other_best_x[c], third[c].lam = a[c].lam;
     }
     if (std::any_of(again.begin(), again.end(), [](bool g) { return g; })) {
-      solve(third, again, "the other start's best point", ft.photons, 0, false);
+      solve(third, again, "a start's best point", ft.photons, 0, false);
       final_eval(third, again, ft.photons);
+      for (int c = 0; c < 3; ++c)
+        if (again[c]) noise_decides[c].clear();  // the comparison that decides now is the next
+      const std::array<bool, 3> third_wins = decide(a, third, again);
       for (int c = 0; c < 3; ++c) {
         if (!again[c]) continue;
         if (ft.progress) {
           char buf[300];
-          std::snprintf(buf, sizeof buf, "full transport, channel %s: from the other start's best point (rms %.3f %%) to rms %.3f %%, "
-                        "against the winner's %.3f %%: %s", kChannelName[c], other_best_rms[c], rms_percent(third[c].at),
-                        rms_percent(a[c].at), third[c].at.mean_cost < a[c].at.mean_cost ? "kept" : "not kept");
+          std::snprintf(buf, sizeof buf, "full transport, channel %s: from the %s best point (rms %.3f %%) to rms %.3f %% "
+                        "(%.3f %% without the model's noise), against the winner's %.3f %% (%.3f %%): %s", kChannelName[c],
+                        from_own[c] ? "winning start's own" : "other start's", from_own[c] ? a[c].best_rms : other_best_rms[c],
+                        rms_percent(third[c].at), cross_rms_percent(third[c].at), rms_percent(a[c].at),
+                        cross_rms_percent(a[c].at), third_wins[c] ? "kept" : "not kept");
           ft.progress(buf);
         }
         // Kept: the start it left is now the other start (its best point the wrong-basin
         // warning's measure); the point it came from is its own first outer iteration.
-        if (third[c].at.mean_cost < a[c].at.mean_cost) other_best_rms[c] = a[c].best_rms, other_best_x[c] = a[c].best_x, a[c] = third[c];
+        // From the winner's own best point the other start stays the loser.
+        if (third_wins[c] && !from_own[c]) other_best_rms[c] = a[c].best_rms, other_best_x[c] = a[c].best_x;
+        if (third_wins[c]) a[c] = third[c];
       }
     }
   }
@@ -1431,6 +1507,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // the truth against the winner's 2.94 % at sigma 3x, g +0.90). Since the twentieth session a
     // third solve from that point usually mends it; this warns where that one too ends worse.
     fits_worse_than("the fit's other start", other_best_rms[c], other_best_x[c], "in the wrong basin");
+    if (!noise_decides[c].empty()) result.warnings.push_back(noise_decides[c]);
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: g %.3f with %.0f %% of the light in higher orders: outside what the full "

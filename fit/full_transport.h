@@ -61,11 +61,15 @@ struct FullTransportOptions {
   // fixed point (the fits before the fifteenth session).
   int independent_steps = 1;
   bool fixed_point = true;  // false: no fixed-point iteration, the independent steps from the start alone (a diagnostic)
-  // Where the two starts' winner ends fitting more than 1.2x worse (rms) than a point the losing
-  // start passed, a third solve from that point (kept if it ends fitting better). false: the
-  // winner stands - warned as possibly in the wrong basin above 1.5x (a diagnostic: that
+  // Where the two starts' winner ends fitting more than 1.2x worse (rms) than the best point
+  // either start passed, a third solve from that point (kept if it ends fitting better). false:
+  // the winner stands - warned as possibly in the wrong basin above 1.5x (a diagnostic: that
   // warning's test draw).
   bool solve_from_other_best = true;
+  // Two ends in different basins that the rms and the rms without the model's noise order
+  // differently are compared again at 16x the photons, each sampled in itself; false: the rms at
+  // the fit's photons decides (a diagnostic, as above).
+  bool settle_basins = true;
   std::function<void(const std::string&)> progress;  // one line per stage and iteration
 };
 

@@ -695,6 +695,52 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
   EXPECT_NE(j["warnings"].dump().find("dilute:effects"), std::string::npos) << j["warnings"];
 }
 
+// At few photons the model's own Monte Carlo noise can decide between two basins: the plain rms
+// adds that noise's variance, which is smaller at low sigma. This 32 x 32 all-orders rendering
+// (sigma 0.02, albedo 0.9, g 0.6) fitted unbinned at 2^16 photons landed at sigma 0.0068,
+// albedo 1, g -0.53 on fit seeds 1-3 (2026-12-22; rms 2.77 % against 3.68 % at the other start's
+// end near the truth, 2.31 % against 2.04 % without the model's noise), warned only of the
+// independent step's reach. Where the two orders differ the ends are now compared again at 16x
+// the photons (docs/FULL_TRANSPORT.md, "The model's noise deciding between two basins"): in the
+// truth's basin, or warned that the noise decides. From the scene's medium (--start scene: one
+// start, no grid; the full transport had ignored it) the fit stays in the truth's basin.
+TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
+  write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6}, "effects": ["single", "multiple"],
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
+  ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
+  const std::string fit = "fit " + path("dense_all.exr") + " --scene " + path("dense_all.json") +
+                          " --transport full --photons 65536 --max-pixels 100000 --mc-seed 1";
+  Result r = run(fit + " -o " + path("grid.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json grid = nlohmann::json::parse(std::ifstream(path("grid.json")));
+  for (int c = 0; c < 3; ++c) {
+    const auto& ch = grid["channels"][c];
+    bool warned = false;
+    for (const auto& w : grid["warnings"]) {
+      const std::string s = w.get<std::string>();
+      warned = warned || (s.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
+                          s.find("whose order the model's own Monte Carlo noise decides") != std::string::npos);
+    }
+    const double sigma = ch["extinction"].get<double>(), g = ch["g"].get<double>();
+    const double sd_sigma = ch["uncertainty"]["extinction"].get<double>(), sd_g = ch["uncertainty"]["g"].get<double>();
+    std::printf("from the grid, channel %d: sigma %.5g +- %.2g, g %.4f +- %.2g, %s\n", c, sigma, sd_sigma, g, sd_g,
+                warned ? "warned" : "not warned");
+    EXPECT_TRUE((std::abs(sigma - 0.02) < 3.5 * sd_sigma && std::abs(g - 0.6) < 3.5 * sd_g) || warned)
+        << ch.dump() << grid["warnings"];
+  }
+  r = run(fit + " --start scene -o " + path("scene.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json from_scene = nlohmann::json::parse(std::ifstream(path("scene.json")));
+  for (const auto& ch : from_scene["channels"]) {
+    std::printf("from the scene's medium: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
+                ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
+    EXPECT_NEAR(ch["extinction"].get<double>(), 0.02, 3.5 * ch["uncertainty"]["extinction"].get<double>()) << ch.dump();
+    EXPECT_NEAR(ch["g"].get<double>(), 0.6, 3.5 * ch["uncertainty"]["g"].get<double>()) << ch.dump();
+  }
+}
+
 TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   write("dense.json", R"({"tank": {"size_mm": [300, 300, 250]},
       "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},

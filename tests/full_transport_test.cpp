@@ -540,11 +540,11 @@ TEST(FullTransport, AChannelThatMeetsTheAlbedoBoundIsFreedPastIt) {
 // The hard cases' and the sphere's recipe: the scene's own full model at `truth` as the image
 // (2^22 photons, seed 7: its noise ~1/64 of a 2^16 fit's in variance), fitted from the truth at
 // `fit_photons` (fit_seed, 8). from_grid: from the start grid instead, the fit's progress lines
-// kept in `said`; solve_from_other_best: FullTransportOptions' (false: the winner of the two
-// starts stands).
+// kept in `said`; second_looks: FullTransportOptions' solve_from_other_best and settle_basins
+// (false: the winner of the two starts by the rms at the fit's photons stands).
 fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precision precision, uint64_t fit_photons,
                                     bool from_grid = false, std::vector<std::string>* said = nullptr, uint32_t fit_seed = 8,
-                                    bool solve_from_other_best = true) {
+                                    bool second_looks = true) {
   ForwardModel fm(context(), s, precision, default_quadrature(precision));
   fit::FullTransportOptions ft;
   ft.photons = 1 << 22;
@@ -554,7 +554,7 @@ fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precisi
   const auto [img, mask] = own_model_image(fm, ft, truth);
   ft.seed = fit_seed;
   ft.photons = fit_photons;
-  ft.solve_from_other_best = solve_from_other_best;
+  ft.solve_from_other_best = ft.settle_basins = second_looks;
   if (said)
     ft.progress = [said, verbose](const std::string& l) {
       said->push_back(l);
@@ -676,8 +676,9 @@ TEST(FullTransport, ASecondStartAcrossGZeroFromTheFirstStartsSide) {
 // The hard case from the grid at fit seed 11 (2026-12-22, twentieth session): G (g -0.95,
 // albedo 0.9) has its second start reach rms 1.55 % near the truth and wander off along g, so the
 // first start's 2.94 % at sigma 3x, g +0.90 wins. Without the third solve from the losing start's
-// best point (FullTransportOptions::solve_from_other_best false) that winner stands, and the fit
-// must say so: the estimate fits worse than a point its other start passed. (The same wrong basin
+// best point and the comparison at more photons (FullTransportOptions::solve_from_other_best,
+// settle_basins false) that winner stands, and the fit must say so: the estimate fits worse than
+// a point its other start passed. (The same wrong basin
 // was warned at fit seeds 10, 12, 14 in the nineteenth session's code; its inner solve ended
 // later, and seed 10 was this test's draw.)
 TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
@@ -702,9 +703,9 @@ TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
   const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, &said, 11);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
   const auto kept = [&](char ch) {
-    const std::string tag = std::string("channel ") + ch + ": from the other start's best point";
+    const std::string tag = std::string("channel ") + ch + ": from the ";  // the other start's or the winner's own best point
     return std::any_of(said.begin(), said.end(), [&](const std::string& l) {
-      return l.find(tag) != std::string::npos && l.find(": kept") != std::string::npos;
+      return l.find(tag) != std::string::npos && l.find(" best point (rms") != std::string::npos && l.find(": kept") != std::string::npos;
     });
   };
   EXPECT_TRUE(kept('G')) << "the third solve did not run or was not kept: this draw no longer exercises it";
@@ -805,6 +806,33 @@ TEST(FullTransport, AutoPredictsTheShareAtAGivenStart) {
   }
   EXPECT_GT(r.monte_carlo_photons, 0u);
   EXPECT_LE(r.monte_carlo_photons, 3u << 16) << "one Monte Carlo at the start, no grid";
+}
+
+// Without the global start and without a given one (`dilute fit --start scene`) the fit begins
+// at the scene's medium, as the single-scattering fit does: until the twenty-first session the
+// full transport ran its grid there instead, silently.
+TEST(FullTransport, WithoutTheGlobalStartBeginsAtTheScenesMedium) {
+  const Medium truth{{0.02, 0.02, 0.02}, {0.018, 0.018, 0.018}, {0.6, 0.6, 0.6}};
+  Scene s = tank(24, truth);
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 14;
+  ft.fixed_point = false;  // the independent step from the start alone: the test is of where it begins
+  std::vector<std::string> said;
+  ft.progress = [&](const std::string& l) { said.push_back(l); };
+  const auto [img, mask] = own_model_image(fm, ft, truth);
+  fit::FitOptions opt;
+  opt.global_start = false;
+  ASSERT_FALSE(opt.start.has_value());
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  EXPECT_EQ(r.transport, "full");
+  for (const char* ch : {"R", "G", "B"})
+    for (int k = 0; k < 2; ++k) {
+      const std::string want = std::string("full transport: start ") + ch + " " + std::to_string(k) + ": sigma 0.02 beta 0.018 g 0.600";
+      EXPECT_NE(std::find_if(said.begin(), said.end(), [&](const std::string& l) { return l.rfind(want, 0) == 0; }), said.end())
+          << want;
+    }
+  for (const auto& l : said) EXPECT_EQ(l.find("start grid"), std::string::npos) << l;
 }
 
 TEST(FullTransport, RefusesWhatItCannotFit) {
