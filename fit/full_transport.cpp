@@ -66,8 +66,8 @@ constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher
 // The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
 // iterate there is within 10 % of its converged rms by that iteration.
 constexpr double kAbandonRms = 1.5;
-// A third solve where the two starts' winner ends fitting worse than this times the losing
-// start's best full-photon point (both rms, %).
+// A third solve where the two starts' winner ends fitting worse than this times the better of
+// the two starts' best full-photon points (both rms, %).
 constexpr double kSolveAgain = 1.2;
 // Two ends this far apart (log sigma or atanh g) may lie in different basins; where the rms and the
 // rms without the model's noise (cross_rms_percent) order them differently, both are evaluated
