@@ -74,6 +74,8 @@ constexpr double kSolveAgain = 1.2;
 // again at kSettlePhotons x the photons (its noise variance 1/16) and that decides.
 constexpr double kApartBasins = 0.1;
 constexpr uint64_t kSettlePhotons = 16;
+// LmState::stopped of an estimate that is a best point no solve from it improved on.
+constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 16x the photons)";
 // The second start's coarse node is at least this far in g from the first start: the basin at
 // g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
 // that straddles g = 0").
@@ -231,6 +233,7 @@ struct LmState {
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double x_cross_rms = 0;                   // % : the same without the model's own Monte Carlo noise (cross_rms_percent)
   double best_rms = HUGE_VAL;               // % : the lowest x_rms of this solve's full-photon outers
+  double best_cross_rms = HUGE_VAL;         // % : x_cross_rms there
   Params best_x;                            // where it was
   double lam = 0;                           // log of the largest albedo (FullTransportOptions::max_albedo)
 };
@@ -1084,7 +1087,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
     std::array<std::optional<Params>, 3> last;            // per channel: the last outer iteration's x
     for (int c = 0; c < 3; ++c)
-      if (active[c]) st[c].best_rms = HUGE_VAL, st[c].abandoned = false;
+      if (active[c]) st[c].best_rms = st[c].best_cross_rms = HUGE_VAL, st[c].abandoned = false;
     for (int outer = 0; outer < kMaxOuter; ++outer) {
       std::array<bool, 3> live{};
       bool any = false;
@@ -1118,7 +1121,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       for (int c = 0; c < 3; ++c) {
         if (!live[c]) continue;
         // The linearisation is exact at x, so the inner solve's start is the real cost there.
-        if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms) st[c].best_rms = st[c].x_rms, st[c].best_x = x[c];
+        if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms)
+          st[c].best_rms = st[c].x_rms, st[c].best_cross_rms = st[c].x_cross_rms, st[c].best_x = x[c];
         Params& y = st[c].x;
         y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
                    x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
@@ -1191,7 +1195,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   };
   std::array<LmState, 3> a, b;
   // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
-  std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
+  std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL}, other_best_cross_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
   std::array<Params, 3> other_best_x;
   // Per channel: where the two basins' order is the model's noise's (a warning, below).
   std::array<std::string, 3> noise_decides;
@@ -1233,7 +1237,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       if (ft.progress) ft.progress(std::string("full transport, ") + buf);
       noise_decides[c].clear();
       if (!still) continue;
-      std::snprintf(buf, sizeof buf, "channel %s: the fit's starts ended in two basins (sigma %.5g mm^-1, g %.4f: rms %.3g %%; sigma "
+      std::snprintf(buf, sizeof buf, "channel %s: the fit's starts reached two basins (sigma %.5g mm^-1, g %.4f: rms %.3g %%; sigma "
                     "%.5g mm^-1, g %.4f: rms %.3g %%, both at %.3g photons) whose order the model's own Monte Carlo noise decides "
                     "(without it %.3g %% and %.3g %%): the estimate (the first) may be in the wrong basin; more --photons tell "
                     "them apart", kChannelName[c], w.x.sigma(), w.x.g(), rms_percent(w.at), l.x.sigma(), l.x.g(), rms_percent(l.at),
@@ -1276,7 +1280,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c) {
       if (!kept[c]) continue;
       const LmState& loser = b_wins[c] ? a[c] : b[c];
-      other_best_rms[c] = loser.best_rms, other_best_x[c] = loser.best_x;
+      other_best_rms[c] = loser.best_rms, other_best_cross_rms[c] = loser.best_cross_rms, other_best_x[c] = loser.best_x;
       if (b_wins[c]) a[c] = b[c];
     }
     for (int c = 0; c < 3; ++c) rest[c] = !kept[c];
@@ -1295,6 +1299,52 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       const double best = from_own[c] ? a[c].best_rms : other_best_rms[c];
       again[c] = ft.solve_from_other_best && kept[c] && std::isfinite(best) && rms_percent(a[c].at) > kSolveAgain * best;
       third[c].x = !again[c] ? a[c].x : from_own[c] ? a[c].best_x : other_best_x[c], third[c].lam = a[c].lam;
+    }
+    // The rms at ft.photons can rank a best point in the truth's basin below the winner, as it
+    // can rank two ends (decide): at 2^16 photons on a 32^2 all-orders rendering (sigma 0.02,
+    // g 0.6) the second start passed sigma 0.023, g 0.62 (rms 3.28 %, 1.98 % without the model's
+    // noise; 2.72 % at 2^22) and wandered off (reference moves spent) to sigma 0.057, g 0.79,
+    // and the first start's sigma 0.0068, g -0.54 won (2.96 %, 2.50 %; 2.87 % at 2^22). Where
+    // a best point lies apart from the winner and fits better without the model's noise, the
+    // two are compared as two ends are (decide), and the best point, where it wins, starts the
+    // third solve. Not where that measure reads nothing (0: the misfit below the model's noise
+    // scatter) or the rms is plainly worse (kAbandonRms): sea water B's other start passed g
+    // -0.97 at rms 6.3 %, 0 % without the noise, against the winner's 0.99 % - a comparison at
+    // 2^25 photons (+19 s) that changed nothing.
+    std::array<bool, 3> probe{}, probe_own{};
+    std::array<LmState, 3> candidate = a;
+    for (int c = 0; c < 3; ++c) {
+      if (again[c] || !kept[c] || !ft.solve_from_other_best || !ft.settle_basins) continue;
+      const bool own = a[c].best_cross_rms < other_best_cross_rms[c];
+      const double cross = own ? a[c].best_cross_rms : other_best_cross_rms[c];
+      const Params& p = own ? a[c].best_x : other_best_x[c];
+      const bool apart = std::abs(p.ls - a[c].x.ls) > kApartBasins || std::abs(p.t - a[c].x.t) > kApartBasins;
+      const double rms = own ? a[c].best_rms : other_best_rms[c];
+      if (!apart || !std::isfinite(cross) || !(cross > 0) || !(cross < cross_rms_percent(a[c].at)) ||
+          !(rms < kAbandonRms * rms_percent(a[c].at)))
+        continue;
+      probe[c] = true, probe_own[c] = own, candidate[c].x = p, candidate[c].has_ref = false;
+    }
+    if (std::any_of(probe.begin(), probe.end(), [](bool q) { return q; })) {
+      final_eval(candidate, probe, ft.photons);
+      const std::array<bool, 3> candidate_wins = decide(a, candidate, probe);
+      for (int c = 0; c < 3; ++c) {
+        if (!probe[c]) continue;
+        if (ft.progress) {
+          char buf[300];
+          std::snprintf(buf, sizeof buf, "full transport, channel %s: a best point apart from the winner (sigma %.5g mm^-1, "
+                        "g %.4f; %.3f %% without the model's noise, against %.3f %%): %s", kChannelName[c],
+                        candidate[c].x.sigma(), candidate[c].x.g(), cross_rms_percent(candidate[c].at),
+                        cross_rms_percent(a[c].at), candidate_wins[c] ? "a third solve from it" : "the winner stands");
+          ft.progress(buf);
+        }
+        // The best point replaces the winner, and the third solve from it must fit better still:
+        // binned 2 x 2 (fit seed 3) it won at 2^20 (1.93 % against 2.58 %) and the third solve
+        // from it ended at g 0.49 fitting worse (2.63 %).
+        if (candidate_wins[c])
+          again[c] = true, from_own[c] = probe_own[c], third[c].x = candidate[c].x, a[c] = candidate[c],
+          a[c].stopped = kPassedPoint;
+      }
     }
     if (std::any_of(again.begin(), again.end(), [](bool g) { return g; })) {
       solve(third, again, "a start's best point", ft.photons, 0, false);
@@ -1518,6 +1568,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     }
     // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate
     // up to 8x the rms at the truth; docs/FULL_TRANSPORT.md).
+    if (r.stopped == kPassedPoint)
+      result.warnings.push_back("channel " + ch + ": the estimate is a point the fit's iteration passed, not where a solve "
+                                "ended (it fitted better than their ends at 16x the photons): the fixed point is not "
+                                "found at these photons; more --photons");
     if (r.stopped == "iteration limit" || r.stopped == "outer iteration limit")
       result.warnings.push_back("channel " + ch + ": the full-transport iteration did not converge (" + r.stopped +
                                 "): this channel's estimate and its error are not reliable");

@@ -62,9 +62,10 @@ struct FullTransportOptions {
   int independent_steps = 1;
   bool fixed_point = true;  // false: no fixed-point iteration, the independent steps from the start alone (a diagnostic)
   // Where the two starts' winner ends fitting more than 1.2x worse (rms) than the best point
-  // either start passed, a third solve from that point (kept if it ends fitting better). false:
-  // the winner stands - warned as possibly in the wrong basin above 1.5x (a diagnostic: that
-  // warning's test draw).
+  // either start passed, or where such a point in another basin fits better without the model's
+  // noise and wins the comparison at 16x the photons (settle_basins), a third solve from that
+  // point (kept if it ends fitting better). false: the winner stands - warned as possibly in the
+  // wrong basin above 1.5x (a diagnostic: that warning's test draw).
   bool solve_from_other_best = true;
   // Two ends in different basins that the rms and the rms without the model's noise order
   // differently are compared again at 16x the photons, each sampled in itself; false: the rms at

@@ -702,8 +702,12 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
 // end near the truth, 2.31 % against 2.04 % without the model's noise), warned only of the
 // independent step's reach. Where the two orders differ the ends are now compared again at 16x
 // the photons (docs/FULL_TRANSPORT.md, "The model's noise deciding between two basins"): in the
-// truth's basin, or warned that the noise decides. From the scene's medium (--start scene: one
-// start, no grid; the full transport had ignored it) the fit stays in the truth's basin.
+// truth's basin, or warned that the noise decides. At fit seed 6 the second start passed the
+// truth's basin (sigma 0.022, g 0.61) and wandered off to sigma 0.057 (its end fitting worse by
+// both measures), so no two ends disagreed and sigma -66 % stood (30 sd); a best point apart
+// from the winner that fits better without the model's noise is now compared the same way and
+// starts a third solve where it wins. From the scene's medium (--start scene: one start, no grid;
+// the full transport had ignored it) the fit stays in the truth's basin.
 TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
   write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
       "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
@@ -711,26 +715,29 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
       "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
   ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
   const std::string fit = "fit " + path("dense_all.exr") + " --scene " + path("dense_all.json") +
-                          " --transport full --photons 65536 --max-pixels 100000 --mc-seed 1";
-  Result r = run(fit + " -o " + path("grid.json"));
-  ASSERT_EQ(r.code, 0) << r.err;
-  const nlohmann::json grid = nlohmann::json::parse(std::ifstream(path("grid.json")));
-  for (int c = 0; c < 3; ++c) {
-    const auto& ch = grid["channels"][c];
-    bool warned = false;
-    for (const auto& w : grid["warnings"]) {
-      const std::string s = w.get<std::string>();
-      warned = warned || (s.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
-                          s.find("whose order the model's own Monte Carlo noise decides") != std::string::npos);
+                          " --transport full --photons 65536 --max-pixels 100000 --mc-seed ";
+  Result r;
+  for (const int seed : {1, 6}) {
+    r = run(fit + std::to_string(seed) + " -o " + path("grid.json"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const nlohmann::json grid = nlohmann::json::parse(std::ifstream(path("grid.json")));
+    for (int c = 0; c < 3; ++c) {
+      const auto& ch = grid["channels"][c];
+      bool warned = false;
+      for (const auto& w : grid["warnings"]) {
+        const std::string s = w.get<std::string>();
+        warned = warned || (s.rfind(std::string("channel ") + "RGB"[c] + ":", 0) == 0 &&
+                            s.find("whose order the model's own Monte Carlo noise decides") != std::string::npos);
+      }
+      const double sigma = ch["extinction"].get<double>(), g = ch["g"].get<double>();
+      const double sd_sigma = ch["uncertainty"]["extinction"].get<double>(), sd_g = ch["uncertainty"]["g"].get<double>();
+      std::printf("from the grid, fit seed %d, channel %d: sigma %.5g +- %.2g, g %.4f +- %.2g, %s\n", seed, c, sigma,
+                  sd_sigma, g, sd_g, warned ? "warned" : "not warned");
+      EXPECT_TRUE((std::abs(sigma - 0.02) < 3.5 * sd_sigma && std::abs(g - 0.6) < 3.5 * sd_g) || warned)
+          << "fit seed " << seed << ": " << ch.dump() << grid["warnings"];
     }
-    const double sigma = ch["extinction"].get<double>(), g = ch["g"].get<double>();
-    const double sd_sigma = ch["uncertainty"]["extinction"].get<double>(), sd_g = ch["uncertainty"]["g"].get<double>();
-    std::printf("from the grid, channel %d: sigma %.5g +- %.2g, g %.4f +- %.2g, %s\n", c, sigma, sd_sigma, g, sd_g,
-                warned ? "warned" : "not warned");
-    EXPECT_TRUE((std::abs(sigma - 0.02) < 3.5 * sd_sigma && std::abs(g - 0.6) < 3.5 * sd_g) || warned)
-        << ch.dump() << grid["warnings"];
   }
-  r = run(fit + " --start scene -o " + path("scene.json"));
+  r = run(fit + "1 --start scene -o " + path("scene.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json from_scene = nlohmann::json::parse(std::ifstream(path("scene.json")));
   for (const auto& ch : from_scene["channels"]) {
