@@ -11,6 +11,8 @@
 #include <limits>
 #include <memory>
 #include <optional>
+#include <tuple>
+#include <vector>
 
 #include "batch_share.h"
 #include "errors.h"
@@ -1200,6 +1202,26 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // Per channel: where the two basins' order is the model's noise's (a warning, below).
   std::array<std::string, 3> noise_decides;
   std::array<bool, 3> settled{};  // a channel whose basins the model's noise ordered: its later comparisons at more photons too
+  // Per channel: the points already evaluated for a comparison at more photons (photons, point,
+  // evaluation). A winner can be compared more than once - with the other start's end, a best
+  // point, the third solve's end - and the same point, seed and photons give the same numbers
+  // (~30 s a time at 2^25 photons on the g -0.95 hard case).
+  std::array<std::vector<std::tuple<uint64_t, Params, ChannelEval>>, 3> settled_evals;
+  const auto settle_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, uint64_t photons) {
+    std::array<bool, 3> need{};
+    bool any = false;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      need[c] = true;
+      for (const auto& [n, p, e] : settled_evals[c])
+        if (n == photons && p.ls == st[c].x.ls && p.lb == st[c].x.lb && p.t == st[c].x.t) st[c].at = e, need[c] = false;
+      any = any || need[c];
+    }
+    if (!any) return;
+    final_eval(st, need, photons);
+    for (int c = 0; c < 3; ++c)
+      if (need[c]) settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
+  };
   // Which of two ends wins, per channel of `active`: y where it fits better by the rms at
   // ft.photons. Where the two lie apart (kApartBasins: maybe in different basins) and the noise-free rms
   // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
@@ -1219,8 +1241,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     const uint64_t more = std::min<uint64_t>(kMaxPhotons, kSettlePhotons * ft.photons);
     std::array<LmState, 3> xs = x, ys = y;
     for (int c = 0; c < 3; ++c) xs[c].has_ref = ys[c].has_ref = false;
-    final_eval(xs, settle, more);
-    final_eval(ys, settle, more);
+    settle_eval(xs, settle, more);
+    settle_eval(ys, settle, more);
     for (int c = 0; c < 3; ++c) {
       if (!settle[c]) continue;
       settled[c] = true;
