@@ -1328,8 +1328,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // noise; 2.72 % at 2^22) and wandered off (reference moves spent) to sigma 0.057, g 0.79,
     // and the first start's sigma 0.0068, g -0.54 won (2.96 %, 2.50 %; 2.87 % at 2^22). Where
     // a best point lies apart from the winner and fits better without the model's noise, the
-    // two are compared as two ends are (decide), and the best point, where it wins, starts the
-    // third solve. Not where that measure reads nothing (0: the misfit below the model's noise
+    // two are compared as two ends are (decide), and the best point, where it wins, replaces the
+    // winner and starts the third solve. Not where that measure reads nothing (0: the misfit below the model's noise
     // scatter) or the rms is plainly worse (kAbandonRms): sea water B's other start passed g
     // -0.97 at rms 6.3 %, 0 % without the noise, against the winner's 0.99 % - a comparison at
     // 2^25 photons (+19 s) that changed nothing.
@@ -1363,9 +1363,17 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         // The best point replaces the winner, and the third solve from it must fit better still:
         // binned 2 x 2 (fit seed 3) it won at 2^20 (1.93 % against 2.58 %) and the third solve
         // from it ended at g 0.49 fitting worse (2.63 %).
-        if (candidate_wins[c])
-          again[c] = true, from_own[c] = probe_own[c], third[c].x = candidate[c].x, a[c] = candidate[c],
-          a[c].stopped = kPassedPoint;
+        // From the other start's best point the old winner is now the other start (its best
+        // point the wrong-basin warning's measure), and the point the winner's own best: the
+        // third solve is from the (new) winner's own best point.
+        if (!candidate_wins[c]) continue;
+        if (!probe_own[c]) {
+          other_best_rms[c] = a[c].best_rms, other_best_cross_rms[c] = a[c].best_cross_rms, other_best_x[c] = a[c].best_x;
+          candidate[c].best_rms = rms_percent(candidate[c].at), candidate[c].best_cross_rms = cross_rms_percent(candidate[c].at);
+          candidate[c].best_x = candidate[c].x;
+        }
+        again[c] = true, from_own[c] = true, third[c].x = candidate[c].x, a[c] = candidate[c];
+        a[c].stopped = kPassedPoint;
       }
     }
     if (std::any_of(again.begin(), again.end(), [](bool g) { return g; })) {
