@@ -1227,14 +1227,19 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
   // are evaluated again at kSettlePhotons x the photons, each sampled in itself, and the rms there
   // decides; where the two still disagree there, the fit warns. Their `at` stays at ft.photons.
-  const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active) {
+  // `force`: those channels are compared at the higher photons whatever the two orders say (a
+  // best point, sampled in itself, against ends sampled in their references: the plain rms
+  // would not compare like with like).
+  const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active,
+                          const std::array<bool, 3>& force = {}) {
     std::array<bool, 3> y_wins{}, settle{};
     bool any = false;
     for (int c = 0; c < 3; ++c) {
       if (!active[c]) continue;
       y_wins[c] = y[c].at.mean_cost < x[c].at.mean_cost;
       const bool apart = std::abs(x[c].x.ls - y[c].x.ls) > kApartBasins || std::abs(x[c].x.t - y[c].x.t) > kApartBasins;
-      settle[c] = ft.settle_basins && apart && (settled[c] || (y[c].at.cross_cost < x[c].at.cross_cost) != y_wins[c]);
+      settle[c] = ft.settle_basins &&
+                  (force[c] || (apart && (settled[c] || (y[c].at.cross_cost < x[c].at.cross_cost) != y_wins[c])));
       any = any || settle[c];
     }
     if (!any) return y_wins;
@@ -1333,7 +1338,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // scatter) or the rms is plainly worse (kAbandonRms): sea water B's other start passed g
     // -0.97 at rms 6.3 %, 0 % without the noise, against the winner's 0.99 % - a comparison at
     // 2^25 photons (+19 s) that changed nothing.
-    std::array<bool, 3> probe{}, probe_own{};
+    std::array<bool, 3> probe{}, probe_own{}, probe_won{};
+    std::array<std::string, 3> probe_warning;
     std::array<LmState, 3> candidate = a;
     for (int c = 0; c < 3; ++c) {
       if (again[c] || !kept[c] || !ft.solve_from_other_best || !ft.settle_basins) continue;
@@ -1349,7 +1355,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     }
     if (std::any_of(probe.begin(), probe.end(), [](bool q) { return q; })) {
       final_eval(candidate, probe, ft.photons);
-      const std::array<bool, 3> candidate_wins = decide(a, candidate, probe);
+      // Its warning where the two orders still disagree stands unless a later comparison of the
+      // same channel settles it; a probe that the winner wins cleanly leaves the earlier one.
+      const std::array<std::string, 3> before = noise_decides;
+      const std::array<bool, 3> candidate_wins = decide(a, candidate, probe, probe);
+      for (int c = 0; c < 3; ++c) {
+        if (probe[c] && candidate_wins[c]) probe_warning[c] = noise_decides[c];
+        if (probe[c] && !candidate_wins[c] && noise_decides[c].empty()) noise_decides[c] = before[c];
+      }
       for (int c = 0; c < 3; ++c) {
         if (!probe[c]) continue;
         if (ft.progress) {
@@ -1367,12 +1380,11 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         // point the wrong-basin warning's measure), and the point the winner's own best: the
         // third solve is from the (new) winner's own best point.
         if (!candidate_wins[c]) continue;
-        if (!probe_own[c]) {
+        if (!probe_own[c])
           other_best_rms[c] = a[c].best_rms, other_best_cross_rms[c] = a[c].best_cross_rms, other_best_x[c] = a[c].best_x;
-          candidate[c].best_rms = rms_percent(candidate[c].at), candidate[c].best_cross_rms = cross_rms_percent(candidate[c].at);
-          candidate[c].best_x = candidate[c].x;
-        }
-        again[c] = true, from_own[c] = true, third[c].x = candidate[c].x, a[c] = candidate[c];
+        candidate[c].best_rms = rms_percent(candidate[c].at), candidate[c].best_cross_rms = cross_rms_percent(candidate[c].at);
+        candidate[c].best_x = candidate[c].x;
+        again[c] = probe_won[c] = true, from_own[c] = true, third[c].x = candidate[c].x, a[c] = candidate[c];
         a[c].stopped = kPassedPoint;
       }
     }
@@ -1381,7 +1393,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       final_eval(third, again, ft.photons);
       for (int c = 0; c < 3; ++c)
         if (again[c]) noise_decides[c].clear();  // the comparison that decides now is the next
-      const std::array<bool, 3> third_wins = decide(a, third, again);
+      // A best point that won is compared with the third solve's end at the higher photons too
+      // (it is sampled in itself, the end in its reference); its own warning stands where this
+      // comparison raises none.
+      const std::array<bool, 3> third_wins = decide(a, third, again, probe_won);
+      for (int c = 0; c < 3; ++c)
+        if (probe_won[c] && noise_decides[c].empty()) noise_decides[c] = probe_warning[c];
       for (int c = 0; c < 3; ++c) {
         if (!again[c]) continue;
         if (ft.progress) {
