@@ -82,6 +82,15 @@ constexpr const char* kPassedPoint = "a best point (the solves' ends fitted wors
 // g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
 // that straddles g = 0").
 constexpr double kOtherSideG = 0.25;
+// Where a channel's coarse-grid best of the other sign of g costs less than this times its best,
+// the grid cannot tell the signs apart at its photons: it is run again at kGridAgainPhotons x
+// them. A 2 x 2 binned 32^2 rendering (sigma 0.02, g 0.6; fit seed 2) had 1.15x at 2^14 photons,
+// its g 0.0 node the other sign's best, and both starts ended at g -0.52, sigma -66 % even at
+// 2^21; at 4x the grid put g 0.5 first (docs/FULL_TRANSPORT.md, "The start grid's signs too
+// close to call"). On the 15-media report the ratio was 1.02 once (milk (regular)) and 2.1 or
+// more elsewhere.
+constexpr double kGridSignsClose = 1.5;
+constexpr uint64_t kGridAgainPhotons = 4;
 // The inner solve stops where the cost falls (or its quadratic model says it would fall) by less
 // than this, relative: a parameter change of ~5e-7 on a cost at rms 1 % (the outer step's
 // tolerance is 2e-4).
@@ -679,8 +688,21 @@ class FullModel {
   Start grid_start() {
     std::vector<double> sigmas, gs = {-0.8, -0.5, -0.2, 0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95};
     for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
-    const Grid coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
-    const Start coarse = best_of_each_sign(coarse_grid);
+    Grid coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
+    Start coarse = best_of_each_sign(coarse_grid);
+    bool close = false;
+    for (int c = 0; c < 3; ++c) close = close || coarse.cost[c][1] < kGridSignsClose * coarse.cost[c][0];
+    const uint64_t photons = close ? kGridAgainPhotons * ft_.start_photons : ft_.start_photons;
+    if (close) {
+      if (ft_.progress) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "full transport: coarse grid's two signs of g within %.2gx: the grids again at %llux the photons",
+                      kGridSignsClose, static_cast<unsigned long long>(kGridAgainPhotons));
+        ft_.progress(buf);
+      }
+      coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, kGridAgainPhotons * ft_.start_photons);
+      coarse = best_of_each_sign(coarse_grid);
+    }
     if (ft_.progress)
       for (int c = 0; c < 3; ++c) {
         char buf[200];
@@ -706,7 +728,7 @@ class FullModel {
         for (int i = -ng; i <= ng; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
         fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
       }
-      return best_of_each_sign(grid_search(fs, fg, other ? ft_.start_photons : 2 * ft_.start_photons));
+      return best_of_each_sign(grid_search(fs, fg, other ? photons : 2 * photons));
     };
     Start best = fine_around({coarse.x[0][0], coarse.x[1][0], coarse.x[2][0]}, false);
     // The second start's centre: the coarse grid's best node of the other sign than the first
@@ -1348,7 +1370,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       const Params& p = own ? a[c].best_x : other_best_x[c];
       const bool apart = std::abs(p.ls - a[c].x.ls) > kApartBasins || std::abs(p.t - a[c].x.t) > kApartBasins;
       const double rms = own ? a[c].best_rms : other_best_rms[c];
-      if (!apart || !std::isfinite(cross) || !(cross > 0) || !(cross < cross_rms_percent(a[c].at)) ||
+      // A zero reading (the misfit below the noise's scatter) counts only where the rms prefers
+      // the point too: binned 2 x 2 (fit seed 2, its grid at 4x) the truth's start passed sigma
+      // 0.0199, g 0.599 at rms 2.56 %, 0 % without the noise, and wandered off; the winner at
+      // g -0.53 had 3.01 %.
+      const bool reads = cross > 0 || (cross == 0 && rms < rms_percent(a[c].at));
+      if (!apart || !std::isfinite(cross) || !reads || !(cross < cross_rms_percent(a[c].at)) ||
           !(rms < kAbandonRms * rms_percent(a[c].at)))
         continue;
       probe[c] = true, probe_own[c] = own, candidate[c].x = p, candidate[c].has_ref = false;

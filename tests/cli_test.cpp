@@ -735,6 +735,14 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
                   sd_sigma, g, sd_g, warned ? "warned" : "not warned");
       EXPECT_TRUE((std::abs(sigma - 0.02) < 3.5 * sd_sigma && std::abs(g - 0.6) < 3.5 * sd_g) || warned)
           << "fit seed " << seed << ": " << ch.dump() << grid["warnings"];
+      // Seed 6's estimate is the point its second start passed (no solve from it fitted better
+      // at 16x the photons): so marked, and said.
+      if (seed == 6) {
+        EXPECT_EQ(ch["stopped"].get<std::string>().rfind("a best point", 0), 0u) << ch.dump();
+        EXPECT_NE(grid["warnings"].dump().find(std::string("channel ") + "RGB"[c] + ": the estimate is a point the fit's iteration passed"),
+                  std::string::npos)
+            << grid["warnings"];
+      }
     }
   }
   r = run(fit + "1 --start scene -o " + path("scene.json"));
@@ -742,6 +750,31 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
   const nlohmann::json from_scene = nlohmann::json::parse(std::ifstream(path("scene.json")));
   for (const auto& ch : from_scene["channels"]) {
     std::printf("from the scene's medium: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
+                ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
+    EXPECT_NEAR(ch["extinction"].get<double>(), 0.02, 3.5 * ch["uncertainty"]["extinction"].get<double>()) << ch.dump();
+    EXPECT_NEAR(ch["g"].get<double>(), 0.6, 3.5 * ch["uncertainty"]["g"].get<double>()) << ch.dump();
+  }
+}
+
+// The same rendering fitted in 2 x 2 blocks (192 of them) at fit seed 2: the start grid's coarse
+// cost at 2^14 photons put sigma 0.01, g -0.5 first and the other sign's best at g 0.0 (1.15x),
+// the second start from there walked to g -0.5 too, and both ends sat at sigma 0.0068 (-66 %),
+// g -0.52, at 2^18 and at the default 2^21 alike (2026-12-24). Where the two signs are within
+// 1.5x the grids run again at 4x the photons (docs/FULL_TRANSPORT.md, "The start grid's signs
+// too close to call"): g 0.5 first, and the fit in the truth's basin.
+TEST_F(Cli, FitBuysTheStartGridPhotonsWhereItsSignsOfGAreCloseToCall) {
+  write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6}, "effects": ["single", "multiple"],
+      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
+  ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
+  const Result r = run("fit " + path("dense_all.exr") + " --scene " + path("dense_all.json") +
+                       " --transport full --photons 262144 --max-pixels 256 --mc-seed 2 -o " + path("binned.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(std::ifstream(path("binned.json")));
+  EXPECT_EQ(j["binning"], 2);
+  for (const auto& ch : j["channels"]) {
+    std::printf("binned, fit seed 2: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
                 ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
     EXPECT_NEAR(ch["extinction"].get<double>(), 0.02, 3.5 * ch["uncertainty"]["extinction"].get<double>()) << ch.dump();
     EXPECT_NEAR(ch["g"].get<double>(), 0.6, 3.5 * ch["uncertainty"]["g"].get<double>()) << ch.dump();
@@ -836,7 +869,10 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
 // (about half the draws: the test asks that one does, or it would not exercise the flag; the
 // channels differ, so they are three draws - a grey medium renders three equal ones), and with
 // the flag every channel stays at or below 1, those on the bound saying so. Measured
-// (2026-12-22): free albedo 0.913, 0.927, 1.0006; bounded B 1 exactly.
+// (2026-12-22, fit seed 1): free albedo 0.913, 0.927, 1.0006; bounded B 1 exactly. Since the
+// start grid runs again at 4x its photons where its two signs of g are close (2026-12-24), seed 1
+// gives 0.913, 0.925, 0.9997 - none above 1 - and the test runs fit seed 2 (1.019, 1.009, 1.007;
+// seed 3: 0.955, 1.012, 1.021).
 TEST_F(Cli, FitWithTheFullTransportFreesTheAlbedoUnlessBounded) {
   write("grey.json", R"({"tank": {"size_mm": [300, 300, 250]},
       "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
@@ -846,7 +882,8 @@ TEST_F(Cli, FitWithTheFullTransportFreesTheAlbedoUnlessBounded) {
   all["effects"] = {"single", "multiple"};
   write("grey_all.json", all.dump());
   ASSERT_EQ(run("render " + path("grey_all.json") + " -o " + path("grey_all.exr") + " --photons 4194304").code, 0);
-  const std::string fit = "fit " + path("grey_all.exr") + " --scene " + path("grey.json") + " --transport full --photons 65536";
+  const std::string fit =
+      "fit " + path("grey_all.exr") + " --scene " + path("grey.json") + " --transport full --photons 65536 --mc-seed 2";
   Result r = run(fit + " -o " + path("free.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json free = nlohmann::json::parse(std::ifstream(path("free.json")));
