@@ -1371,9 +1371,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       const bool apart = std::abs(p.ls - a[c].x.ls) > kApartBasins || std::abs(p.t - a[c].x.t) > kApartBasins;
       const double rms = own ? a[c].best_rms : other_best_rms[c];
       // A zero reading (the misfit below the noise's scatter) counts only where the rms prefers
-      // the point too: binned 2 x 2 (fit seed 2, its grid at 4x) the truth's start passed sigma
-      // 0.0199, g 0.599 at rms 2.56 %, 0 % without the noise, and wandered off; the winner at
-      // g -0.53 had 3.01 %.
+      // the point too. Written for binned 2 x 2 fit seed 2 (its grid at 4x), whose truth's start
+      // passed sigma 0.0199, g 0.599 at rms 2.56 %, 0 % without the noise, against the winner's
+      // 3.01 % - but at a coarse-photon outer iteration, which is no best point; not yet seen
+      // to fire (docs/FULL_TRANSPORT.md, "The start grid's signs too close to call").
       const bool reads = cross > 0 || (cross == 0 && rms < rms_percent(a[c].at));
       if (!apart || !std::isfinite(cross) || !reads || !(cross < cross_rms_percent(a[c].at)) ||
           !(rms < kAbandonRms * rms_percent(a[c].at)))
