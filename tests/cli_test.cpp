@@ -68,6 +68,15 @@ class Cli : public ::testing::Test {
         "medium": {"material": ")" + material + R"(", "volume_ml": )" + std::to_string(volume_ml) + R"(},
         "camera": {"pixels": )" + pixels + R"(, "mm_per_pixel": )" + std::to_string(mm_per_pixel) + "}}");
   }
+  // The dense 32 x 32 all-orders rendering (sigma 0.02, beta 0.018 mm^-1, g 0.6; 2^22 photons) of
+  // the basin tests: dense_all.json and dense_all.exr.
+  bool render_dense_all() {
+    write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
+        "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+        "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6}, "effects": ["single", "multiple"],
+        "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
+    return run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code == 0;
+  }
   // The scene without a medium: what a fit starts from.
   void write_start_scene() {
     write("start.json", R"({"tank": {"size_mm": [300, 300, 250]},
@@ -709,11 +718,7 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
 // starts a third solve where it wins. From the scene's medium (--start scene: one start, no grid;
 // the full transport had ignored it) the fit stays in the truth's basin.
 TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
-  write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
-      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6}, "effects": ["single", "multiple"],
-      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
-  ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
+  ASSERT_TRUE(render_dense_all());
   const std::string fit = "fit " + path("dense_all.exr") + " --scene " + path("dense_all.json") +
                           " --transport full --photons 65536 --max-pixels 100000 --mc-seed ";
   Result r;
@@ -763,11 +768,7 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
 // 1.5x the grids run again at 4x the photons (docs/FULL_TRANSPORT.md, "The start grid's signs
 // too close to call"): g 0.5 first, and the fit in the truth's basin.
 TEST_F(Cli, FitBuysTheStartGridPhotonsWhereItsSignsOfGAreCloseToCall) {
-  write("dense_all.json", R"({"tank": {"size_mm": [300, 300, 250]},
-      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
-      "medium": {"extinction": 0.02, "scattering": 0.018, "g": 0.6}, "effects": ["single", "multiple"],
-      "camera": {"pixels": [32, 32], "mm_per_pixel": 9.375}})");
-  ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
+  ASSERT_TRUE(render_dense_all());
   const Result r = run("fit " + path("dense_all.exr") + " --scene " + path("dense_all.json") +
                        " --transport full --photons 262144 --max-pixels 256 --mc-seed 2 -o " + path("binned.json"));
   ASSERT_EQ(r.code, 0) << r.err;
