@@ -559,6 +559,7 @@ class FullModel {
     std::array<std::array<Params, 2>, 3> x;
     std::array<std::array<double, 2>, 3> cost;
     std::array<double, 3> share{};
+    FitResult::StartGrid grid;  // what the grid did (grid_start only)
   };
   // A grid's (sigma, g) node at its best albedo: where, its cost and predicted share there.
   struct GridNode {
@@ -690,9 +691,17 @@ class FullModel {
     for (int i = 0; i <= 12; ++i) sigmas.push_back(1e-4 * std::pow(1000.0, i / 12.0));
     Grid coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, ft_.start_photons);
     Start coarse = best_of_each_sign(coarse_grid);
+    const auto sign_ratios = [](const Start& st) {
+      std::array<double, 3> r;
+      for (int c = 0; c < 3; ++c) r[c] = st.cost[c][1] / st.cost[c][0];
+      return r;
+    };
+    FitResult::StartGrid report;
+    report.other_sign_cost_ratio = sign_ratios(coarse);
     bool close = false;
     for (int c = 0; c < 3; ++c) close = close || coarse.cost[c][1] < kGridSignsClose * coarse.cost[c][0];
     const uint64_t photons = close ? kGridAgainPhotons * ft_.start_photons : ft_.start_photons;
+    report.coarse_photons_per_medium = photons, report.ran_again = close;
     if (close) {
       if (ft_.progress) {
         char buf[200];
@@ -702,6 +711,7 @@ class FullModel {
       }
       coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, kGridAgainPhotons * ft_.start_photons);
       coarse = best_of_each_sign(coarse_grid);
+      report.other_sign_cost_ratio_again = sign_ratios(coarse);
     }
     if (ft_.progress)
       for (int c = 0; c < 3; ++c) {
@@ -731,6 +741,7 @@ class FullModel {
       return best_of_each_sign(grid_search(fs, fg, other ? photons : 2 * photons));
     };
     Start best = fine_around({coarse.x[0][0], coarse.x[1][0], coarse.x[2][0]}, false);
+    best.grid = report;
     // The second start's centre: the coarse grid's best node of the other sign than the first
     // start's g (the fine grid's best, which may have crossed g = 0) and at least kOtherSideG
     // from it. Until the nineteenth session the other sign was the coarse node's, at any
@@ -1036,6 +1047,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then a finer one x " +
                                  std::to_string(2 * ft.start_photons) + " and the other sign of g's x " + std::to_string(ft.start_photons) + ")");
     start = fm.grid_start();
+    result.start_grid = start.grid;
   } else {
     const Medium m = start_medium(o, scene);
     for (int c = 0; c < 3; ++c) {

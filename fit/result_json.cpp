@@ -1,5 +1,6 @@
 #include "result_json.h"
 
+#include <cmath>
 #include <cstdio>
 
 #include <nlohmann/json.hpp>
@@ -49,6 +50,19 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
             {"evaluations", r.evaluations},
             {"seconds", r.seconds},
             {"warnings", r.warnings}};
+  if (r.start_grid) {
+    // Non-finite ratios (no finite cost of a sign) are null.
+    const auto ratios = [](const std::array<double, 3>& v) {
+      json a = json::array();
+      for (double x : v) a.push_back(std::isfinite(x) ? json(x) : json(nullptr));
+      return a;
+    };
+    const FitResult::StartGrid& sg = *r.start_grid;
+    j["start_grid"] = {{"coarse_photons_per_medium", sg.coarse_photons_per_medium},
+                       {"other_sign_cost_ratio", ratios(sg.other_sign_cost_ratio)},
+                       {"ran_again", sg.ran_again},
+                       {"other_sign_cost_ratio_again", sg.ran_again ? ratios(sg.other_sign_cost_ratio_again) : json(nullptr)}};
+  }
   if (cal) {
     auto rgb = [](const Rgb& v) { return json::array({v[0], v[1], v[2]}); };
     j["calibration"] = {{"bulb_radiance_water", rgb(cal->water_radiance)},
@@ -85,6 +99,13 @@ std::string result_table(const FitResult& r) {
                   100 * r.channels[0].higher_order_share.value_or(0), 100 * r.channels[1].higher_order_share.value_or(0),
                   100 * r.channels[2].higher_order_share.value_or(0));
     out += buf;
+    if (r.start_grid && r.start_grid->ran_again) {
+      const auto& q = r.start_grid->other_sign_cost_ratio;
+      std::snprintf(buf, sizeof buf, "transport full: the start grid ran again at %llu photons per node (its coarse grid's best cost "
+                    "of the other sign of g over its best: R %.3g, G %.3g, B %.3g)\n", static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium),
+                    q[0], q[1], q[2]);
+      out += buf;
+    }
     if (r.binning > 1) {
       std::snprintf(buf, sizeof buf, "transport full: the photograph fitted in blocks of %d x %d pixels (the model's memory)\n",
                     r.binning, r.binning);

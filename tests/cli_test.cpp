@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -753,6 +754,7 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
   r = run(fit + "1 --start scene -o " + path("scene.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json from_scene = nlohmann::json::parse(std::ifstream(path("scene.json")));
+  EXPECT_FALSE(from_scene.contains("start_grid")) << "no grid ran from the scene's medium";
   for (const auto& ch : from_scene["channels"]) {
     std::printf("from the scene's medium: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
                 ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
@@ -774,6 +776,14 @@ TEST_F(Cli, FitBuysTheStartGridPhotonsWhereItsSignsOfGAreCloseToCall) {
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json j = nlohmann::json::parse(std::ifstream(path("binned.json")));
   EXPECT_EQ(j["binning"], 2);
+  // The result says that the grid ran again, and why: a channel's two signs within 1.5x.
+  const nlohmann::json& grid = j["start_grid"];
+  EXPECT_EQ(grid["ran_again"], true) << grid.dump();
+  EXPECT_EQ(grid["coarse_photons_per_medium"], 4 * 16384) << grid.dump();
+  double closest = HUGE_VAL;
+  for (const auto& q : grid["other_sign_cost_ratio"]) closest = std::min(closest, q.is_null() ? HUGE_VAL : q.get<double>());
+  EXPECT_LT(closest, 1.5) << grid.dump();
+  EXPECT_EQ(grid["other_sign_cost_ratio_again"].size(), 3u) << grid.dump();
   for (const auto& ch : j["channels"]) {
     std::printf("binned, fit seed 2: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
                 ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
@@ -823,6 +833,15 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   EXPECT_EQ(j["binning"], 2);
   EXPECT_NE(r.out.find("blocks of 2 x 2 pixels"), std::string::npos) << r.out;
   EXPECT_GT(j["monte_carlo_photons"].get<double>(), 0);
+  // The start grid's record: its photons as its decision to run again says, and the table says
+  // so where it did.
+  const nlohmann::json& grid = j["start_grid"];
+  ASSERT_TRUE(grid.is_object()) << j.dump();
+  const bool again = grid["ran_again"].get<bool>();
+  EXPECT_EQ(grid["coarse_photons_per_medium"], again ? 4 * 16384 : 16384) << grid.dump();
+  EXPECT_EQ(grid["other_sign_cost_ratio_again"].is_null(), !again) << grid.dump();
+  EXPECT_EQ(r.out.find("the start grid ran again") != std::string::npos, again) << r.out;
+  for (const auto& q : grid["other_sign_cost_ratio"]) EXPECT_TRUE(q.is_null() || q.get<double>() > 0) << grid.dump();
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
