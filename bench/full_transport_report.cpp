@@ -64,11 +64,29 @@ std::vector<Case> cases(const FullReportOptions& o) {
   return out;
 }
 
-Scene tank(int pixels) {
+Scene tank(int pixels, double sphere_radius_mm) {
   Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
   scene.camera.pixels = {pixels, pixels};
   scene.camera.mm_per_pixel = 300.0 / pixels;
+  if (sphere_radius_mm > 0) {
+    // The bulb inside the 3 pixels every report's mask leaves out around the source: the
+    // fitted pixels see the medium, not the bulb.
+    if (sphere_radius_mm >= 3 * scene.camera.mm_per_pixel)
+      throw Error(kExitUsage, "--sphere-radius must be below the 3 pixels the reports leave out around the source (" +
+                                  std::to_string(3 * scene.camera.mm_per_pixel) + " mm here)");
+    scene.source.kind = Source::Kind::Sphere;
+    scene.source.radius_mm = sphere_radius_mm;
+    scene.source.samples = {8, 8};
+  }
   return scene;
+}
+
+std::string source_name(const Scene& scene) {
+  if (scene.source.kind == Source::Kind::Point) return "point source";
+  char buf[80];
+  std::snprintf(buf, sizeof buf, "sphere source r %.3g mm (%d x %d cap samples)", scene.source.radius_mm, scene.source.samples[0],
+                scene.source.samples[1]);
+  return buf;
 }
 
 double since(std::chrono::steady_clock::time_point t0) {
@@ -148,15 +166,15 @@ void write_plot(const std::string& path, const std::vector<std::array<double, 4>
 
 int run_full_transport(const FullReportOptions& o) {
   vk::Context ctx;
-  Scene scene = tank(o.pixels);
+  Scene scene = tank(o.pixels, o.sphere_radius_mm);
   const auto list = cases(o);
   std::string csv =
       "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
       "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
       "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons,mc_top_batch_share,outer_best_rms_percent\n";
   std::vector<std::array<double, 4>> pts;
-  std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation\n", o.pixels, o.pixels,
-              double(o.truth_photons), double(o.photons));
+  std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation, %s, fit in %s\n",
+              o.pixels, o.pixels, double(o.truth_photons), double(o.photons), source_name(scene).c_str(), o.fp32 ? "float32" : "float64");
   std::printf("%-44s %s %6s | %-22s | %-40s | %s\n", "medium", "ch", "share", "single: sigma beta g err", "full: sigma beta g err (sd)",
               "time single / full");
   int n = 0, pass = 0, pass1sd = 0;
@@ -167,7 +185,8 @@ int run_full_transport(const FullReportOptions& o) {
     scene.medium = truth;
     const size_t at = i + size_t(o.first_index);  // the seeds' index
     Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at);
-    ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+    const Precision prec = o.fp32 ? Precision::FP32 : Precision::FP64;
+    ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model on its seed (which shares the fit's Monte Carlo noise: see full-seeds)
       fit::FullTransportOptions ft;
@@ -253,13 +272,14 @@ int run_full_transport(const FullReportOptions& o) {
 // the fit's own Monte Carlo; the spread of the estimates against the mean reported error.
 int run_full_transport_seeds(const FullReportOptions& o) {
   vk::Context ctx;
-  Scene scene = tank(o.pixels);
+  Scene scene = tank(o.pixels, o.sphere_radius_mm);
   FullReportOptions one = o;
   if (one.media.empty()) one.media = {"Mission Bay Surface Water (1-2 hours)"};
   one.media.resize(1);
   const Case cs = cases(one)[0];
   scene.medium = cs.medium;
-  ForwardModel fm(ctx, scene, Precision::FP64, default_quadrature(Precision::FP64));
+  const Precision prec = o.fp32 ? Precision::FP32 : Precision::FP64;
+  ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
   std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
   std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons";
   // --rms-check: is the estimate the better fit than the truth? The full model's rms at both,
@@ -268,8 +288,9 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   if (o.rms_check) csv += ",rms_estimate_own,rms_truth_own,rms_estimate_indep,rms_truth_indep";
   csv += "\n";
   char buf[400];
-  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s)\n", cs.name.c_str(), o.pixels,
-              o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str());
+  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s), %s, fit in %s\n", cs.name.c_str(),
+              o.pixels, o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str(), source_name(scene).c_str(),
+              o.fp32 ? "float32" : "float64");
   for (int k = o.first_index; k < o.first_index + o.seeds; ++k) {
     const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
     Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));

@@ -34,6 +34,11 @@ struct FullReportOptions {
   // that the media's Monte Carlo errors are independent (tallies over channels then count).
   bool seed_per_medium = false;
   int first_index = 0;    // full: the media seeded as if the list began here; full-seeds: the first seed
+  // A frosted bulb of this radius (mm; 8 x 8 cap samples) instead of the point source: the
+  // photographs' single scattering integrates its caps and their Monte Carlo emits from its
+  // surface (the bulb absorbing what returns); 0: a point.
+  double sphere_radius_mm = 0;
+  bool fp32 = false;  // the fits' single scattering in float32 (the photographs stay float64)
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;
 };

@@ -562,7 +562,13 @@ fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precisi
     };
   fit::FitOptions opt;
   if (!from_grid) opt.start = truth, opt.global_start = false;
-  return fit::fit_full_transport(fm, img, mask, opt, ft);
+  fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  if (r.start_grid) {  // whether the start grid's two signs of g were too close to call
+    const auto& q = r.start_grid->other_sign_cost_ratio;
+    std::printf("fit seed %u: the start grid's other-sign cost ratios %.3g, %.3g, %.3g: %s\n", fit_seed, q[0], q[1], q[2],
+                r.start_grid->ran_again ? "ran again at more photons" : "not run again");
+  }
+  return r;
 }
 
 enum class Ask { Within, WithinOrWarned, StableAndWarned };
