@@ -968,9 +968,10 @@ int main(int argc, char** argv) {
     f->add_flag("--seed-per-medium", fo.seed_per_medium,
                 "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
     f->add_option("--sphere-radius", fo.sphere_radius_mm,
-                  "A frosted bulb of this radius in mm (8 x 8 cap samples) instead of the point source (default 0: a point)")
+                  "A frosted bulb of this radius in mm (8 x 8 cap samples) instead of the point source (default 0: a point); "
+                  "below the 3 pixels the fits leave out around the source (14 mm at 64^2)")
         ->check(CLI::Range(0.0, 50.0));
-    f->add_flag("--fp32", fo.fp32, "Both fits' single scattering in float32 (default float64; the photographs stay float64)");
+    f->add_flag("--fp32", fo.fp32, "The fits' single scattering in float32 (default float64; the all-orders photographs stay float64, --self ones follow the fit)");
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");
   };
   bench::BinningReportOptions bo;

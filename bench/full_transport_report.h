@@ -38,7 +38,7 @@ struct FullReportOptions {
   // photographs' single scattering integrates its caps and their Monte Carlo emits from its
   // surface (the bulb absorbing what returns); 0: a point.
   double sphere_radius_mm = 0;
-  bool fp32 = false;  // the fits' single scattering in float32 (the photographs stay float64)
+  bool fp32 = false;  // the fits' single scattering in float32 (the all-orders photographs stay float64)
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;
 };

@@ -65,10 +65,10 @@ struct FitResult {
   std::string transport = "single";  // the model fitted: "single" scattering or "full" (all orders)
   std::string transport_why;         // --transport auto: why that one
   uint64_t monte_carlo_photons = 0;  // full transport: photons simulated in all
-  // Full transport from its start grid (none: a given start): the photons per node its coarse
-  // grid ran at, and per channel the coarse grid's best cost of the other sign of g over its
-  // best at the first photons (infinite: no finite cost of that sign). Where a channel's is
-  // below the close-to-call bar the grids ran again at more photons (ran_again), and
+  // Full transport from its start grid (none: a given start): the photons per node its last
+  // coarse grid ran at, and per channel the first coarse grid's best cost of the other sign of g
+  // over its best (not finite: a sign without a finite cost). Where a channel's is below the
+  // close-to-call bar the grids ran again at more photons (ran_again), and
   // other_sign_cost_ratio_again is that grid's.
   struct StartGrid {
     uint64_t coarse_photons_per_medium = 0;

@@ -51,7 +51,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
             {"seconds", r.seconds},
             {"warnings", r.warnings}};
   if (r.start_grid) {
-    // Non-finite ratios (no finite cost of a sign) are null.
+    // Non-finite ratios (no finite cost of a sign) are null (said here, not left to the
+    // serializer's habit).
     const auto ratios = [](const std::array<double, 3>& v) {
       json a = json::array();
       for (double x : v) a.push_back(std::isfinite(x) ? json(x) : json(nullptr));
@@ -101,9 +102,10 @@ std::string result_table(const FitResult& r) {
     out += buf;
     if (r.start_grid && r.start_grid->ran_again) {
       const auto& q = r.start_grid->other_sign_cost_ratio;
-      std::snprintf(buf, sizeof buf, "transport full: the start grid ran again at %llu photons per node (its coarse grid's best cost "
-                    "of the other sign of g over its best: R %.3g, G %.3g, B %.3g)\n", static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium),
-                    q[0], q[1], q[2]);
+      const auto& a = r.start_grid->other_sign_cost_ratio_again;
+      std::snprintf(buf, sizeof buf, "transport full: the start grid ran again at %llu photons per node (the first coarse grid's best "
+                    "cost of the other sign of g over its best: R %.3g, G %.3g, B %.3g; again: %.3g, %.3g, %.3g)\n",
+                    static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium), q[0], q[1], q[2], a[0], a[1], a[2]);
       out += buf;
     }
     if (r.binning > 1) {

@@ -841,7 +841,17 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   EXPECT_EQ(grid["coarse_photons_per_medium"], again ? 4 * 16384 : 16384) << grid.dump();
   EXPECT_EQ(grid["other_sign_cost_ratio_again"].is_null(), !again) << grid.dump();
   EXPECT_EQ(r.out.find("the start grid ran again") != std::string::npos, again) << r.out;
-  for (const auto& q : grid["other_sign_cost_ratio"]) EXPECT_TRUE(q.is_null() || q.get<double>() > 0) << grid.dump();
+  // Each ratio is the other sign's best over the better sign's (>= 1), and the grids ran again
+  // exactly where one is below 1.5.
+  double closest = HUGE_VAL;
+  for (const auto& q : grid["other_sign_cost_ratio"]) {
+    EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
+    if (!q.is_null()) closest = std::min(closest, q.get<double>());
+  }
+  EXPECT_EQ(again, closest < 1.5) << grid.dump();
+  if (again) {
+    for (const auto& q : grid["other_sign_cost_ratio_again"]) EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
+  }
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();

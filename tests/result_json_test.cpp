@@ -1,6 +1,7 @@
 // result_json / result_table (fit/result_json.h): the full transport's start_grid record. JSON has
-// no infinity: a sign of g without a finite cost on the grid must come out null, not a number or
-// invalid JSON; the record is absent where no grid ran.
+// no infinity: a sign of g without a finite cost on the grid must come out null, not a sentinel
+// number (nlohmann's serializer writes non-finite doubles as null too, so this guards the
+// contract rather than the mapping); the record is absent where no grid ran.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -45,7 +46,7 @@ TEST(ResultJson, AStartGridRunAgainIsRecordedAndSaid) {
   EXPECT_TRUE(g.at("other_sign_cost_ratio_again")[2].is_null());
   const std::string table = dilute::fit::result_table(r);
   EXPECT_NE(table.find("the start grid ran again at 65536 photons per node"), std::string::npos) << table;
-  EXPECT_NE(table.find("R 1.15, G 3, B 40"), std::string::npos) << table;
+  EXPECT_NE(table.find("R 1.15, G 3, B 40; again: 1.4, 2.5, inf"), std::string::npos) << table;
 }
 
 TEST(ResultJson, NoStartGridNoRecord) {
