@@ -107,7 +107,7 @@ Photo photograph(vk::Context& ctx, const Scene& scene, const Medium& truth, uint
 }
 
 // |sigma error| against the share of higher orders, single-scattering and full-transport fits.
-void write_plot(const std::string& path, const std::vector<std::array<double, 4>>& pts) {
+void write_plot(const std::string& path, const std::vector<std::array<double, 4>>& pts, const std::string& source) {
   // pts: share, |error| single, |error| full, sd full (relative)
   const int W = 900, H = 600, left = 90, right = 30, top = 50, bottom = 70;
   PngCanvas canvas(W, H, "Full-transport and single-scattering fits of all-orders photographs");
@@ -140,7 +140,7 @@ void write_plot(const std::string& path, const std::vector<std::array<double, 4>
   cairo_move_to(cr, W / 2 - 200, H - 25);
   cairo_show_text(cr, "share of the light at rho >= 5 mm in higher orders (full fit's estimate)");
   cairo_move_to(cr, 10, top - 10);
-  cairo_show_text(cr, "|sigma error| (relative); bars: the full fit's reported standard error; line: 1 %");
+  cairo_show_text(cr, ("|sigma error| (relative); bars: the full fit's reported standard error; line: 1 %; " + source).c_str());
   for (const auto& p : pts) {
     cairo_set_source_rgb(cr, 0.85, 0.1, 0.1);
     cairo_arc(cr, X(p[0]), Y(p[1]), 3.5, 0, 2 * M_PI);
@@ -262,7 +262,7 @@ int run_full_transport(const FullReportOptions& o) {
               within2[0], within1[1], within2[1], within1[2], within2[2], n, o.seed_per_medium ? "per medium" : "1 for all");
   if (!o.out_dir.empty()) {
     write_text_atomically(o.out_dir + "/full.csv", csv);
-    write_plot(o.out_dir + "/full.png", pts);
+    write_plot(o.out_dir + "/full.png", pts, source_name(scene));
     std::printf("wrote %s/full.csv and %s/full.png\n", o.out_dir.c_str(), o.out_dir.c_str());
   }
   return kExitOk;
