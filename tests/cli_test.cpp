@@ -901,8 +901,12 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
 // the flag every channel stays at or below 1, those on the bound saying so. Measured
 // (2026-12-22, fit seed 1): free albedo 0.913, 0.927, 1.0006; bounded B 1 exactly. Since the
 // start grid runs again at 4x its photons where its two signs of g are close (2026-12-24), seed 1
-// gives 0.913, 0.925, 0.9997 - none above 1 - and the test runs fit seed 2 (1.019, 1.009, 1.007;
-// seed 3: 0.955, 1.012, 1.021).
+// gives 0.913, 0.925, 0.9997 - none above 1 - and the test ran fit seed 2 (1.019, 1.009, 1.007;
+// seed 3: 0.955, 1.012, 1.021). The start is not this test's subject and the grid was 99 % of
+// its time (89 s of a 90 s fit, twice; 292 s under the sanitizers), so since the twenty-fourth
+// session both fits begin at the scene's medium (`--start scene`, the truth): seed 2 gives
+// 1.0186, 1.0041, 1.0185 free in about a second (seed 1: 0.913, 0.926, 1.009; seed 3: 0.949,
+// 1.014, 1.013).
 TEST_F(Cli, FitWithTheFullTransportFreesTheAlbedoUnlessBounded) {
   write("grey.json", R"({"tank": {"size_mm": [300, 300, 250]},
       "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
@@ -913,7 +917,7 @@ TEST_F(Cli, FitWithTheFullTransportFreesTheAlbedoUnlessBounded) {
   write("grey_all.json", all.dump());
   ASSERT_EQ(run("render " + path("grey_all.json") + " -o " + path("grey_all.exr") + " --photons 4194304").code, 0);
   const std::string fit =
-      "fit " + path("grey_all.exr") + " --scene " + path("grey.json") + " --transport full --photons 65536 --mc-seed 2";
+      "fit " + path("grey_all.exr") + " --scene " + path("grey.json") + " --transport full --photons 65536 --mc-seed 2 --start scene";
   Result r = run(fit + " -o " + path("free.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json free = nlohmann::json::parse(std::ifstream(path("free.json")));
