@@ -81,6 +81,8 @@ Scene tank(int pixels, double sphere_radius_mm) {
   return scene;
 }
 
+Precision fit_precision(const FullReportOptions& o) { return o.fp32 ? Precision::FP32 : Precision::FP64; }
+
 std::string source_name(const Scene& scene) {
   if (scene.source.kind == Source::Kind::Point) return "point source";
   char buf[80];
@@ -185,8 +187,7 @@ int run_full_transport(const FullReportOptions& o) {
     scene.medium = truth;
     const size_t at = i + size_t(o.first_index);  // the seeds' index
     Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at);
-    const Precision prec = o.fp32 ? Precision::FP32 : Precision::FP64;
-    ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+    ForwardModel fm(ctx, scene, fit_precision(o), default_quadrature(fit_precision(o)));
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model on its seed (which shares the fit's Monte Carlo noise: see full-seeds)
       fit::FullTransportOptions ft;
@@ -278,8 +279,7 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   one.media.resize(1);
   const Case cs = cases(one)[0];
   scene.medium = cs.medium;
-  const Precision prec = o.fp32 ? Precision::FP32 : Precision::FP64;
-  ForwardModel fm(ctx, scene, prec, default_quadrature(prec));
+  ForwardModel fm(ctx, scene, fit_precision(o), default_quadrature(fit_precision(o)));
   std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
   std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons";
   // --rms-check: is the estimate the better fit than the truth? The full model's rms at both,

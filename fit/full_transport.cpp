@@ -698,8 +698,8 @@ class FullModel {
     };
     FitResult::StartGrid report;
     report.other_sign_cost_ratio = sign_ratios(coarse);
-    bool close = false;
-    for (int c = 0; c < 3; ++c) close = close || coarse.cost[c][1] < kGridSignsClose * coarse.cost[c][0];
+    const auto& q = report.other_sign_cost_ratio;  // NaN (no finite cost at all) is not close
+    const bool close = std::any_of(q.begin(), q.end(), [](double r) { return r < kGridSignsClose; });
     const uint64_t photons = close ? kGridAgainPhotons * ft_.start_photons : ft_.start_photons;
     report.coarse_photons_per_medium = photons, report.ran_again = close;
     if (close) {
@@ -709,7 +709,7 @@ class FullModel {
                       kGridSignsClose, static_cast<unsigned long long>(kGridAgainPhotons));
         ft_.progress(buf);
       }
-      coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, kGridAgainPhotons * ft_.start_photons);
+      coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, photons);
       coarse = best_of_each_sign(coarse_grid);
       report.other_sign_cost_ratio_again = sign_ratios(coarse);
     }
