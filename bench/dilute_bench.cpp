@@ -969,8 +969,12 @@ int main(int argc, char** argv) {
                 "The fit's Monte Carlo seed 1 + the medium's index (default: 1 for all): the media's errors independent");
     f->add_option("--sphere-radius", fo.sphere_radius_mm,
                   "A frosted bulb of this radius in mm (8 x 8 cap samples) instead of the point source (default 0: a point); "
-                  "below the 3 pixels the fits leave out around the source (14 mm at 64^2)")
+                  "below --exclude-mm (default 3 pixels: 14 mm at 64^2, 1.76 mm at 512^2)")
         ->check(CLI::Range(0.0, 50.0));
+    f->add_option("--exclude-mm", fo.exclude_mm,
+                  "The disc around the source the fits leave out, in mm (default 3 pixels; `dilute fit` leaves out a bulb's "
+                  "radius + 3 pixels)")
+        ->check(CLI::Range(0.0, 75.0));
     f->add_flag("--fp32", fo.fp32, "The fits' single scattering in float32 (default float64; the all-orders photographs stay float64, --self ones follow the fit)");
     f->add_flag("--verbose", fo.verbose, "The fit's progress on stderr");
   };

@@ -64,18 +64,26 @@ std::vector<Case> cases(const FullReportOptions& o) {
   return out;
 }
 
-Scene tank(int pixels, double sphere_radius_mm) {
+// The disc the fits leave out around the source: --exclude-mm, or 3 pixels.
+double excluded_mm(const FullReportOptions& o, const Scene& scene) {
+  return o.exclude_mm >= 0 ? o.exclude_mm : 3 * scene.camera.mm_per_pixel;
+}
+
+Scene tank(const FullReportOptions& o) {
   Scene scene = load_scene(std::string(DILUTE_SOURCE_DIR) + "/examples/tank_centre.json");
-  scene.camera.pixels = {pixels, pixels};
-  scene.camera.mm_per_pixel = 300.0 / pixels;
-  if (sphere_radius_mm > 0) {
-    // The bulb inside the 3 pixels every report's mask leaves out around the source: the
-    // fitted pixels see the medium, not the bulb.
-    if (sphere_radius_mm >= 3 * scene.camera.mm_per_pixel)
-      throw Error(kExitUsage, "--sphere-radius must be below the 3 pixels the reports leave out around the source (" +
-                                  std::to_string(3 * scene.camera.mm_per_pixel) + " mm here)");
+  scene.camera.pixels = {o.pixels, o.pixels};
+  scene.camera.mm_per_pixel = 300.0 / o.pixels;
+  const double excl = excluded_mm(o, scene);
+  if (excl >= 0.25 * 300)
+    throw Error(kExitUsage, "--exclude-mm " + std::to_string(excl) + " leaves out more than the tank's inner half (75 mm)");
+  if (o.sphere_radius_mm > 0) {
+    // The bulb inside the disc every report's mask leaves out around the source: the fitted
+    // pixels see the medium, not the bulb.
+    if (o.sphere_radius_mm >= excl)
+      throw Error(kExitUsage, "--sphere-radius must be below the disc the report leaves out around the source (--exclude-mm, "
+                              "default 3 pixels: " + std::to_string(excl) + " mm here)");
     scene.source.kind = Source::Kind::Sphere;
-    scene.source.radius_mm = sphere_radius_mm;
+    scene.source.radius_mm = o.sphere_radius_mm;
     scene.source.samples = {8, 8};
   }
   return scene;
@@ -100,11 +108,12 @@ struct Photo {
   std::vector<uint8_t> mask;
 };
 
-Photo photograph(vk::Context& ctx, const Scene& scene, const Medium& truth, uint64_t photons, uint32_t mc_seed, uint64_t noise_seed) {
+Photo photograph(vk::Context& ctx, const Scene& scene, const Medium& truth, uint64_t photons, uint32_t mc_seed, uint64_t noise_seed,
+                 double exclude_mm) {
   Photo p;
   p.image = all_orders_image(ctx, scene, truth, photons, mc_seed);
   expose(p.image, noise_seed);
-  p.mask = fit::build_mask(scene, p.image, nullptr, 3 * scene.camera.mm_per_pixel).mask;
+  p.mask = fit::build_mask(scene, p.image, nullptr, exclude_mm).mask;
   return p;
 }
 
@@ -168,15 +177,16 @@ void write_plot(const std::string& path, const std::vector<std::array<double, 4>
 
 int run_full_transport(const FullReportOptions& o) {
   vk::Context ctx;
-  Scene scene = tank(o.pixels, o.sphere_radius_mm);
+  Scene scene = tank(o);
   const auto list = cases(o);
   std::string csv =
       "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
       "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
       "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons,mc_top_batch_share,outer_best_rms_percent\n";
   std::vector<std::array<double, 4>> pts;
-  std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation, %s, fit in %s\n",
-              o.pixels, o.pixels, double(o.truth_photons), double(o.photons), source_name(scene).c_str(), o.fp32 ? "float32" : "float64");
+  std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation, %s, fit in %s, "
+              "rho < %.3g mm left out\n", o.pixels, o.pixels, double(o.truth_photons), double(o.photons), source_name(scene).c_str(),
+              o.fp32 ? "float32" : "float64", excluded_mm(o, scene));
   std::printf("%-44s %s %6s | %-22s | %-40s | %s\n", "medium", "ch", "share", "single: sigma beta g err", "full: sigma beta g err (sd)",
               "time single / full");
   int n = 0, pass = 0, pass1sd = 0;
@@ -186,7 +196,7 @@ int run_full_transport(const FullReportOptions& o) {
     const Medium& truth = list[i].medium;
     scene.medium = truth;
     const size_t at = i + size_t(o.first_index);  // the seeds' index
-    Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at);
+    Photo ph = photograph(ctx, scene, truth, o.truth_photons, 100 + uint32_t(at), 7 + at, excluded_mm(o, scene));
     ForwardModel fm(ctx, scene, fit_precision(o), default_quadrature(fit_precision(o)));
     const uint32_t fit_seed = o.seed_per_medium ? 1 + uint32_t(at) : 1;
     if (o.self) {  // the fit's own model on its seed (which shares the fit's Monte Carlo noise: see full-seeds)
@@ -273,7 +283,7 @@ int run_full_transport(const FullReportOptions& o) {
 // the fit's own Monte Carlo; the spread of the estimates against the mean reported error.
 int run_full_transport_seeds(const FullReportOptions& o) {
   vk::Context ctx;
-  Scene scene = tank(o.pixels, o.sphere_radius_mm);
+  Scene scene = tank(o);
   FullReportOptions one = o;
   if (one.media.empty()) one.media = {"Mission Bay Surface Water (1-2 hours)"};
   one.media.resize(1);
@@ -288,12 +298,12 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   if (o.rms_check) csv += ",rms_estimate_own,rms_truth_own,rms_estimate_indep,rms_truth_indep";
   csv += "\n";
   char buf[400];
-  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s), %s, fit in %s\n", cs.name.c_str(),
+  std::printf("%s, %dx%d, photographs %.3g photons, fit %.3g photons, %d seeds (varying: %s), %s, fit in %s, rho < %.3g mm left out\n", cs.name.c_str(),
               o.pixels, o.pixels, double(o.truth_photons), double(o.photons), o.seeds, o.vary.c_str(), source_name(scene).c_str(),
-              o.fp32 ? "float32" : "float64");
+              o.fp32 ? "float32" : "float64", excluded_mm(o, scene));
   for (int k = o.first_index; k < o.first_index + o.seeds; ++k) {
     const int kp = o.vary == "fit" ? 0 : k, kf = o.vary == "photo" ? 0 : k;
-    Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp));
+    Photo ph = photograph(ctx, scene, cs.medium, o.truth_photons, 1000 + uint32_t(kp), 5000 + uint64_t(kp), excluded_mm(o, scene));
     fit::FullTransportOptions ft;
     ft.photons = o.photons, ft.camera_lobe_from_g = o.lobe_from_g, ft.max_albedo = o.max_albedo;
     ft.independent_steps = o.independent_steps, ft.fixed_point = !o.steps_only, ft.free_albedo = !o.bounded_albedo;

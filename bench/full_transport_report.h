@@ -38,6 +38,9 @@ struct FullReportOptions {
   // photographs' single scattering integrates its caps and their Monte Carlo emits from its
   // surface (the bulb absorbing what returns); 0: a point.
   double sphere_radius_mm = 0;
+  // The disc around the source the fits leave out (mm; below 0: 3 pixels, the reports' default
+  // since the first). A bulb must lie inside it; `dilute fit` leaves out its radius + 3 pixels.
+  double exclude_mm = -1;
   bool fp32 = false;  // the fits' single scattering in float32 (the all-orders photographs stay float64)
   bool verbose = false;  // the fit's progress on stderr
   std::string out_dir;

@@ -572,12 +572,17 @@ fit::FitResult fit_hard_case_recipe(const Scene& s, const Medium& truth, Precisi
 }
 
 enum class Ask { Within, WithinOrWarned, StableAndWarned };
-void recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what,
-                          uint64_t photons = 1 << 16, bool from_grid = false, uint32_t fit_seed = 8) {
+// A hard case's fit and its checks per channel (`ask`); from the grid the fit's progress lines
+// are kept in `said` where given.
+fit::FitResult recovers_a_hard_case(const Medium& truth, Precision precision, const std::array<Ask, 3>& ask, const char* what,
+                                    uint64_t photons = 1 << 16, bool from_grid = false, uint32_t fit_seed = 8,
+                                    std::vector<std::string>* said_out = nullptr) {
   SCOPED_TRACE(what);
-  std::vector<std::string> said;
+  std::vector<std::string> own;
+  std::vector<std::string>& said = said_out ? *said_out : own;
   const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, precision, photons, from_grid, from_grid ? &said : nullptr, fit_seed);
-  ASSERT_EQ(r.transport, "full");
+  EXPECT_EQ(r.transport, "full");
+  if (r.transport != "full") return r;
   for (int c = 0; c < 3 && from_grid; ++c) {
     const std::string tag = std::string("other sign of g, channel ") + "RGB"[c] + ": abandoned";
     const bool stopped = std::any_of(said.begin(), said.end(), [&](const std::string& l) { return l.find(tag) != std::string::npos; });
@@ -606,6 +611,7 @@ void recovers_a_hard_case(const Medium& truth, Precision precision, const std::a
       EXPECT_TRUE(warned) << c << ": a channel the fit is not accurate on, unwarned";
     }
   }
+  return r;
 }
 
 // A bulb of radius 5 mm (4 x 4 cap samples) instead of the point: the single scattering
@@ -646,26 +652,23 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
                        {Ask::Within, Ask::WithinOrWarned, Ask::WithinOrWarned}, "float32: sigma 2e-4, 0.004, 0.02");
 }
 
-// The same hard cases from the start grid, at the fit's default 2^21 photons: the grid and its
+// The hard cases from the start grid, at the fit's default 2^21 photons: the grid and its
 // second start (the other sign of g) must find the truth's basin or say that they did not.
 // Measured before the second start was solved whatever its grid cost (2026-12-22, eighteenth
 // session): g -0.95 (G) landed at g +0.90, sigma 3x, and float32 B (sigma 0.02, albedo 0.9,
 // g 0.3) at sigma -28 %, g -0.09 (~40 sd), both converged and unwarned - the second start's grid
 // node cost 2.3-2.9x the first's and was not solved, although its basin fits better (rms 0.34 %
 // against 0.46 %, B). At 2^16 photons the Monte Carlo's noise hides that difference (B: 1.60 %
-// against 1.30 %: the wrong basin wins), so this test runs at the default. Seed 8 is the hard
-// cases' seed; over fit seeds 9-11 the mended fit passed at 9 and 11 and failed at 10 (float32 B
-// at sigma -29 %, unwarned: both starts in a basin that straddles g = 0 - mended in the nineteenth
-// session, next test; G in the wrong basin, warned - since the twentieth session's inner-solve
-// stop seed 10 lands right, and seeds 11, 13, 16 needed the third solve from the losing start's
-// best point or the finer early stop: the tests after it).
-TEST(FullTransport, HardCasesFromTheStartGridFindTheTruthsBasinOrSaySo) {
-  recovers_a_hard_case({{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}}, Precision::FP64,
-                       {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within}, "grid: g 0.98, g -0.95, albedo 0.01", 1 << 21, true);
-  recovers_a_hard_case({{0.0002, 0.004, 0.02}, {0.00018, 0.002, 0.018}, {0.7, 0.6, 0.3}}, Precision::FP32,
-                       {Ask::Within, Ask::Within, Ask::Within}, "grid: float32: sigma 2e-4, 0.004, 0.02", 1 << 21, true);
-}
-
+// against 1.30 %: the wrong basin wins), so these tests run at the default. Over fit seeds 8-11
+// the mended fit passed at 8, 9 and 11 and failed at 10 (float32 B at sigma -29 %, unwarned: both
+// starts in a basin that straddles g = 0 - mended in the nineteenth session, next test; G in the
+// wrong basin, warned - since the twentieth session's inner-solve stop seed 10 lands right, and
+// seeds 11, 13, 16 needed the third solve from the losing start's best point or the finer early
+// stop: the tests after it). Until the twenty-fifth session one more test asked the same of both
+// cases at fit seed 8 (347 s of the sanitized CI's 2700 s of tests); the three draws below, each
+// kept for a failure it mended, ask every channel what it asked: float32 at fit seed 10, the
+// g +-0.95 case at fit seeds 11 and 16.
+//
 // Float32 B of the hard cases (sigma 0.02, albedo 0.9, g 0.3) from the grid at fit seed 10
 // (2026-12-22, nineteenth session): the coarse grid's best node is g 0.0, its finer grid's best
 // g -0.05, and the cost along sigma 0.01-0.018 is flat over g -0.2 .. 0.3 at the grid's photons.
@@ -706,7 +709,9 @@ TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
 TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
   std::vector<std::string> said;
-  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, &said, 11);
+  // R (g 0.98) only stable and warned, as every hard case at |g| >= 0.95; G and B within 3.5 sd.
+  const fit::FitResult r = recovers_a_hard_case(truth, Precision::FP64, {Ask::StableAndWarned, Ask::Within, Ask::Within},
+                                                "grid, fit seed 11: g 0.98, g -0.95, albedo 0.01", 1 << 21, true, 11, &said);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
   const auto kept = [&](char ch) {
     const std::string tag = std::string("channel ") + ch + ": from the ";  // the other start's or the winner's own best point
@@ -718,9 +723,6 @@ TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
   const auto& g = r.channels[1];
   std::printf("G: sigma %.5g (true 0.01) sd %.2g, beta %.5g (0.009) sd %.2g, g %.4f (-0.95) sd %.2g\n", g.extinction,
               g.sd_extinction, g.scattering, g.sd_scattering, g.g, g.sd_g);
-  EXPECT_NEAR(g.extinction, 0.01, 3.5 * g.sd_extinction);
-  EXPECT_NEAR(g.scattering, 0.009, 3.5 * g.sd_scattering);
-  EXPECT_NEAR(g.g, -0.95, 3.5 * g.sd_g);
   EXPECT_FALSE(channel_warned(r, 1, {"wrong basin"}));
 }
 
@@ -734,7 +736,9 @@ TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
 TEST(FullTransport, TheEarlyStopSparesASecondStartOnItsWayDown) {
   const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
   std::vector<std::string> said;
-  const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, &said, 16);
+  // R stable and warned, B within 3.5 sd; G as below (its g may be warned instead).
+  const fit::FitResult r = recovers_a_hard_case(truth, Precision::FP64, {Ask::StableAndWarned, Ask::WithinOrWarned, Ask::Within},
+                                                "grid, fit seed 16: g 0.98, g -0.95, albedo 0.01", 1 << 21, true, 16, &said);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
   const bool stopped = std::any_of(said.begin(), said.end(), [](const std::string& l) {
     return l.find("other sign of g, channel G: abandoned") != std::string::npos;
