@@ -1,6 +1,9 @@
 // Forward-model throughput: one benchmark per question (STYLE.md).
 //   BM_Render/<path>/<precision>/<W>x<H>  - a whole three-channel image, pixels/s
 //   BM_Lines/<precision>                 - lines of sight, integrand evaluations/s
+//   BM_Source/<source>/<precision>/<medium> - a 512 x 512 image of the tank lit at its centre
+//     by the point or a frosted bulb of radius 5 mm (8 x 8 cap samples), the milk-like medium
+//     (g 0.85-0.9) or the same at g 0.5: what the bulb's area costs (radial path)
 // Figures and how to read them: docs/PERFORMANCE.md.
 #include <benchmark/benchmark.h>
 
@@ -54,6 +57,23 @@ void BM_Lines(benchmark::State& state, Precision precision) {
   state.counters["evaluations/s"] = benchmark::Counter(evaluations, benchmark::Counter::kIsRate);
 }
 
+// radius_mm 0: the point; g below -1: tank_scene's g.
+void BM_Source(benchmark::State& state, Precision precision, double radius_mm, double g) {
+  Scene s = tank_scene(512, 512);
+  s.source.position_mm = {150, 150, 125};
+  s.camera.origin_mm = {0, 0};
+  if (radius_mm > 0) s.source.kind = Source::Kind::Sphere, s.source.radius_mm = radius_mm, s.source.samples = {8, 8};
+  if (g >= -1) s.medium->g = {g, g, g};
+  ForwardModel fm(context(), s, precision, default_quadrature(precision));
+  RgbImage img;
+  fm.render(EvalPath::Radial, img);
+  for (auto _ : state) {
+    fm.render(EvalPath::Radial, img);
+    benchmark::DoNotOptimize(img.channel[0].data());
+  }
+  state.counters["pixels/s"] = benchmark::Counter(512.0 * 512 * state.iterations(), benchmark::Counter::kIsRate);
+}
+
 }  // namespace
 
 BENCHMARK_CAPTURE(BM_Lines, fp32, Precision::FP32)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
@@ -66,5 +86,12 @@ BENCHMARK_CAPTURE(BM_Render, radial/fp32/3504x2336, EvalPath::Radial, Precision:
 BENCHMARK_CAPTURE(BM_Render, radial/fp64/3504x2336, EvalPath::Radial, Precision::FP64, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Render, pixel/fp32/3504x2336, EvalPath::Pixel, Precision::FP32, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 BENCHMARK_CAPTURE(BM_Render, pixel/fp64/3504x2336, EvalPath::Pixel, Precision::FP64, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+
+BENCHMARK_CAPTURE(BM_Source, point/fp64/milk, Precision::FP64, 0.0, -2.0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Source, sphere5/fp64/milk, Precision::FP64, 5.0, -2.0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Source, point/fp64/g0.5, Precision::FP64, 0.0, 0.5)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Source, sphere5/fp64/g0.5, Precision::FP64, 5.0, 0.5)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Source, point/fp32/milk, Precision::FP32, 0.0, -2.0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Source, sphere5/fp32/milk, Precision::FP32, 5.0, -2.0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 BENCHMARK_MAIN();

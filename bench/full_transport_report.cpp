@@ -74,14 +74,15 @@ Scene tank(const FullReportOptions& o) {
   scene.camera.pixels = {o.pixels, o.pixels};
   scene.camera.mm_per_pixel = 300.0 / o.pixels;
   const double excl = excluded_mm(o, scene);
-  if (excl >= 0.25 * 300)
-    throw Error(kExitUsage, "--exclude-mm " + std::to_string(excl) + " leaves out more than the tank's inner half (75 mm)");
+  // Above 0: the point's own pixel (rendered 0) is never fitted.
+  if (!(excl > 0 && excl < 0.25 * 300))
+    throw Error(kExitUsage, "--exclude-mm " + std::to_string(excl) + " must be above 0 and below 75 mm (the tank's inner half)");
   if (o.sphere_radius_mm > 0) {
     // The bulb inside the disc every report's mask leaves out around the source: the fitted
     // pixels see the medium, not the bulb.
     if (o.sphere_radius_mm >= excl)
-      throw Error(kExitUsage, "--sphere-radius must be below the disc the report leaves out around the source (--exclude-mm, "
-                              "default 3 pixels: " + std::to_string(excl) + " mm here)");
+      throw Error(kExitUsage, "--sphere-radius must be below the disc the report leaves out around the source (" + std::to_string(excl) +
+                                  " mm here; --exclude-mm, default 3 pixels)");
     scene.source.kind = Source::Kind::Sphere;
     scene.source.radius_mm = o.sphere_radius_mm;
     scene.source.samples = {8, 8};

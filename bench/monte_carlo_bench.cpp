@@ -3,7 +3,9 @@
 //     collisions, reference sampling, 64 tent bins): a medium and its derivatives in log sigma,
 //     log beta, atanh g, by central differences of seven media traced alone (group1) or along
 //     one shared path (group7; bit for bit the same), or by tangents along the medium's paths
-//     (the differences' limit). Compare the times: the same question answered.
+//     (the differences' limit). Compare the times: the same question answered. /sphere5: the
+//     tangents with a frosted bulb of radius 5 mm (photons leave its surface, and it absorbs
+//     what returns) instead of the point.
 //   BM_StartGrid/<way> - a grid shaped as the full-transport fit's coarse start (13 sigmas x
 //     10 g x 8 albedo nodes, 2^14 photons each): every medium traced alone (group1, what the fit
 //     runs), or each (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
@@ -45,8 +47,9 @@ MonteCarloSettings fit_settings(uint64_t photons) {
 }
 
 // group 0: tangents.
-void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group) {
-  const Scene scene = centred_tank();
+void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group, double radius_mm = 0) {
+  Scene scene = centred_tank();
+  if (radius_mm > 0) scene.source.kind = Source::Kind::Sphere, scene.source.radius_mm = radius_mm, scene.source.samples = {8, 8};
   MonteCarloSettings s = fit_settings(1 << 17);
   s.group = std::max(group, 1);
   s.tangents = group == 0;
@@ -120,6 +123,8 @@ BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents, 0.0336, 0.0718, 0.842, 0
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group1, 0.03, 0.999, 0.9, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group7, 0.03, 0.999, 0.9, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents, 0.03, 0.999, 0.9, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents/sphere5, 0.0336, 0.0718, 0.842, 0, 5.0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents/sphere5, 0.03, 0.999, 0.9, 0, 5.0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // A dense milk-like medium at g 0.96 (the lobe at its full 10 %) and beer's R (g 0.969, albedo
 // 0.32); then below the default ramp: dense at g 0.85 and 0.88, sigma 0.01 albedo 0.9 at g 0.75.

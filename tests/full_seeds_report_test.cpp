@@ -99,12 +99,16 @@ TEST(FullSeedsReport, OutsideThreeStopsItsPlainlyWorseSecondStartsAndFits) {
 }
 
 // --sphere-radius must leave the bulb inside the disc every report's mask leaves out (3 pixels,
-// 14.06 mm at 64^2, or --exclude-mm): a larger one would fit pixels that see the bulb itself.
-// Refused before any work, in one line naming the option and the disc, with no output written.
+// 14.06 mm at 64^2, or --exclude-mm): a larger one would fit pixels that see the bulb itself; and
+// --exclude-mm 0 would fit the point's own pixel. Refused before any work, in one line naming the
+// option and the disc, with no output written.
 TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
   const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_bulb_" + std::to_string(getpid()));
-  for (const auto& [options, disc] : std::vector<std::pair<std::string, std::string>>{{"--sphere-radius 15", "default 3 pixels: 14.06"},
-                                                                                     {"--sphere-radius 13 --exclude-mm 12", "12.000"}}) {
+  const std::string bulb = "dilute-bench: --sphere-radius must be below the disc the report leaves out around the source (";
+  for (const auto& [options, says] : std::vector<std::pair<std::string, std::string>>{
+           {"--sphere-radius 15", bulb + "14.062500 mm here; --exclude-mm, default 3 pixels)"},
+           {"--sphere-radius 13 --exclude-mm 12", bulb + "12.000000 mm here;"},
+           {"--exclude-mm 0", "dilute-bench: --exclude-mm 0.000000 must be above 0"}}) {
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string cmd = std::string(DILUTE_BENCH) + " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 " + options + " --out " +
@@ -113,8 +117,7 @@ TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
     std::ifstream log(dir / "log.txt");
     const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
     EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << cmd << "\n" << text;
-    EXPECT_EQ(text.rfind("dilute-bench: --sphere-radius must be below the disc the report leaves out around the source", 0), 0u) << text;
-    EXPECT_NE(text.find(disc), std::string::npos) << text;
+    EXPECT_EQ(text.rfind(says, 0), 0u) << text;
     EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1) << text;
     EXPECT_FALSE(fs::exists(dir / "full_seeds.csv"));
   }
