@@ -147,6 +147,10 @@ int run_fit(const FitCommand& a) {
   if (a.exclude_mm >= 0 && a.exclude_mm < r)
     throw Error(kExitUsage, "--exclude-mm " + std::to_string(a.exclude_mm) + " is inside the bulb (radius " +
                                 std::to_string(r) + " mm): its disk is direct light, not scattering");
+  // A point's own pixels (their footprints touch it, at distance 0) go with any distance above 0.
+  if (!sphere && a.exclude_mm == 0)
+    throw Error(kExitUsage, "--exclude-mm 0 would fit the pixels that touch the point source (a rendering holds 0 there, a "
+                            "photograph the bulb): give a distance above 0");
   // The default auto, with a method other than Levenberg-Marquardt: single scattering (said in
   // transport_why; the fit's check of what it misses warns where that matters).
   std::string transport_mode = a.transport, why;

@@ -252,6 +252,12 @@ int run_full_transport(const FullReportOptions& o) {
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
     for (const auto& w : full.warnings) std::printf("  warning: %s\n", w.c_str());
+    if (full.start_grid) {  // what the start grid cost: its photons, and why
+      const auto& q = full.start_grid->other_sign_cost_ratio;
+      std::printf("  start grid: %llu photons per node%s (the other sign of g's best cost over the better's: %.3g %.3g %.3g); "
+                  "the fit's Monte Carlo %.3g photons in all\n", (unsigned long long)full.start_grid->coarse_photons_per_medium,
+                  full.start_grid->ran_again ? ", run again" : "", q[0], q[1], q[2], double(full.monte_carlo_photons));
+    }
     // At the fit's final photons (the largest of the channels'): the model's own noise is in
     // both rms, so the truth's is comparable with the estimate's only at the estimate's photons.
     fit::FullTransportOptions at_truth = ft;

@@ -352,6 +352,7 @@ TEST_F(Cli, WaterCalibrationGivesAbsoluteScatteringAndSigmaHat) {
       {path("medium.exr") + " --scene " + path("guess.json") + " --water " + path("dark.exr"), 4, "dark.exr: bulb pixel"},
       {path("medium.exr") + " --scene " + path("guess.json") + " --start water", 2, "--start water needs --water"},
       {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm 3", 2, "is inside the bulb"},
+      {path("point.exr") + " --scene " + path("start.json") + " --exclude-mm 0", 2, "--exclude-mm 0 would fit the pixels that touch the point source"},
       // CLI11's ranges let NaN through; every floating-point option refuses it (and inf).
       {path("medium.exr") + " --scene " + path("guess.json") + " --exclude-mm nan", 2, "--exclude-mm: Value nan is not a finite"},
       {path("medium.exr") + " --scene " + path("guess.json") + " --transport full --target-error nan", 2, "is not a finite"},
