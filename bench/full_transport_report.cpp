@@ -183,7 +183,8 @@ int run_full_transport(const FullReportOptions& o) {
   std::string csv =
       "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
       "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
-      "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons,mc_top_batch_share,outer_best_rms_percent\n";
+      "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons,mc_top_batch_share,outer_best_rms_percent,"
+      "grid_photons_per_node,grid_ran_again\n";
   std::vector<std::array<double, 4>> pts;
   std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation, %s, fit in %s, "
               "rho < %.3g mm left out\n", o.pixels, o.pixels, double(o.truth_photons), double(o.photons), source_name(scene).c_str(),
@@ -242,12 +243,14 @@ int run_full_transport(const FullReportOptions& o) {
                   list[i].name.c_str(), "RGB"[c], 100 * share, 100 * es[0], 100 * es[1], es[2], 100 * ef[0], 100 * sd[0], 100 * ef[1],
                   100 * sd[1], ef[2], sd[2], ok ? "ok" : "MISS", t_single, t_full);
       std::snprintf(buf, sizeof buf,
-                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d,%llu,%.3f,%.3g\n",
+                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d,%llu,%.3f,%.3g,%llu,%d\n",
                     list[i].name.c_str(), "RGB"[c], share, truth.extinction[c], truth.scattering[c], truth.g[c], es[0], es[1], es[2],
                     t_single, f.extinction, f.scattering, f.g, ef[0], ef[1], ef[2], sd[0], sd[1], sd[2],
                     f.sd_mc_extinction / truth.extinction[c], f.sd_mc_scattering / truth.scattering[c], f.sd_mc_g,
                     f.rms_error_percent, t_full, full.evaluations, double(full.monte_carlo_photons), int(ok),
-                    (unsigned long long)f.photons_per_evaluation, f.mc_top_batch_share, f.outer_best_rms_percent);
+                    (unsigned long long)f.photons_per_evaluation, f.mc_top_batch_share, f.outer_best_rms_percent,
+                    (unsigned long long)(full.start_grid ? full.start_grid->coarse_photons_per_medium : 0),
+                    int(full.start_grid && full.start_grid->ran_again));
       csv += buf;
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
