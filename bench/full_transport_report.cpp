@@ -301,7 +301,9 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   scene.medium = cs.medium;
   ForwardModel fm(ctx, scene, fit_precision(o), default_quadrature(fit_precision(o)));
   std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
-  std::string csv = "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons";
+  std::string csv =
+      "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons,grid_photons_per_node,"
+      "grid_ran_again";
   // --rms-check: is the estimate the better fit than the truth? The full model's rms at both,
   // each sampled in itself, with the fit's own seed at its final photons and with an
   // independent seed at 4x them (nearer the noise-free cost).
@@ -359,9 +361,11 @@ int run_full_transport_seeds(const FullReportOptions& o) {
       const auto& ch = r.channels[c];
       row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.sd_mc_extinction, ch.sd_mc_scattering,
                 ch.sd_mc_g};
-      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f,%llu\n", k, "RGB"[c], row[c][0],
+      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f,%llu,%llu,%d\n", k, "RGB"[c], row[c][0],
                     row[c][1], row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs,
-                    (unsigned long long)ch.photons_per_evaluation);
+                    (unsigned long long)ch.photons_per_evaluation,
+                    (unsigned long long)(r.start_grid ? r.start_grid->coarse_photons_per_medium : 0),
+                    int(r.start_grid && r.start_grid->ran_again));
       csv += buf;
       if (o.rms_check) {
         csv.pop_back();
