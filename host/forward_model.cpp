@@ -518,8 +518,16 @@ void ForwardModel::build_profile(bool fit, bool derivatives) {
       rho_max = std::max(rho_max, std::hypot(x - sp[0], y - sp[1]));
   rho_max = std::max(rho_max * 1.001, 1e-3);
   const double rho_min = sphere ? 1e-3 * std::min(p, scene_.source.radius_mm) : 0.499 * p;
-  const int bins = fit ? fit_bins() : quad_.radial_bins;
-  const double u0 = std::log(rho_min), du = (std::log(rho_max) - u0) / (bins - 1);
+  int bins = fit ? fit_bins() : quad_.radial_bins;
+  double u0 = std::log(rho_min), du = (std::log(rho_max) - u0) / (bins - 1);
+  // The fit reads the profile at its used pixels only, none nearer the source than
+  // fit_rho_floor_mm_: the grid starts two steps below that, at the same step (its accuracy
+  // unchanged), and needs fewer bins - most of a sphere's lie inside the bulb's excluded disc.
+  if (fit && fit_rho_floor_mm_ > 0 && std::log(fit_rho_floor_mm_) - 2 * du > u0) {
+    u0 = std::log(fit_rho_floor_mm_) - 2 * du;
+    bins = std::max(8, int(std::ceil((std::log(rho_max) - u0) / du)) + 1);
+    du = (std::log(rho_max) - u0) / (bins - 1);
+  }
   params_[P_LOG_RHO0] = u0;
   params_[P_LOG_RHO_STEP] = du;
   upload_params();
@@ -551,6 +559,18 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
   projection_.valid = false;
   projection_useless_sigma_ = -1;
   used_pixels_ = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
+  // The nearest any used pixel's footprint comes to the source (build_profile's fit grid).
+  fit_rho_floor_mm_ = HUGE_VAL;
+  const double p = cam.mm_per_pixel;
+  const auto& sp = scene_.source.position_mm;
+  for (int j = 0; j < cam.pixels[1]; ++j)
+    for (int i = 0; i < cam.pixels[0]; ++i) {
+      if (!mask[size_t(j) * cam.pixels[0] + i]) continue;
+      const double x0 = cam.origin_mm[0] + i * p, y0 = cam.origin_mm[1] + j * p;
+      const double nx = std::max({x0 - sp[0], sp[0] - (x0 + p), 0.0}), ny = std::max({y0 - sp[1], sp[1] - (y0 + p), 0.0});
+      fit_rho_floor_mm_ = std::min(fit_rho_floor_mm_, std::hypot(nx, ny));
+    }
+  if (!std::isfinite(fit_rho_floor_mm_)) fit_rho_floor_mm_ = 0;
   for (int c = 0; c < 3; ++c) {
     measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
     std::copy(image.channel[c].begin(), image.channel[c].end(), measured_[c]->as<float>().data());
@@ -649,6 +669,7 @@ void ForwardModel::release_measurement() {
   for (auto& m : measured_) m.reset();
   mask_.reset();
   projection_.valid = false;
+  fit_rho_floor_mm_ = 0;
 }
 
 void ForwardModel::bind_fit_buffers(vk::Pipeline& pipe, vk::Buffer& partial) {

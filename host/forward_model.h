@@ -118,6 +118,7 @@ class ForwardModel {
   bool last_projected_ = false;
   double projection_useless_sigma_ = -1;  // footprint sigma at which the projection was useless
   size_t used_pixels_ = 0;                 // in the uploaded mask
+  double fit_rho_floor_mm_ = 0;            // the uploaded mask's nearest footprint to the source (0: none)
   static constexpr size_t kProjectionMinPixels = 65536;
   std::unique_ptr<vk::Buffer> profile_;
   int profile_bins_ = 0;
