@@ -559,7 +559,9 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
   projection_.valid = false;
   projection_useless_sigma_ = -1;
   used_pixels_ = size_t(std::count_if(mask.begin(), mask.end(), [](uint8_t m) { return m != 0; }));
-  // The nearest any used pixel's footprint comes to the source (build_profile's fit grid).
+  // The nearest any used pixel's footprint comes to the source (build_profile's fit grid): the
+  // footprint samples lie inside the pixel's square; a rule that reached beyond it (a blur, a
+  // dilated footprint) would have to widen this.
   fit_rho_floor_mm_ = HUGE_VAL;
   const double p = cam.mm_per_pixel;
   const auto& sp = scene_.source.position_mm;
