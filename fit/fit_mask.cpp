@@ -39,7 +39,6 @@ MaskReport build_mask(const Scene& scene, const RgbImage& img, const std::vector
     clip[c] = count >= std::max<size_t>(32, img.channel[c].size() / 10000) && mx > 0 ? mx : INFINITY;
   }
   const double p = cam.mm_per_pixel, W = scene.tank.size_mm[0], H = scene.tank.size_mm[1];
-  const auto& sp = scene.source.position_mm;
   for (int j = 0; j < img.height; ++j)
     for (int i = 0; i < img.width; ++i) {
       const size_t k = size_t(j) * img.width + i;
@@ -56,11 +55,7 @@ MaskReport build_mask(const Scene& scene, const RgbImage& img, const std::vector
       else if (negative) ++r.negative, ok = false;
       else if (clipped) ++r.clipped, ok = false;
       if (ok && (x0 < 0 || y0 < 0 || x0 + p > W || y0 + p > H)) ++r.outside_tank, ok = false;
-      if (ok) {
-        const double nx = std::max({x0 - sp[0], sp[0] - (x0 + p), 0.0});
-        const double ny = std::max({y0 - sp[1], sp[1] - (y0 + p), 0.0});
-        if (std::hypot(nx, ny) < exclude_mm) ++r.near_source, ok = false;
-      }
+      if (ok && scene.pixel_distance_to_source_mm(i, j) < exclude_mm) ++r.near_source, ok = false;
       if (ok && user && !(*user)[k]) ++r.user_excluded, ok = false;
       r.mask[k] = ok;
       r.used += ok;

@@ -563,15 +563,9 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
   // footprint samples lie inside the pixel's square; a rule that reached beyond it (a blur, a
   // dilated footprint) would have to widen this.
   fit_rho_floor_mm_ = HUGE_VAL;
-  const double p = cam.mm_per_pixel;
-  const auto& sp = scene_.source.position_mm;
   for (int j = 0; j < cam.pixels[1]; ++j)
-    for (int i = 0; i < cam.pixels[0]; ++i) {
-      if (!mask[size_t(j) * cam.pixels[0] + i]) continue;
-      const double x0 = cam.origin_mm[0] + i * p, y0 = cam.origin_mm[1] + j * p;
-      const double nx = std::max({x0 - sp[0], sp[0] - (x0 + p), 0.0}), ny = std::max({y0 - sp[1], sp[1] - (y0 + p), 0.0});
-      fit_rho_floor_mm_ = std::min(fit_rho_floor_mm_, std::hypot(nx, ny));
-    }
+    for (int i = 0; i < cam.pixels[0]; ++i)
+      if (mask[size_t(j) * cam.pixels[0] + i]) fit_rho_floor_mm_ = std::min(fit_rho_floor_mm_, scene_.pixel_distance_to_source_mm(i, j));
   if (!std::isfinite(fit_rho_floor_mm_)) fit_rho_floor_mm_ = 0;
   for (int c = 0; c < 3; ++c) {
     measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));

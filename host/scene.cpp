@@ -165,6 +165,12 @@ double Scene::face_disc_radius_mm() const {
   return std::min({sp[0], sp[1], tank.size_mm[0] - sp[0], tank.size_mm[1] - sp[1]});
 }
 
+double Scene::pixel_distance_to_source_mm(int i, int j) const {
+  const double p = camera.mm_per_pixel, x0 = camera.origin_mm[0] + i * p, y0 = camera.origin_mm[1] + j * p;
+  const auto& sp = source.position_mm;
+  return std::hypot(std::max({x0 - sp[0], sp[0] - (x0 + p), 0.0}), std::max({y0 - sp[1], sp[1] - (y0 + p), 0.0}));
+}
+
 const Medium& Scene::require_medium() const {
   if (!medium) throw InputError(origin + ": medium: missing (required to evaluate the model)");
   return *medium;

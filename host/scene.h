@@ -73,6 +73,8 @@ struct Scene {
   // The largest disc about the source's axis that lies on the tank's x-y face, mm (radial
   // Monte Carlo bins beyond it would not be whole annuli).
   double face_disc_radius_mm() const;
+  // How near camera pixel (i, j)'s square comes to the source's axis (mm; 0 where it holds it).
+  double pixel_distance_to_source_mm(int i, int j) const;
   const Medium& require_medium() const;  // InputError when the scene has none
 };
 
