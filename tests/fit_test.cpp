@@ -139,36 +139,44 @@ TEST(Fit, TruncatedLegendrePhaseRecoversStrongForwardScattering) {
 // The fit's profile starts just inside its used pixels (most of a sphere's bins lay inside the
 // bulb's excluded disc, and they were traced every evaluation): its sums must equal those of the
 // per-pixel path (which reads no profile) over the used pixels, for the point and a 5 mm bulb,
-// at the fit's usual exclusion and at a wide one (14 pixels), where the grid starts far out.
+// at the fit's usual exclusion and at a wide one (14 pixels), where the grid starts far out; in
+// both precisions, for a moderate medium and the hard ones (g +-0.99, sigma 1e-6, sigma 0.3 with
+// beta 1e-7). In float32 the last is sigma 0.1: at 0.3 its radiance (~1e-26) squared underflows
+// float32's sums (EE = 0; a limit of the float32 reduction, not of the grid).
 TEST(Fit, ItsProfileCoversTheUsedPixelsAndOnlyThem) {
-  for (const bool sphere : {false, true})
-    for (const double extra_px : {0.0, 11.0}) {
-      Scene s = sphere ? testing::sphere_scene(0.01, 0.01, 0.5, 5.0, {8, 8}, {150, 150, 125})
-                       : testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
-      s.camera.pixels = {64, 64};
-      s.camera.mm_per_pixel = 300.0 / 64;
-      const Medium m{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
-      ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
-      fm.set_medium(m);
-      const RgbImage img = fm.render(EvalPath::Pixel);
-      const auto mask = fit::build_mask(s, img, nullptr, exclusion(s) + extra_px * s.camera.mm_per_pixel);
-      fm.upload_measurement(img, mask.mask);
-      const auto sums = fm.reduce(Weighting::Uniform, 1e-12, true);
-      ASSERT_FALSE(fm.last_reduce_projected());
-      for (int c = 0; c < 3; ++c) {
-        // The data are the model itself: E = beta R, so ER = beta RR = sum E^2 / beta.
-        double ee = 0;
-        for (size_t k = 0; k < mask.mask.size(); ++k)
-          if (mask.mask[k]) ee += double(img.channel[c][k]) * img.channel[c][k];
-        const double beta = m.scattering[c];
-        SCOPED_TRACE(std::string(sphere ? "sphere" : "point") + " +" + std::to_string(int(extra_px)) + " px, channel " + "RGB"[c]);
-        EXPECT_NEAR(sums[c].count, double(mask.used), 0.0);
-        EXPECT_NEAR(sums[c].EE, ee, 1e-12 * ee);
-        // float32 data (the image) against the float64 model: 1e-6.
-        EXPECT_NEAR(sums[c].ER, ee / beta, 1e-6 * ee / beta);
-        EXPECT_NEAR(sums[c].RR, ee / (beta * beta), 1e-6 * ee / (beta * beta));
-      }
-    }
+  for (const Precision precision : {Precision::FP64, Precision::FP32})
+    for (const bool sphere : {false, true})
+      for (const double extra_px : {0.0, 11.0})
+        for (const Medium& m : {Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}},
+                                Medium{{1e-6, 0.005, precision == Precision::FP64 ? 0.3 : 0.1}, {1e-6, 0.005, 1e-7}, {0.99, -0.99, 0.0}}}) {
+          Scene s = sphere ? testing::sphere_scene(0.01, 0.01, 0.5, 5.0, {8, 8}, {150, 150, 125})
+                           : testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+          s.camera.pixels = {64, 64};
+          s.camera.mm_per_pixel = 300.0 / 64;
+          ForwardModel fm(context(), s, precision, default_quadrature(precision));
+          fm.set_medium(m);
+          const RgbImage img = fm.render(EvalPath::Pixel);
+          const auto mask = fit::build_mask(s, img, nullptr, exclusion(s) + extra_px * s.camera.mm_per_pixel);
+          fm.upload_measurement(img, mask.mask);
+          const auto sums = fm.reduce(Weighting::Uniform, 1e-12, true);
+          ASSERT_FALSE(fm.last_reduce_projected());
+          for (int c = 0; c < 3; ++c) {
+            // The data are the model itself: E = beta R, so ER = beta RR = sum E^2 / beta.
+            double ee = 0;
+            for (size_t k = 0; k < mask.mask.size(); ++k)
+              if (mask.mask[k]) ee += double(img.channel[c][k]) * img.channel[c][k];
+            const double beta = m.scattering[c];
+            SCOPED_TRACE(std::string(precision_name(precision)) + (sphere ? " sphere" : " point") + " +" +
+                         std::to_string(int(extra_px)) + " px, sigma " + std::to_string(m.extinction[c]) + ", channel " + "RGB"[c]);
+            ASSERT_GT(ee, 0);
+            EXPECT_NEAR(sums[c].count, double(mask.used), 0.0);
+            // float32 data (the image) against the model: 1e-6 in float64; float32 sums 1e-5.
+            const double tol = precision == Precision::FP64 ? 1e-6 : 1e-5;
+            EXPECT_NEAR(sums[c].EE, ee, (precision == Precision::FP64 ? 1e-12 : 1e-6) * ee);
+            EXPECT_NEAR(sums[c].ER, ee / beta, tol * ee / beta);
+            EXPECT_NEAR(sums[c].RR, ee / (beta * beta), tol * ee / (beta * beta));
+          }
+        }
 }
 
 // A simplex's step (no derivatives) on both passes: the same EE, ER, RR, max R and count as
