@@ -520,6 +520,12 @@ FitResult fit_impl(ForwardModel& model, const RgbImage& image, const std::vector
     if (r.stopped == "iteration limit" || r.stopped == "evaluation limit")
       result.warnings.push_back("channel " + ch + ": the optimiser stopped at its " + r.stopped + " without converging");
   }
+  // Uniform weights let the brightest pixels (next to the source) dominate the sums, whose
+  // float32 rounding then hides the dim pixels that fix sigma (docs/FIT.md, "Float32 fits").
+  if (model.precision() == Precision::FP32 && result.weighting == Weighting::Uniform)
+    result.warnings.push_back("float32 with uniform weights: the sums' rounding limits sigma and beta to about 1 % "
+                              "(0.1-4 % measured on noise-free images, more than the reported errors); "
+                              "--precision fp64 or --weighting poisson avoid it");
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   result.evaluations = eval.evaluations;
   return result;

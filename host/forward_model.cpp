@@ -51,6 +51,15 @@ Push fit_push(const Scene& scene, int bins) {
   return Push{cam.pixels[0], cam.pixels[1], 0, bins, int32_t(std::floor(si)), int32_t(std::floor(sj)), 0, 0};
 }
 
+// The power of two that brings a positive peak to [0.5, 1) (0 for none), within float32's
+// exponent range: the fit's sums' scales (PC_FIT_DATA_SCALE, PC_FIT_MODEL_SCALE).
+int scale_exponent(double peak) {
+  if (!(peak > 0) || !std::isfinite(peak)) return 0;
+  int e = 0;
+  std::frexp(peak, &e);
+  return std::clamp(-e, -120, 120);
+}
+
 }  // namespace
 
 const char* path_name(EvalPath p) {
@@ -138,6 +147,7 @@ std::vector<double> build_params(const Scene& s, const Medium& m, const Quadratu
     ch[PC_GRADE] = std::min((1 - g) / (1 + g), 1.0);
     ch[PC_FAR_FACTOR] = sphere ? sphere_far_factor(m.extinction[c] * r) : 1.0;
     ch[PC_FAR_FACTOR_DSIGMA] = sphere ? r * sphere_far_factor_slope(m.extinction[c] * r) : 0.0;
+    ch[PC_FIT_DATA_SCALE] = ch[PC_FIT_MODEL_SCALE] = 1.0;  // reduce() sets them
     // Far-field error ~ (r/d)^2 (1 + (1-|g|)^-2): the lobe must be wide against the cap.
     const double lobe = 1 - std::abs(g);
     ch[PC_FAR_RANGE2] = (sphere && s.source.emission.uniform()) ? q.far_tol / (1 + 1 / (lobe * lobe)) : 0.0;
@@ -537,6 +547,17 @@ void ForwardModel::build_profile(bool fit, bool derivatives) {
   const size_t elem = d ? 8 : 4;
   if (!profile_ || profile_bins_ != bins) profile_ = std::make_unique<vk::Buffer>(ctx_, size_t(bins) * kLineStride * elem);
   profile_bins_ = bins;
+  // The fit's model scale: its largest R (beta = 1) over the profile near 1.
+  for (int c = 0; fit && c < 3; ++c) {
+    double peak = 0;
+    for (int i = 0; i < bins; ++i) {
+      const double rho = radial[i][0], h0 = std::hypot(rho, sp[2]);
+      const double R = scene_.source.intensity[c] * std::exp(-medium_.extinction[c] * h0) * std::abs(lines[i].q[c]) / rho;
+      if (std::isfinite(R)) peak = std::max(peak, R);
+    }
+    model_exp_[c] = scale_exponent(peak);
+    params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_MODEL_SCALE] = std::ldexp(1.0, model_exp_[c]);
+  }
   for (int i = 0; i < bins; ++i) {
     double row[kLineStride] = {};
     for (int c = 0; c < 3; ++c) {
@@ -570,6 +591,10 @@ void ForwardModel::upload_measurement(const RgbImage& image, const std::vector<u
   for (int c = 0; c < 3; ++c) {
     measured_[c] = std::make_unique<vk::Buffer>(ctx_, n * sizeof(float));
     std::copy(image.channel[c].begin(), image.channel[c].end(), measured_[c]->as<float>().data());
+    double peak = 0;
+    for (size_t k = 0; k < n; ++k)
+      if (mask[k] && std::isfinite(image.channel[c][k])) peak = std::max(peak, std::abs(double(image.channel[c][k])));
+    data_exp_[c] = scale_exponent(peak);
   }
   mask_ = std::make_unique<vk::Buffer>(ctx_, (n + 31) / 32 * sizeof(uint32_t));
   auto bits = mask_->as<uint32_t>();
@@ -599,7 +624,9 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
     throw Error(kExitUsage, scene_.origin + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
   params_[P_WEIGHT_FLOOR] = weight_floor;
   if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
-  build_profile(true, derivatives);        // also uploads the parameters
+  for (int c = 0; c < 3; ++c) params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_DATA_SCALE] = std::ldexp(1.0, data_exp_[c]);
+  build_profile(true, derivatives);
+  upload_params();  // with the model scales the profile set
   // Whether pixels need the listed pass depends on the mask and the footprint rule only: a
   // projection found useless stays so until either changes.
   // Where most pixels need s x s > 1 footprints (coarse pixels: sigma p large), the listed
@@ -708,9 +735,11 @@ void ForwardModel::project(Weighting weighting) {
         const size_t at = size_t(k) * kSums + c * 16 + q;
         v[q] = d ? project_partial_->as<double>()[at] : double(project_partial_->as<float>()[at]);
       }
-      for (int a = 0; a < 4; ++a) pr.D[c][k + a] += v[a];
-      for (int e = 0; e < 10; ++e) pr.G[c][4 * (k + kRow[e]) + (kCol[e] - kRow[e])] += v[4 + e];
-      pr.EE[c] += v[14];
+      // The data were scaled by 2^ea, the weights' model with them (fit_reduce's sums).
+      const int ea = data_exp_[c], pw = int(weighting);
+      for (int a = 0; a < 4; ++a) pr.D[c][k + a] += std::ldexp(v[a], (pw - 1) * ea);
+      for (int e = 0; e < 10; ++e) pr.G[c][4 * (k + kRow[e]) + (kCol[e] - kRow[e])] += std::ldexp(v[4 + e], pw * ea);
+      pr.EE[c] += std::ldexp(v[14], (pw - 2) * ea);
       pr.count[c] += v[15];
     }
   pr.valid = true;
@@ -745,6 +774,12 @@ std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bo
         size_t at = size_t(g) * kSums + c * 12 + k;
         v[k] = d ? partial_->as<double>()[at] : double(partial_->as<float>()[at]);
       }
+      // Undo the scales: data (and the weights' model) x 2^ea, model x 2^eb; weights 1/model^pw.
+      const int ea = data_exp_[c], eb = model_exp_[c], pw = int(weighting);
+      for (int k : {0}) v[k] = std::ldexp(v[k], (pw - 2) * ea);
+      for (int k : {1, 2, 3}) v[k] = std::ldexp(v[k], (pw - 1) * ea - eb);
+      for (int k : {4, 5, 6, 7, 8, 9}) v[k] = std::ldexp(v[k], pw * ea - 2 * eb);
+      v[10] = std::ldexp(v[10], -eb);
       ChannelSums& s = out[c];
       s.EE += v[0], s.ER += v[1], s.ERs += v[2], s.ERg += v[3], s.RR += v[4], s.RRs += v[5], s.RRg += v[6];
       s.RsRs += v[7], s.RsRg += v[8], s.RgRg += v[9], s.max_R = std::max(s.max_R, v[10]), s.count += v[11];

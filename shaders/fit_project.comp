@@ -96,10 +96,11 @@ void main() {
         A[2] = -f * (f - REAL(1)) * (f - REAL(3)) / REAL(2) / rho;
         A[3] = f * (f - REAL(1)) * (f - REAL(2)) / REAL(6) / rho;
         for (int c = 0; c < 3; ++c) {
-          REAL e = REAL(measured(c, idx));
+          const REAL a = channel(c, PC_FIT_DATA_SCALE);  // (the A are geometry: unscaled)
+          REAL e = REAL(measured(c, idx)) * a;
           REAL w = REAL(1);
           if (WEIGHTING != 0) {
-            REAL model = max(REAL(weight_model(c, idx)), P(P_WEIGHT_FLOOR));
+            REAL model = max(REAL(weight_model(c, idx)), P(P_WEIGHT_FLOOR)) * a;
             w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
           }
           int o = c * SUMS;

@@ -69,7 +69,7 @@ void main() {
         }
         REAL wfp = footprint_weight(s, a) * footprint_weight(s, b);
         for (int c = 0; c < 3; ++c) {
-          REAL scale = wfp * channel(c, PC_INTENSITY) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
+          REAL scale = wfp * channel(c, PC_INTENSITY) * channel(c, PC_FIT_MODEL_SCALE) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
           R[c] += scale * q[c];
           if (DERIVATIVES) {
             Rs[c] += scale * (qs[c] - h0 * q[c]);  // d/dsigma of e^{-sigma h0} q
@@ -79,10 +79,11 @@ void main() {
       }
     }
     for (int c = 0; c < 3; ++c) {
-      REAL e = REAL(measured(c, k));
+      const REAL a = channel(c, PC_FIT_DATA_SCALE);
+      REAL e = REAL(measured(c, k)) * a;
       REAL w = REAL(1);
       if (WEIGHTING != 0) {
-        REAL model = max(REAL(weight_model(c, k)), P(P_WEIGHT_FLOOR));
+        REAL model = max(REAL(weight_model(c, k)), P(P_WEIGHT_FLOOR)) * a;
         w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
       }
       int o = c * SUMS;

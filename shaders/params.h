@@ -17,6 +17,11 @@
 #define PC_FAR_FACTOR 7   // sphere far field = point with I0 * this (attenuation over the bulb)
 #define PC_FAR_RANGE2 8   // sphere: use the far-field form where (r/d)^2 is below this
 #define PC_FAR_FACTOR_DSIGMA 9  // d PC_FAR_FACTOR / d sigma, mm (the fit's derivatives)
+// The fit's sums: data and weight models x PC_FIT_DATA_SCALE, the model x PC_FIT_MODEL_SCALE
+// (powers of two, so exact; the host divides them out): float32's squares of a dim image's
+// radiance (< ~1e-19) would underflow, and 1/model^2 overflow.
+#define PC_FIT_DATA_SCALE 10
+#define PC_FIT_MODEL_SCALE 11
 
 // Geometry (mm).
 #define P_SOURCE_X 40

@@ -2,6 +2,7 @@
 // the truth and against the Cramer-Rao bound the fit reports.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -141,14 +142,13 @@ TEST(Fit, TruncatedLegendrePhaseRecoversStrongForwardScattering) {
 // per-pixel path (which reads no profile) over the used pixels, for the point and a 5 mm bulb,
 // at the fit's usual exclusion and at a wide one (14 pixels), where the grid starts far out; in
 // both precisions, for a moderate medium and the hard ones (g +-0.99, sigma 1e-6, sigma 0.3 with
-// beta 1e-7). In float32 the last is sigma 0.1: at 0.3 its radiance (~1e-26) squared underflows
-// float32's sums (EE = 0; a limit of the float32 reduction, not of the grid).
+// beta 1e-7: its radiance, ~1e-26, squared underflowed float32's sums before they were scaled).
 TEST(Fit, ItsProfileCoversTheUsedPixelsAndOnlyThem) {
   for (const Precision precision : {Precision::FP64, Precision::FP32})
     for (const bool sphere : {false, true})
       for (const double extra_px : {0.0, 11.0})
         for (const Medium& m : {Medium{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}},
-                                Medium{{1e-6, 0.005, precision == Precision::FP64 ? 0.3 : 0.1}, {1e-6, 0.005, 1e-7}, {0.99, -0.99, 0.0}}}) {
+                                Medium{{1e-6, 0.005, 0.3}, {1e-6, 0.005, 1e-7}, {0.99, -0.99, 0.0}}}) {
           Scene s = sphere ? testing::sphere_scene(0.01, 0.01, 0.5, 5.0, {8, 8}, {150, 150, 125})
                            : testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
           s.camera.pixels = {64, 64};
@@ -285,6 +285,97 @@ TEST(Fit, ProjectedSumsHoldAtHardMediaInBothPrecisions) {
       expect_same_without_derivatives(fm, w, 1e-12, exact, proj, p == Precision::FP64 ? 1e-12 : 1e-6);
     }
     std::printf("%s, hard media: projected vs plain sums, worst relative difference %.2g\n", precision_name(p), worst);
+  }
+}
+
+// HDR data in any units: float32 fits with the source (and so the image) at 2^-83 and 2^83 W/sr
+// (~1e-25, ~1e25: the sums' squares beyond float32's range either way, below 1e-38 or above
+// 3e38, until the fit's sums were scaled by powers of two) give bit for bit the estimates and
+// errors at 1 W/sr, for each weighting (the plain pass: a deterministic order); at 1e-25 and
+// 1e25 W/sr (the data rounded differently) the Poisson fit still recovers the medium.
+TEST(Fit, Float32FitsAreIndifferentToTheRadianceUnits) {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+  s.camera.pixels = {64, 64};
+  s.camera.mm_per_pixel = 300.0 / 64;
+  const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  const Case c{truth, Medium{{0.02, 0.01, 0.02}, {0.01, 0.005, 0.01}, {0.5, 0.2, 0.1}}};
+  auto fit_at = [&](double intensity, Weighting w) {
+    Scene at = s;
+    at.source.intensity = {intensity, intensity, intensity};
+    ForwardModel fm(context(), at, Precision::FP32, default_quadrature(Precision::FP32));
+    return fit_synthetic(fm, c, fit::Method::LevenbergMarquardt, w);
+  };
+  for (const Weighting w : {Weighting::Uniform, Weighting::Poisson, Weighting::Relative}) {
+    const fit::FitResult one = fit_at(1.0, w);
+    // Uniform weights in float32 carry percent errors at fine pixels (docs/FIT.md): said.
+    const bool warned = std::any_of(one.warnings.begin(), one.warnings.end(),
+                                    [](const std::string& s) { return s.find("float32 with uniform weights") != std::string::npos; });
+    EXPECT_EQ(warned, w == Weighting::Uniform);
+    for (const int e : {-83, 83}) {
+      const fit::FitResult r = fit_at(std::ldexp(1.0, e), w);
+      for (int ch = 0; ch < 3; ++ch) {
+        SCOPED_TRACE("weighting " + std::to_string(int(w)) + ", 2^" + std::to_string(e) + " W/sr, channel " + "RGB"[ch]);
+        const auto &a = one.channels[ch], &b = r.channels[ch];
+        EXPECT_EQ(b.extinction, a.extinction);
+        EXPECT_EQ(b.scattering, a.scattering);
+        EXPECT_EQ(b.g, a.g);
+        EXPECT_EQ(b.sd_extinction, a.sd_extinction);
+        EXPECT_EQ(b.sd_g, a.sd_g);
+        EXPECT_EQ(b.rms_error_percent, a.rms_error_percent);
+      }
+    }
+  }
+  for (const double intensity : {1e-25, 1e25}) {
+    const fit::FitResult r = fit_at(intensity, Weighting::Poisson);
+    for (int ch = 0; ch < 3; ++ch) {
+      SCOPED_TRACE(std::to_string(intensity) + " W/sr, channel " + "RGB"[ch]);
+      // float32's noise-free recovery here: within 6e-5 at 1 W/sr and at these (measured).
+      EXPECT_NEAR(r.channels[ch].extinction, truth.extinction[ch], 5e-4 * truth.extinction[ch]);
+      EXPECT_NEAR(r.channels[ch].scattering, truth.scattering[ch], 5e-4 * truth.scattering[ch]);
+      EXPECT_NEAR(r.channels[ch].g, truth.g[ch], 5e-4);
+    }
+  }
+}
+
+// The projection's sums (fine pixels) undo the scales too: the image at 2^-83 W/sr gives the
+// sums at 1 W/sr times the powers of two they carry, for each weighting (float32's rounding:
+// the listed pixels' order is an atomic's).
+TEST(Fit, Float32ProjectedSumsAreIndifferentToTheRadianceUnits) {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+  s.camera.pixels = {400, 300};
+  s.camera.mm_per_pixel = 0.15;
+  s.camera.origin_mm = {147, 147};
+  const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
+  const Medium other{{0.015, 0.015, 0.02}, {0.015, 0.015, 0.02}, {0.7, 0.3, 0.1}};
+  std::array<std::array<ChannelSums, 3>, 3> at_one;
+  for (const int e : {0, -83}) {
+    Scene at = s;
+    at.source.intensity = {std::ldexp(1.0, e), std::ldexp(1.0, e), std::ldexp(1.0, e)};
+    ForwardModel fm(context(), at, Precision::FP32, default_quadrature(Precision::FP32));
+    fm.set_medium(truth);
+    RgbImage img = fm.render(EvalPath::Radial);
+    auto mask = fit::build_mask(at, img, nullptr, exclusion(at));
+    fm.upload_measurement(img, mask.mask);
+    fm.set_medium(other);
+    fm.update_weight_model();
+    for (const Weighting w : {Weighting::Uniform, Weighting::Poisson, Weighting::Relative}) {
+      const int pw = int(w);
+      const auto sums = fm.reduce(w, std::ldexp(1e-9, e));
+      ASSERT_TRUE(fm.last_reduce_projected());
+      if (e == 0) {
+        at_one[pw] = sums;
+        continue;
+      }
+      for (int ch = 0; ch < 3; ++ch) {
+        const auto &a = at_one[pw][ch], &b = sums[ch];
+        // data and model both carry 2^e: EE, ER, RR (and their derivatives) 2^(2e), weights 2^(-pw e)
+        const double k = std::ldexp(1.0, (2 - pw) * e);
+        const double one[] = {a.EE, a.ER, a.ERs, a.ERg, a.RR, a.RRs, a.RRg, a.RsRs, a.RsRg, a.RgRg};
+        const double got[] = {b.EE, b.ER, b.ERs, b.ERg, b.RR, b.RRs, b.RRg, b.RsRs, b.RsRg, b.RgRg};
+        for (int q = 0; q < 10; ++q)
+          EXPECT_NEAR(got[q] / k, one[q], 1e-5 * std::abs(one[q])) << "weighting " << pw << " channel " << ch << " sum " << q;
+      }
+    }
   }
 }
 
