@@ -1,6 +1,8 @@
 // The fit's cost and its parts (issue 3): loading a half-float RGB EXR, masking, one device
 // evaluation (profile + per-pixel reduction), and the end-to-end fit.
 //   BM_LoadHalfExr/<W>x<H>, BM_Mask/<W>x<H>, BM_Evaluation/<W>x<H>, BM_Fit/<W>x<H>
+//   BM_EvaluationSource/<point|sphere5>/<N>x<N>: one LM evaluation with the source at the
+//   tank's centre, the point or a 5 mm bulb (8 x 8 cap samples), the fit's default mask.
 #include <benchmark/benchmark.h>
 
 #include <ImfRgbaFile.h>
@@ -59,6 +61,22 @@ void BM_Evaluation(benchmark::State& state, int w, int h, bool derivatives) {
   state.counters["pixels/s"] = benchmark::Counter(double(w) * h * state.iterations(), benchmark::Counter::kIsRate);
 }
 
+// What a bulb costs a fit evaluation (its profile's radii start at the used pixels, outside the
+// bulb's radius + 3 pixels, so the cap is traced only there); a noise-free rendering as data.
+void BM_EvaluationSource(benchmark::State& state, double radius_mm, int n) {
+  Scene s = tank_scene(n, n);
+  s.source.position_mm = {150, 150, 125};
+  s.camera.origin_mm = {0, 0};
+  if (radius_mm > 0) s.source.kind = Source::Kind::Sphere, s.source.radius_mm = radius_mm, s.source.samples = {8, 8};
+  ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage img = fm.render(EvalPath::Radial);
+  fm.upload_measurement(img, fit::build_mask(s, img, nullptr, radius_mm + 3 * s.camera.mm_per_pixel).mask);
+  fm.set_medium(Medium{{0.012, 0.012, 0.015}, {0.011, 0.011, 0.013}, {0.85, 0.85, 0.8}});  // near, not at, the truth
+  fm.reduce(Weighting::Poisson, 1e-12);
+  for (auto _ : state) benchmark::DoNotOptimize(fm.reduce(Weighting::Poisson, 1e-12)[0].ER);
+  state.counters["projected"] = fm.last_reduce_projected() ? 1 : 0;
+}
+
 void BM_Fit(benchmark::State& state, int w, int h) {
   std::string path = half_exr(w, h);
   Scene s = tank_scene(w, h);
@@ -84,6 +102,10 @@ BENCHMARK_CAPTURE(BM_Mask, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)
 BENCHMARK_CAPTURE(BM_Evaluation, 512x512, 512, 512, true)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Evaluation, 512x512_no_derivatives, 512, 512, false)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Evaluation, 3504x2336, 3504, 2336, true)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK_CAPTURE(BM_EvaluationSource, point/64x64, 0.0, 64)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_EvaluationSource, sphere5/64x64, 5.0, 64)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_EvaluationSource, point/512x512, 0.0, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_EvaluationSource, sphere5/512x512, 5.0, 512)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Fit, 512x512, 512, 512)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 BENCHMARK_CAPTURE(BM_Fit, 3504x2336, 3504, 2336)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 
