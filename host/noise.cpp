@@ -7,6 +7,10 @@
 
 namespace dilute {
 
+namespace {
+constexpr double kPoissonNormalFrom = 0x1p50;  // ~1.1e15 counts
+}  // namespace
+
 NoiseModel parse_noise(const std::string& spec) {
   auto colon = spec.find(':');
   std::string kind = spec.substr(0, colon);
@@ -40,7 +44,15 @@ void add_noise(RgbImage& img, const NoiseModel& noise, uint64_t seed) {
           std::normal_distribution<double> n(0.0, noise.parameter);
           row[i] = float(row[i] + n(rng));
         } else {
-          double mean = std::max(0.0, double(row[i])) * noise.parameter;
+          const double e = std::max(0.0, double(row[i])), mean = e * noise.parameter;
+          if (mean > kPoissonNormalFrom) {
+            // libstdc++'s Poisson never returns beyond long long (a bright HDR pixel at a high
+            // gain hung the render); here the Poisson is normal to its skewness 1/sqrt(mean) <
+            // 3e-8, below float32's rounding. Relative form: mean * gain cannot overflow.
+            std::normal_distribution<double> n(0.0, 1.0);
+            row[i] = float(e + std::sqrt(e / noise.parameter) * n(rng));
+            continue;
+          }
           std::poisson_distribution<long long> p(mean > 0 ? mean : 1e-300);
           row[i] = float(mean > 0 ? double(p(rng)) / noise.parameter : 0.0);
         }
