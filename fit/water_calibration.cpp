@@ -9,8 +9,10 @@
 namespace dilute::fit {
 
 namespace {
-// The largest half float: an HDR merge clips there.
+// The largest half float: an HDR merge saved as half clips there (a float channel may hold
+// more: a bulb in camera units above 65504 is not clipped).
 constexpr float kHalfMax = 65504.0f;
+bool at_half_ceiling(const RgbImage& img, int c, float v) { return img.half[c] && v >= kHalfMax; }
 }  // namespace
 
 BulbCalibration calibrate_bulb(const Scene& scene, const RgbImage& water, const std::string& water_path,
@@ -43,11 +45,11 @@ BulbCalibration calibrate_bulb(const Scene& scene, const RgbImage& water, const 
       const double z_front = sp[2] - std::sqrt(r * r - rho * rho);  // depth of the bulb's front surface
       for (int c = 0; c < 3; ++c) {
         const float w = water.channel[c][k], m = medium.channel[c][k];
-        if (!std::isfinite(w) || !(w > 0) || w >= kHalfMax)
+        if (!std::isfinite(w) || !(w > 0) || at_half_ceiling(water, c, w))
           throw InputError(water_path + ": bulb pixel (" + std::to_string(i) + ", " + std::to_string(j) + ") is " +
                            (std::isfinite(w) ? (w > 0 ? "clipped" : "not positive") : "not finite") +
                            ": the water image must show the bulb unclipped");
-        if (!std::isfinite(m) || !(m > 0) || m >= kHalfMax)
+        if (!std::isfinite(m) || !(m > 0) || at_half_ceiling(medium, c, m))
           throw InputError(medium_path + ": bulb pixel (" + std::to_string(i) + ", " + std::to_string(j) + ") is " +
                            (std::isfinite(m) ? (m > 0 ? "clipped" : "not positive") : "not finite") +
                            ": the bulb must be seen through the medium for --water");

@@ -285,6 +285,7 @@ RgbImage read_rgb(Imf::IStream& stream, uint64_t total_bytes, const std::string&
   }
   in.setFrameBuffer(fb);
   in.readPixels(dw.min.y, dw.max.y);
+  for (int c = 0; c < 3; ++c) img.half[c] = h.channels().findChannel(kNames[c])->type == Imf::HALF;
   // Half floats keep 11 bits only down to 6.1e-5; below they lose precision fast (a fit of
   // physical radiances stored so moved sigma by 4 % in the robustness test).
   for (int c = 0; c < 3 && warnings; ++c) {

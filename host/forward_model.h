@@ -23,6 +23,8 @@ const char* path_name(EvalPath p);
 struct RgbImage {
   int width = 0, height = 0;
   std::vector<float> channel[3];  // row-major, row 0 at the top (y = origin + (j + 1/2) p)
+  // Read from half-float channels (read_rgb_exr): they end at 65504, where an HDR merge clips.
+  std::array<bool, 3> half{};
 };
 
 // One line of sight: reduced scattering q, bulb radiance lq before attenuation, hit depth.

@@ -395,6 +395,41 @@ TEST(Fit, CalibrationWarnsWhereTheDimmingDisagreesWithTheFit) {
   EXPECT_NE(r.warnings[1].find("same bulb"), std::string::npos);
 }
 
+// The water calibration refuses a clipped disk, and only that: a float image may hold a bulb
+// brighter than half's ceiling (camera units; it was refused as "clipped"), a half channel at
+// 65504 is clipped. The bulb here: I0 = 1e7 W/sr, r 6 mm, its disk ~9e4 W mm^-2 sr^-1.
+TEST(Fit, WaterCalibrationRefusesHalfsCeilingNotBrightFloats) {
+  Scene s = testing::sphere_scene(0.0, 0.0, 0.0, 6.0, {8, 8});
+  s.camera.pixels = {96, 96};
+  s.camera.mm_per_pixel = 1.25;
+  s.camera.origin_mm = {90, 90};
+  s.effects.direct = true;
+  s.source.intensity = {1e7, 1e7, 1e7};
+  ForwardModel water_fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage water = water_fm.render(EvalPath::Radial);
+  Scene m = s;
+  m.medium = Medium{{0.012, 0.02, 0.03}, {0.011, 0.012, 0.006}, {0.9, 0.5, -0.3}};
+  ForwardModel medium_fm(context(), m, Precision::FP64, default_quadrature(Precision::FP64));
+  const RgbImage medium = medium_fm.render(EvalPath::Radial);
+  const fit::BulbCalibration cal = fit::calibrate_bulb(s, water, "water.exr", medium, "medium.exr");
+  ASSERT_GT(cal.pixels, 0u);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_GT(cal.water_radiance[c], 65504.0);
+    EXPECT_NEAR(cal.intensity[c], 1e7, 1e-6 * 1e7);
+  }
+  RgbImage clipped = water;
+  for (auto& ch : clipped.channel)
+    for (float& v : ch) v = std::min(v, 65504.0f);  // what a merge saved as half holds
+  clipped.half = {true, true, true};
+  try {
+    fit::calibrate_bulb(s, clipped, "water_half.exr", medium, "medium.exr");
+    ADD_FAILURE() << "a disk at half's ceiling was taken";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("water_half.exr: bulb pixel"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("clipped"), std::string::npos) << e.what();
+  }
+}
+
 // A PNG mask: alpha where the image has transparency, else nonzero colour.
 TEST(Fit, PngMasksFollowAlphaElseColour) {
   Scene s = camera_scene(16);

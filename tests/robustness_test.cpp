@@ -402,6 +402,9 @@ TEST_F(Robustness, ImagesTheFitIsGiven) {
     for (float& x : v) x *= 1e4f;
   write_scanline(path("half.exr"), bright, {{"R", Imf::HALF}, {"G", Imf::HALF}, {"B", Imf::HALF}});
   write_scanline(path("mixed.exr"), bright, {{"R", Imf::HALF}, {"G", Imf::FLOAT}, {"B", Imf::FLOAT}});
+  // Which channels were half (the water calibration's clip test reads it: half ends at 65504).
+  EXPECT_EQ(dilute::read_rgb_exr(path("mixed.exr")).half, (std::array<bool, 3>{true, false, false}));
+  EXPECT_EQ(dilute::read_rgb_exr(path("tiled.exr")).half, (std::array<bool, 3>{false, false, false}));
   write_scanline(path("half_dim.exr"), base, {{"R", Imf::HALF}, {"G", Imf::HALF}, {"B", Imf::HALF}});
   write_scanline(path("uint.exr"), base, {{"R", Imf::UINT}, {"G", Imf::UINT}, {"B", Imf::UINT}});
   Planes depth{base.w, base.h, {{"Z", std::vector<float>(base.ch.at("R").size(), 100.0f)}}};
