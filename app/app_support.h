@@ -2,7 +2,10 @@
 #pragma once
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
+#include <cfloat>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <initializer_list>
@@ -40,6 +43,31 @@ inline void check_camera_size(const std::string& path, const RgbImage& img, cons
     throw InputError(path + ": is " + std::to_string(img.width) + " x " + std::to_string(img.height) +
                      " pixels, the scene's camera " + std::to_string(scene.camera.pixels[0]) + " x " +
                      std::to_string(scene.camera.pixels[1]));
+}
+
+// A rendering goes to a float32 EXR: radiance beyond its range would be written as inf (refused),
+// and below its normal range loses bits until it is 0 (said). The source's units choose the scale.
+inline void check_float32_range(const Scene& scene, const RgbImage& img) {
+  size_t nonfinite = 0, positive = 0, subnormal = 0;
+  for (const auto& ch : img.channel)
+    for (float v : ch) {
+      if (!std::isfinite(v)) ++nonfinite;
+      else if (v > 0) ++positive, subnormal += v < FLT_MIN;
+    }
+  if (nonfinite > 0)
+    throw Error(kExitUsage, scene.origin + ": " + std::to_string(nonfinite) +
+                                " pixel values of the rendering exceed float32's range (3.4e38), the EXR's: give the source's "
+                                "intensity in smaller units");
+  const bool lit = scene.effects.direct || scene.effects.multiple ||
+                   (scene.effects.single && scene.medium &&
+                    std::any_of(scene.medium->scattering.begin(), scene.medium->scattering.end(), [](double b) { return b > 0; }));
+  if (positive == 0 && lit)
+    std::fprintf(stderr, "dilute: warning: %s: every pixel of the rendering is 0 (below float32's range, the EXR's?): give the "
+                         "source's intensity in larger units\n", scene.origin.c_str());
+  else if (subnormal > positive / 100)
+    std::fprintf(stderr, "dilute: warning: %s: %d %% of the rendering's positive pixel values lie below float32's normal range "
+                         "(1.2e-38), with fewer than 24 bits: give the source's intensity in larger units\n",
+                 scene.origin.c_str(), int(std::lround(100.0 * double(subnormal) / double(positive))));
 }
 
 }  // namespace dilute::cmd

@@ -218,6 +218,7 @@ int main(int argc, char** argv) {
       }
       std::optional<RgbImage> se;
       if (scene.effects.multiple) se = cmd::add_multiple_scattering(ctx, scene, img, multiple);
+      cmd::check_float32_range(scene, img);
       add_noise(img, noise, seed);
       std::string effects;  // what this image holds (kEffectsAttribute): the fit's auto transport reads it
       for (const auto& [on, name] : {std::pair{scene.effects.single, "single"}, std::pair{scene.effects.direct, "direct"},

@@ -252,6 +252,7 @@ class ProfileCost {
       point.source.kind = Source::Kind::Point;
       point.source.radius_mm = 0;
       point.effects.direct = false;
+      point.source.intensity = {1, 1, 1};  // it traces q only (I0 is applied here, in double): float32 holds any units
       point_ = std::make_unique<ForwardModel>(model.context(), point, Precision::FP32, default_quadrature(Precision::FP32));
     }
     model_ = point_ ? point_.get() : &model;

@@ -262,7 +262,17 @@ void ForwardModel::upload_params() {
     param_buffer_->write(std::span<const double>(params_));
   } else {
     auto dst = param_buffer_->as<float>();
-    for (size_t i = 0; i < params_.size(); ++i) dst[i] = float(params_[i]);
+    for (size_t i = 0; i < params_.size(); ++i) {
+      dst[i] = float(params_[i]);
+      // A finite scene value beyond float32 would run as inf (an image of inf, written as if fine).
+      if (std::isfinite(params_[i]) && !std::isfinite(dst[i])) {
+        const bool intensity = i < P_CHANNEL + 3 * P_CHANNEL_STRIDE && (i - P_CHANNEL) % P_CHANNEL_STRIDE == PC_INTENSITY;
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%.3g", params_[i]);
+        throw Error(kExitUsage, scene_.origin + ": " + (intensity ? "the source's intensity " : "a scene value ") + buf +
+                                    " exceeds float32's range (3.4e38): use --precision fp64, or smaller units");
+      }
+    }
   }
 }
 
