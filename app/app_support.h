@@ -62,8 +62,8 @@ inline void check_float32_range(const Scene& scene, const RgbImage& img) {
                    (scene.effects.single && scene.medium &&
                     std::any_of(scene.medium->scattering.begin(), scene.medium->scattering.end(), [](double b) { return b > 0; }));
   if (positive == 0 && lit)
-    std::fprintf(stderr, "dilute: warning: %s: every pixel of the rendering is 0 (below float32's range, the EXR's?): give the "
-                         "source's intensity in larger units\n", scene.origin.c_str());
+    std::fprintf(stderr, "dilute: warning: %s: every pixel of the rendering is 0, its radiance below float32's range (the "
+                         "EXR's): larger intensity units lift it, unless the medium absorbs it all\n", scene.origin.c_str());
   else if (subnormal > positive / 100)
     std::fprintf(stderr, "dilute: warning: %s: %d %% of the rendering's positive pixel values lie below float32's normal range "
                          "(1.2e-38), with fewer than 24 bits: give the source's intensity in larger units\n",

@@ -220,6 +220,9 @@ int main(int argc, char** argv) {
       if (scene.effects.multiple) se = cmd::add_multiple_scattering(ctx, scene, img, multiple);
       cmd::check_float32_range(scene, img);
       add_noise(img, noise, seed);
+      for (const auto& ch : img.channel)  // finite before: any non-finite value now is the noise's
+        if (std::any_of(ch.begin(), ch.end(), [](float v) { return !std::isfinite(v); }))
+          throw Error(kExitUsage, "--noise " + noise_spec + ": the noisy image exceeds float32's range (3.4e38), the EXR's");
       std::string effects;  // what this image holds (kEffectsAttribute): the fit's auto transport reads it
       for (const auto& [on, name] : {std::pair{scene.effects.single, "single"}, std::pair{scene.effects.direct, "direct"},
                                      std::pair{scene.effects.multiple, "multiple"}})

@@ -253,13 +253,21 @@ int run_sweep(const SweepCommand& a) {
     if (tty) std::fprintf(stderr, "\rdilute: sweep validity: %zu points: %5.1f %%", media.size(), 100.0 * double(done) / double(total));
   };
   const std::vector<MonteCarloProfile> mc = run_monte_carlo_sweep(ctx, scene, media, set);
-  for (size_t i = 0; i < pts.size(); ++i)
+  size_t thick = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
     pts[i].energy_difference = mc[i].multiple_fraction, pts[i].std_error = mc[i].multiple_fraction_se;
+    thick += capped_share(mc[i]) > kCappedWarnShare;
+  }
   if (tty) std::fprintf(stderr, "\n");
   if (!InterruptScope::interrupted())
     std::fprintf(stderr, "dilute: sweep validity: %zu points x %llu photons in %.2f s (%.3g points/s)\n", pts.size(),
                  (unsigned long long)a.photons, mc[0].seconds, double(pts.size()) / mc[0].seconds);
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
+  if (thick > 0)
+    std::fprintf(stderr,
+                 "dilute: warning: sweep validity: at %zu points more than %.1g %% of the emitted energy was still in the medium "
+                 "after %d scattering orders: their higher orders (the share single scattering misses) are underestimates\n",
+                 thick, 100 * kCappedWarnShare, set.max_bounces);
   interrupt.close();
   std::string csv = kValidityHeader + "\n";
   char buf[160];

@@ -75,6 +75,12 @@ struct MonteCarloEnergy {
   double seconds = 0;
 };
 
+// The share of the emitted energy still in the medium after max_bounces orders (tallied as
+// capped): above kCappedWarnShare the higher orders are incomplete, an underestimate (an
+// optically thick medium: a random walk of more than ~3000 steps to reach a wall).
+inline constexpr double kCappedWarnShare = 1e-3;
+inline double capped_share(const MonteCarloEnergy& e) { return e.emitted > 0 ? e.capped / e.emitted : 0.0; }
+
 struct MonteCarloProfile : MonteCarloEnergy {
   std::vector<double> rho_edges_mm;                 // bins + 1 (tent: the centres, bins of them)
   std::array<std::vector<double>, 2> radiance;      // [0] single, [1] multiple: W mm^-2 sr^-1 per bin

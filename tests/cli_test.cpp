@@ -383,6 +383,17 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   EXPECT_NE(r.err.find("(balance"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("per photon, to rounding"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("in expectation only"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("still in the medium"), std::string::npos) << r.err;
+  // An optically thick medium (sigma 10 mm^-1, albedo 1: ~2e6 steps to a wall) keeps its energy
+  // past the 3000 orders: the profile lacks it, and says so (it wrote zeros, silently).
+  write("thick.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 10, "scattering": 10, "g": 0},
+      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  Result t = run("simulate " + path("thick.json") + " --photons 4096 --bins 12 -o " + path("thick.csv"));
+  ASSERT_EQ(t.code, 0) << t.err;
+  EXPECT_NE(t.err.find("warning: channel R: 100 % of the emitted energy was still in the medium after 3000 scattering orders"),
+            std::string::npos) << t.err;
   centred("forward.json", "0.96");
   Result f = run("simulate " + path("forward.json") + " --photons 65536 --bins 12 -o " + path("mc_forward.csv"));
   ASSERT_EQ(f.code, 0) << f.err;

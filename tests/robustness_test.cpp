@@ -577,7 +577,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"scene", "unknown effect", render("effect_unknown.json"), 4, "effect_unknown.json: effects: unknown effect", out},
       {"scene", "intensity 1e39 W/sr, beyond float32, in float32", {"render", "DIR/intensity_1e39.json", "-o", "DIR/out.exr", "--precision", "fp32"}, 2, "intensity_1e39.json: the source's intensity 1e+39 exceeds float32's range", out},
       {"scene", "intensity 1e44 W/sr: radiance beyond the EXR's float32", {"render", "DIR/intensity_1e44.json", "-o", "DIR/out.exr", "--precision", "fp64"}, 2, "intensity_1e44.json: ", out},
-      {"scene", "intensity 1e-44 W/sr: radiance below float32", render("intensity_1e-44.json"), 0, "intensity_1e-44.json: every pixel of the rendering is 0", out},
+      {"scene", "intensity 1e-44 W/sr: radiance below float32", render("intensity_1e-44.json"), 0, "intensity_1e-44.json: every pixel of the rendering is 0, its radiance below float32", out},
       {"request", "10^9 pixels (40000 x 25000)", render("giga_pixels.json"), 4, "at most 1e8 are supported", out},
       {"request", "9e7 pixels: a plane beyond one 128 MiB device buffer", render("beyond_buffer.json"), 2, "this device's limit (maxStorageBufferRange)", out, How{{"DILUTE_MAX_BUFFER_BYTES=134217728"}}},
       {"request", "10^12 photons (render)", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--photons", "1000000000000"}, 2, "--photons must be 1..2^31", out},
@@ -599,6 +599,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"full transport", "pixel blocks below 16 pixels (--max-pixels 8)", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--transport", "full", "--max-pixels", "8"}, 2, "--max-pixels", {"DIR/out.json"}},
       {"other inputs", "a PNG mask cut short", {"fit", "DIR/img.exr", "--scene", "DIR/start.json", "-o", "DIR/out.json", "--mask", "DIR/truncated.png"}, 4, "truncated.png: cannot read the PNG mask", {"DIR/out.json"}},
       {"command line", "unknown option", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--colour", "blue"}, 2, "--colour", out},
+      {"command line", "Gaussian noise beyond float32 (sd 1e300)", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--noise", "gaussian:1e300"}, 2, "--noise gaussian:1e300: the noisy image exceeds float32's range", out},
       {"command line", "unknown noise model", {"render", "DIR/scene.json", "-o", "DIR/out.exr", "--noise", "laser:3"}, 2, "--noise", out},
       {"command line", "no subcommand", {}, 2, "subcommand", out},
   };
