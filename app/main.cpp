@@ -34,6 +34,13 @@ struct DeviceOption {
   std::optional<uint32_t> get() const { return index < 0 ? std::nullopt : std::optional<uint32_t>(uint32_t(index)); }
 };
 
+// "300", "0.5": a scene length as written (no trailing zeros).
+std::string fmt_number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
 Precision parse_precision(const std::string& s) { return s == "fp64" ? Precision::FP64 : Precision::FP32; }
 EvalPath parse_path(const std::string& s) {
   return s == "radial" ? EvalPath::Radial : s == "pixel" ? EvalPath::Pixel : EvalPath::Auto;
@@ -172,6 +179,14 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "dilute: note: model evaluates the analytic effects (single, direct) at points; the scene's "
                              "\"multiple\"/\"auto\" is rendered by `dilute render` (Monte Carlo) only\n");
       auto points = read_points_csv(points_path);
+      // The line integral is the slab's: off the tank's face it would give a number for no
+      // medium (the renderer's footprints count 0 there).
+      const auto& tank = scene.tank.size_mm;
+      for (const auto& pt : points)
+        if (!(pt[0] >= 0 && pt[0] <= tank[0] && pt[1] >= 0 && pt[1] <= tank[1]))
+          throw InputError(points_path + ": point (" + std::to_string(pt[0]) + ", " + std::to_string(pt[1]) +
+                           ") mm lies off the tank's face (0.." + fmt_number(tank[0]) + " x 0.." + fmt_number(tank[1]) +
+                           " mm): no medium on its line of sight");
       if (!out_path.empty()) check_output(out_path, {scene_path, points_path});
       vk::Context ctx(device.get());
       Precision prec = chosen_precision(model);

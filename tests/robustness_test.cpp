@@ -547,6 +547,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
   text("points_text.csv", "x_mm,y_mm\n1,abc\n");
   text("points_empty.csv", "");
   text("points_axis.csv", "x_mm,y_mm\n0,150\n");
+  text("points_off.csv", "x_mm,y_mm\n100,150\n-5,150\n");
   auto render = [](const std::string& scene) {
     return std::vector<std::string>{"render", "DIR/" + scene, "-o", "DIR/out.exr"};
   };
@@ -588,6 +589,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"points", "header not x_mm,y_mm", {"model", "DIR/scene.json", "--points", "DIR/points_header.csv", "-o", "DIR/out.csv"}, 4, "points_header.csv", csv},
       {"points", "a value not a number", {"model", "DIR/scene.json", "--points", "DIR/points_text.csv", "-o", "DIR/out.csv"}, 4, "is not a number", csv},
       {"points", "empty file", {"model", "DIR/scene.json", "--points", "DIR/points_empty.csv", "-o", "DIR/out.csv"}, 4, "points_empty.csv", csv},
+      {"points", "a point off the tank's face", {"model", "DIR/scene.json", "--points", "DIR/points_off.csv", "-o", "DIR/out.csv"}, 4, "points_off.csv: point (-5.000000, 150.000000) mm lies off the tank's face", csv},
       {"points", "a point on the source's axis", {"model", "DIR/scene.json", "--points", "DIR/points_axis.csv", "-o", "DIR/out.csv"}, 4, "on the point source's axis", csv},
       {"other inputs", "sweep merge of a CSV that is not a sweep", {"sweep", "merge", "DIR/not_sweep.csv", "-o", "DIR/out.csv"}, 4, "not_sweep.csv: not a sweep CSV", csv},
       {"other inputs", "material save of a JSON that is not a fit result", {"material", "save", "DIR/not_result.json", "--name", "X", "--catalogue", "DIR/out.json"}, 4, "not_result.json: not a dilute fit result", {"DIR/out.json"}},
