@@ -28,6 +28,21 @@ inline const CLI::Validator kFinite(
     },
     "FINITE");
 
+// The whole text as a number (std::invalid_argument / out_of_range otherwise): std::stod alone
+// reads a prefix, so "0.02,10" was 0.02 and "0.5:0.9" 0.5.
+inline double whole_number(const std::string& text) {
+  size_t used = 0;
+  const double v = std::stod(text, &used);
+  if (used != text.size()) throw std::invalid_argument("trailing characters");
+  return v;
+}
+inline int whole_int(const std::string& text) {
+  size_t used = 0;
+  const int v = std::stoi(text, &used);
+  if (used != text.size()) throw std::invalid_argument("trailing characters");
+  return v;
+}
+
 // Refuses, before any work, an output path that cannot be written (check_output_path) or that
 // is one of the inputs (inputs are never overwritten).
 inline void check_output(const std::string& out, std::initializer_list<std::string> inputs) {

@@ -286,7 +286,7 @@ int main(int argc, char** argv) {
           if (colon == std::string::npos) throw Error(kExitUsage, "mix: expected NAME:PARTS, got \"" + p + "\"");
           double parts_v;
           try {
-            parts_v = std::stod(p.substr(colon + 1));
+            parts_v = cmd::whole_number(p.substr(colon + 1));
           } catch (const std::exception&) {
             throw Error(kExitUsage, "mix: \"" + p.substr(colon + 1) + "\" is not a number of parts");
           }

@@ -53,10 +53,10 @@ std::vector<double> parse_range(const std::string& option, const std::string& te
   std::string item;
   while (std::getline(ss, item, ':')) parts.push_back(item);
   try {
-    if (parts.size() == 1) return {std::stod(parts[0])};
+    if (parts.size() == 1) return {whole_number(parts[0])};
     if (parts.size() == 3) {
-      const double a = std::stod(parts[0]), b = std::stod(parts[1]);
-      const int n = std::stoi(parts[2]);
+      const double a = whole_number(parts[0]), b = whole_number(parts[1]);
+      const int n = whole_int(parts[2]);
       if (n >= 2 && n <= 200 && b > a) {
         std::vector<double> v;
         for (int k = 0; k < n; ++k) v.push_back(a + (b - a) * k / (n - 1));
@@ -73,7 +73,7 @@ std::vector<double> parse_list(const std::string& option, const std::string& tex
   std::stringstream ss(text);
   std::string item;
   try {
-    while (std::getline(ss, item, ',')) v.push_back(std::stod(item));
+    while (std::getline(ss, item, ',')) v.push_back(whole_number(item));
   } catch (const std::exception&) {
     throw Error(kExitUsage, option + " " + text + ": expected numbers separated by commas");
   }
@@ -134,7 +134,7 @@ int run_merge(const SweepCommand& a) {
       auto f = split_csv(line);
       std::vector<double> v;
       try {
-        for (const auto& x : f) v.push_back(std::stod(x));
+        for (const auto& x : f) v.push_back(whole_number(x));
       } catch (const std::exception&) {
         throw InputError(path + ": row " + std::to_string(row) + ": not numbers");
       }
@@ -319,7 +319,7 @@ int run_accuracy_sweep(const SweepCommand& a) {
   const Shard shard = parse_shard(a.shard);
   size_t total = 0;
   for (size_t i = 0; i < sigmas.size() * gs.size(); ++i) total += shard.takes(i);
-  size_t done = 0, index = 0;
+  size_t done = 0, index = 0, skipped = 0;
   char buf[200];
   const auto t0 = std::chrono::steady_clock::now();
   for (double s : sigmas)
@@ -331,15 +331,25 @@ int run_accuracy_sweep(const SweepCommand& a) {
       fm.set_medium(truth);
       const RgbImage clean = fm.render(EvalPath::Auto);
       double es = 0, eg = 0, es_max = 0, eg_max = 0;
-      for (int k = 0; k < a.seeds && !InterruptScope::interrupted(); ++k) {
-        RgbImage img = clean;
-        const uint32_t seed = a.seed * 1000003u + uint32_t(point * 1009 + k);
-        add_noise(img, noise, seed);
-        auto mask = fit::build_mask(scene, img, nullptr, excl);
-        opt.start = random_start(seed);
-        fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
-        const double e1 = std::abs(r.channels[0].extinction / s - 1), e2 = std::abs(r.channels[0].g - g);
-        es += e1 / a.seeds, eg += e2 / a.seeds, es_max = std::max(es_max, e1), eg_max = std::max(eg_max, e2);
+      try {
+        for (int k = 0; k < a.seeds && !InterruptScope::interrupted(); ++k) {
+          RgbImage img = clean;
+          const uint32_t seed = a.seed * 1000003u + uint32_t(point * 1009 + k);
+          add_noise(img, noise, seed);
+          auto mask = fit::build_mask(scene, img, nullptr, excl);
+          opt.start = random_start(seed);
+          fit::FitResult r = fit::fit_image(fm, img, mask.mask, opt);
+          const double e1 = std::abs(r.channels[0].extinction / s - 1), e2 = std::abs(r.channels[0].g - g);
+          es += e1 / a.seeds, eg += e2 / a.seeds, es_max = std::max(es_max, e1), eg_max = std::max(eg_max, e2);
+        }
+      } catch (const InputError& e) {
+        // The image leaves the fit nothing (at sigma 10 mm^-1 the tank's attenuation e^-1250 makes
+        // every pixel 0): the point has no fit error to report; the others still do.
+        if (tty) std::fprintf(stderr, "\n");
+        std::fprintf(stderr, "dilute: warning: sweep accuracy: extinction %g mm^-1, g %g skipped: its image cannot be fitted (%s)\n",
+                     s, g, e.what());
+        ++skipped;
+        continue;
       }
       std::snprintf(buf, sizeof buf, "%.6g,%.6g,%d,%.4g,%.4g,%.4g,%.4g\n", s, g, a.seeds, es, eg, es_max, eg_max);
       csv += buf;
@@ -350,6 +360,8 @@ int run_accuracy_sweep(const SweepCommand& a) {
   if (tty) std::fprintf(stderr, "\n");
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
   interrupt.close();
+  if (done == 0 && skipped > 0)
+    throw Error(kExitUsage, "sweep accuracy: no point of this grid (or shard) gives an image the fit can use (see the warnings)");
   if (done == 0) throw Error(kExitUsage, "sweep accuracy: this shard has no point");
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::fprintf(stderr, "dilute: sweep accuracy: %zu points x %d seeds in %.2f s (%.3g points/s)\n", done, a.seeds, seconds,
@@ -361,7 +373,8 @@ int run_accuracy_sweep(const SweepCommand& a) {
                   a.albedo, a.method.c_str());
     write_validity_plot(a.plot, map, buf, style);
   }
-  std::fprintf(stderr, "dilute: %zu points written to %s\n", done, a.output.c_str());
+  std::fprintf(stderr, "dilute: %zu points written to %s%s\n", done, a.output.c_str(),
+               skipped ? (" (" + std::to_string(skipped) + " skipped: no image to fit)").c_str() : "");
   return kExitOk;
 }
 

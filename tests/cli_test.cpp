@@ -429,7 +429,9 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
     std::string args, says;
   } cases[] = {
       {"--extinction a:b --absorption 0 --g 0.5", "--extinction a:b: expected A:B:N"},
+      {"--extinction 0.02,0.03 --absorption 0 --g 0.5", "--extinction 0.02,0.03: expected A:B:N"},  // was read as 0.02
       {"--extinction 0.01 --absorption 0 --g 1.2", "|g| must be below 1"},
+      {"--extinction 0.01 --absorption 0 --g 0.5:0.9:3", "--g 0.5:0.9:3: expected numbers separated by commas"},  // was 0.5
       {"--extinction 0.01 --absorption 0 --g 0.5 --exclude-mm 500", "--exclude-mm must be in"},
   };
   for (auto& c : cases) {
@@ -462,6 +464,16 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   }
   EXPECT_EQ(rows, 4);
   EXPECT_TRUE(fs::exists(path("acc.png")));
+  // A point whose image is black (sigma 10 mm^-1: e^-1250 across the tank) is skipped and said,
+  // the others written (it ended the whole sweep with a message that did not name the point).
+  r = run("sweep accuracy --scene " + path("centre.json") + " --extinction 0.02:10:2 --g 0.5 --seeds 1 --noise none -o " +
+          path("dark.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("extinction 10 mm^-1, g 0.5 skipped: its image cannot be fitted"), std::string::npos) << r.err;
+  std::ifstream dark(path("dark.csv"));
+  rows = 0;
+  for (std::getline(dark, line); std::getline(dark, line); ++rows) EXPECT_EQ(line.rfind("0.02,0.5,1,", 0), 0u) << line;
+  EXPECT_EQ(rows, 1);
   // Shards: the parts merged are the whole run, byte for byte (validity and accuracy).
   // (g given in descending order: the grid runs ascending, the order merge restores)
   const std::string grid = " --extinction 0.01:0.03:3 --absorption 0:0.004:2 --g 0.9,0.5 --photons 16384 ";
