@@ -730,6 +730,12 @@ void ForwardModel::project(Weighting weighting) {
   bind_fit_buffers(pipe, *project_partial_);
   const Push push = fit_push(scene_, profile_bins_);
   ctx_.run([&](VkCommandBuffer cb) { pipe.record(cb, &push, uint32_t(groups), 1); });
+  // The shader lists pixels in an atomic's order, which varies from run to run; the listed
+  // pass's sums (and so a fit) would too (2e-8 in sigma at 2048^2): pixel order instead.
+  {
+    auto list = near_list_->as<uint32_t>();
+    std::sort(list.begin() + 2, list.begin() + 2 + list[0]);
+  }
   Projection& pr = projection_;
   for (int c = 0; c < 3; ++c) {
     pr.D[c].assign(n, 0.0);

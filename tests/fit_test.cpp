@@ -364,6 +364,15 @@ TEST(Fit, Float32ProjectedSumsAreIndifferentToTheRadianceUnits) {
       ASSERT_TRUE(fm.last_reduce_projected());
       if (e == 0) {
         at_one[pw] = sums;
+        // Reproducible: a new projection lists the pixels next to the source in pixel order, not
+        // an atomic's (a fit's sigma moved by 2e-8 from run to run at 2048^2 in float64).
+        fm.upload_measurement(img, mask.mask);
+        const auto again = fm.reduce(w, std::ldexp(1e-9, e));
+        for (int ch = 0; ch < 3; ++ch) {
+          EXPECT_EQ(again[ch].ER, sums[ch].ER) << "weighting " << pw;
+          EXPECT_EQ(again[ch].RR, sums[ch].RR) << "weighting " << pw;
+          EXPECT_EQ(again[ch].RsRs, sums[ch].RsRs) << "weighting " << pw;
+        }
         continue;
       }
       for (int ch = 0; ch < 3; ++ch) {
