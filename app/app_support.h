@@ -73,9 +73,12 @@ inline void check_float32_range(const Scene& scene, const RgbImage& img) {
     throw Error(kExitUsage, scene.origin + ": " + std::to_string(nonfinite) +
                                 " pixel values of the rendering exceed float32's range (3.4e38), the EXR's: give the source's "
                                 "intensity in smaller units");
-  const bool lit = scene.effects.direct || scene.effects.multiple ||
-                   (scene.effects.single && scene.medium &&
-                    std::any_of(scene.medium->scattering.begin(), scene.medium->scattering.end(), [](double b) { return b > 0; }));
+  const auto& I = scene.source.intensity;
+  const bool shines = std::any_of(I.begin(), I.end(), [](double v) { return v > 0; });
+  const bool lit = shines && (scene.effects.direct || scene.effects.multiple ||
+                              (scene.effects.single && scene.medium &&
+                               std::any_of(scene.medium->scattering.begin(), scene.medium->scattering.end(),
+                                           [](double b) { return b > 0; })));
   if (positive == 0 && lit)
     std::fprintf(stderr, "dilute: warning: %s: every pixel of the rendering is 0, its radiance below float32's range (the "
                          "EXR's): larger intensity units lift it, unless the medium absorbs it all\n", scene.origin.c_str());

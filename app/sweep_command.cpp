@@ -360,14 +360,16 @@ int run_accuracy_sweep(const SweepCommand& a) {
   if (tty) std::fprintf(stderr, "\n");
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
   interrupt.close();
-  if (done == 0 && skipped > 0)
-    throw Error(kExitUsage, "sweep accuracy: no point of this grid (or shard) gives an image the fit can use (see the warnings)");
-  if (done == 0) throw Error(kExitUsage, "sweep accuracy: this shard has no point");
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // A whole grid of black images has nothing to write; a shard of them writes its header (the
+  // merge of the other shards then simply lacks those points).
+  if (done == 0 && skipped > 0 && shard.count == 1)
+    throw Error(kExitUsage, "sweep accuracy: no point of this grid gives an image the fit can use (see the warnings)");
+  if (done == 0 && skipped == 0) throw Error(kExitUsage, "sweep accuracy: this shard has no point");
+  const double seconds = std::max(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1e-9);
   std::fprintf(stderr, "dilute: sweep accuracy: %zu points x %d seeds in %.2f s (%.3g points/s)\n", done, a.seeds, seconds,
                double(done) / seconds);
   write_text_atomically(a.output, csv);
-  if (!a.plot.empty()) {
+  if (!a.plot.empty() && !map.empty()) {
     const MapStyle style = accuracy_style(map);
     std::snprintf(buf, sizeof buf, "%s: fit error of sigma, %s, %d seeds, albedo %g (%s)", a.scene.c_str(), a.noise.c_str(), a.seeds,
                   a.albedo, a.method.c_str());

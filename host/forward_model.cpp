@@ -52,7 +52,7 @@ Push fit_push(const Scene& scene, int bins) {
 }
 
 // The power of two that brings a positive peak to [0.5, 1) (0 for none), within float32's
-// exponent range: the fit's sums' scales (PC_FIT_DATA_SCALE, PC_FIT_MODEL_SCALE).
+// exponent range: the fit's sums' scales (PC_FIT_DATA_SCALE, PC_FIT_SCALED_INTENSITY).
 int scale_exponent(double peak) {
   if (!(peak > 0) || !std::isfinite(peak)) return 0;
   int e = 0;
@@ -147,7 +147,7 @@ std::vector<double> build_params(const Scene& s, const Medium& m, const Quadratu
     ch[PC_GRADE] = std::min((1 - g) / (1 + g), 1.0);
     ch[PC_FAR_FACTOR] = sphere ? sphere_far_factor(m.extinction[c] * r) : 1.0;
     ch[PC_FAR_FACTOR_DSIGMA] = sphere ? r * sphere_far_factor_slope(m.extinction[c] * r) : 0.0;
-    ch[PC_FIT_DATA_SCALE] = ch[PC_FIT_MODEL_SCALE] = 1.0;  // reduce() sets them
+    ch[PC_FIT_DATA_SCALE] = 1.0, ch[PC_FIT_SCALED_INTENSITY] = s.source.intensity[c];  // reduce() sets them
     // Far-field error ~ (r/d)^2 (1 + (1-|g|)^-2): the lobe must be wide against the cap.
     const double lobe = 1 - std::abs(g);
     ch[PC_FAR_RANGE2] = (sphere && s.source.emission.uniform()) ? q.far_tol / (1 + 1 / (lobe * lobe)) : 0.0;
@@ -566,7 +566,10 @@ void ForwardModel::build_profile(bool fit, bool derivatives) {
       if (std::isfinite(R)) peak = std::max(peak, R);
     }
     model_exp_[c] = scale_exponent(peak);
-    params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_MODEL_SCALE] = std::ldexp(1.0, model_exp_[c]);
+    // I0 b must stay a float32 (b is large where the attenuation underflows: inf x 0 = NaN).
+    const double I0 = scene_.source.intensity[c];
+    if (I0 > 0) model_exp_[c] = std::min(model_exp_[c], 125 - std::ilogb(I0));
+    params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_SCALED_INTENSITY] = std::ldexp(I0, model_exp_[c]);
   }
   for (int i = 0; i < bins; ++i) {
     double row[kLineStride] = {};
@@ -634,7 +637,10 @@ std::array<ChannelSums, 3> ForwardModel::reduce(Weighting weighting, double weig
     throw Error(kExitUsage, scene_.origin + ": the fit needs a radially symmetric scene (a bulb's emission axis along z)");
   params_[P_WEIGHT_FLOOR] = weight_floor;
   if (!planes_[0]) update_weight_model();  // bound even when unread (uniform weighting)
-  for (int c = 0; c < 3; ++c) params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_DATA_SCALE] = std::ldexp(1.0, data_exp_[c]);
+  for (int c = 0; c < 3; ++c) {
+    params_[P_CHANNEL + c * P_CHANNEL_STRIDE + PC_FIT_DATA_SCALE] = std::ldexp(1.0, data_exp_[c]);
+    params_[P_FIT_WEIGHT_FLOOR + c] = std::ldexp(weight_floor, data_exp_[c]);
+  }
   build_profile(true, derivatives);
   upload_params();  // with the model scales the profile set
   // Whether pixels need the listed pass depends on the mask and the footprint rule only: a

@@ -100,7 +100,7 @@ void main() {
           REAL e = REAL(measured(c, idx)) * a;
           REAL w = REAL(1);
           if (WEIGHTING != 0) {
-            REAL model = max(REAL(weight_model(c, idx)), P(P_WEIGHT_FLOOR)) * a;
+            REAL model = max(REAL(weight_model(c, idx)) * a, P(P_FIT_WEIGHT_FLOOR + c));
             w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
           }
           int o = c * SUMS;

@@ -69,7 +69,7 @@ void main() {
         }
         REAL wfp = footprint_weight(s, a) * footprint_weight(s, b);
         for (int c = 0; c < 3; ++c) {
-          REAL scale = wfp * channel(c, PC_INTENSITY) * channel(c, PC_FIT_MODEL_SCALE) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
+          REAL scale = wfp * channel(c, PC_FIT_SCALED_INTENSITY) * exp_r(-channel(c, PC_SIGMA) * h0) / rho;
           R[c] += scale * q[c];
           if (DERIVATIVES) {
             Rs[c] += scale * (qs[c] - h0 * q[c]);  // d/dsigma of e^{-sigma h0} q
@@ -83,7 +83,7 @@ void main() {
       REAL e = REAL(measured(c, k)) * a;
       REAL w = REAL(1);
       if (WEIGHTING != 0) {
-        REAL model = max(REAL(weight_model(c, k)), P(P_WEIGHT_FLOOR)) * a;
+        REAL model = max(REAL(weight_model(c, k)) * a, P(P_FIT_WEIGHT_FLOOR + c));
         w = WEIGHTING == 1 ? REAL(1) / model : REAL(1) / (model * model);
       }
       int o = c * SUMS;

@@ -17,13 +17,17 @@
 #define PC_FAR_FACTOR 7   // sphere far field = point with I0 * this (attenuation over the bulb)
 #define PC_FAR_RANGE2 8   // sphere: use the far-field form where (r/d)^2 is below this
 #define PC_FAR_FACTOR_DSIGMA 9  // d PC_FAR_FACTOR / d sigma, mm (the fit's derivatives)
-// The fit's sums: data and weight models x PC_FIT_DATA_SCALE, the model x PC_FIT_MODEL_SCALE
-// (powers of two, so exact; the host divides them out): float32's squares of a dim image's
-// radiance (< ~1e-19) would underflow, and 1/model^2 overflow.
+// The fit's sums: data and weight models x PC_FIT_DATA_SCALE a, the model R x a power of two b
+// (so exact; the host divides them out): float32's squares of a dim image's radiance (< ~1e-19)
+// would underflow, and 1/model^2 overflow. PC_FIT_SCALED_INTENSITY is I0 b, formed in float64
+// (I0 alone may lie beyond float32's range where b brings it back).
 #define PC_FIT_DATA_SCALE 10
-#define PC_FIT_MODEL_SCALE 11
+#define PC_FIT_SCALED_INTENSITY 11
 
 // Geometry (mm).
+// The fit: channel c's weight floor times its PC_FIT_DATA_SCALE, at P_FIT_WEIGHT_FLOOR + c
+// (scaled in float64: the floor of a dim image lies below float32's range).
+#define P_FIT_WEIGHT_FLOOR 36
 #define P_SOURCE_X 40
 #define P_SOURCE_Y 41
 #define P_SOURCE_Z 42
@@ -41,7 +45,7 @@
 #define P_FOOTPRINT_TOL 52 // pixel-footprint averaging tolerance (relative)
 #define P_FOOTPRINT_SIGMA 53 // largest extinction of the three channels, mm^-1
 #define P_EXCLUDE_RADIUS 54  // point source: pixels whose footprint comes this close are not evaluated
-#define P_WEIGHT_FLOOR 55     // fit: weights use max(model, this) (radiance units)
+#define P_WEIGHT_FLOOR 55     // fit: weights use max(model, this) (radiance units; the shaders read P_FIT_WEIGHT_FLOOR)
 #define P_TANK_W 58          // tank width (x) and height (y), mm
 #define P_TANK_H 59
 

@@ -577,7 +577,7 @@ TEST_F(Robustness, ScenesPointsAndRequests) {
       {"scene", "negative intensity", render("intensity_negative.json"), 4, "intensity_negative.json: source.intensity: must be >= 0", out},
       {"scene", "unknown effect", render("effect_unknown.json"), 4, "effect_unknown.json: effects: unknown effect", out},
       {"scene", "intensity 1e39 W/sr, beyond float32, in float32", {"render", "DIR/intensity_1e39.json", "-o", "DIR/out.exr", "--precision", "fp32"}, 2, "intensity_1e39.json: the source's intensity 1e+39 exceeds float32's range", out},
-      {"scene", "intensity 1e44 W/sr: radiance beyond the EXR's float32", {"render", "DIR/intensity_1e44.json", "-o", "DIR/out.exr", "--precision", "fp64"}, 2, "intensity_1e44.json: ", out},
+      {"scene", "intensity 1e44 W/sr: radiance beyond the EXR's float32", {"render", "DIR/intensity_1e44.json", "-o", "DIR/out.exr", "--precision", "fp64"}, 2, "pixel values of the rendering exceed float32's range (3.4e38), the EXR's", out},
       {"scene", "intensity 1e-44 W/sr: radiance below float32", render("intensity_1e-44.json"), 0, "intensity_1e-44.json: every pixel of the rendering is 0, its radiance below float32", out},
       {"request", "10^9 pixels (40000 x 25000)", render("giga_pixels.json"), 4, "at most 1e8 are supported", out},
       {"request", "9e7 pixels: a plane beyond one 128 MiB device buffer", render("beyond_buffer.json"), 2, "this device's limit (maxStorageBufferRange)", out, How{{"DILUTE_MAX_BUFFER_BYTES=134217728"}}},
