@@ -109,11 +109,8 @@ RgbImage add_multiple_scattering(vk::Context& ctx, const Scene& scene, RgbImage&
     }
     std::fprintf(stderr, "dilute: channel %c: multiple scattering from %llu photons in %.2f s (%d batches)\n", "RGB"[c],
                  (unsigned long long)runs[c].photons, runs[c].seconds, runs[c].batches);
-    if (capped_share(runs[c]) > kCappedWarnShare)
-      std::fprintf(stderr,
-                   "dilute: warning: channel %c: %.3g %% of the emitted energy was still in the medium after %d scattering "
-                   "orders: the image lacks it (an underestimate; an optically thick medium)\n",
-                   "RGB"[c], 100 * capped_share(runs[c]), set.max_bounces);
+    if (const std::string w = capped_warning(runs[c], "RGB"[c], set.max_bounces, "the image"); !w.empty())
+      std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
   }
   return se;
 }

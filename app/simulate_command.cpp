@@ -101,11 +101,8 @@ int run_simulate(const SimulateCommand& a) {
                  "RGB"[c], (unsigned long long)p.photons, p.seconds, p.emitted, p.escaped, p.escaped_se, p.absorbed, p.absorbed_se,
                  bulb, p.capped, p.emitted - p.escaped - p.absorbed - p.bulb - p.capped,
                  lobe ? "in expectation only, the camera lobe weights the turns at this |g|" : "per photon, to rounding");
-    if (capped_share(p) > kCappedWarnShare)
-      std::fprintf(stderr,
-                   "dilute: warning: channel %c: %.3g %% of the emitted energy was still in the medium after %d scattering "
-                   "orders: the multiple-scattering profile lacks it (an underestimate; an optically thick medium)\n",
-                   "RGB"[c], 100 * capped_share(p), set.max_bounces);
+    if (const std::string w = capped_warning(p, "RGB"[c], set.max_bounces, "the multiple-scattering profile"); !w.empty())
+      std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
   }
   return kExitOk;
 }

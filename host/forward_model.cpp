@@ -798,7 +798,7 @@ std::array<ChannelSums, 3> ForwardModel::dispatch_reduce(Weighting weighting, bo
       }
       // Undo the scales: data (and the weights' model) x 2^ea, model x 2^eb; weights 1/model^pw.
       const int ea = data_exp_[c], eb = model_exp_[c], pw = int(weighting);
-      for (int k : {0}) v[k] = std::ldexp(v[k], (pw - 2) * ea);
+      v[0] = std::ldexp(v[0], (pw - 2) * ea);
       for (int k : {1, 2, 3}) v[k] = std::ldexp(v[k], (pw - 1) * ea - eb);
       for (int k : {4, 5, 6, 7, 8, 9}) v[k] = std::ldexp(v[k], pw * ea - 2 * eb);
       v[10] = std::ldexp(v[10], -eb);

@@ -7,6 +7,7 @@
 #include <atomic>
 #include <string>
 #include <cstdint>
+#include <cstdio>
 #include <functional>
 #include <vector>
 
@@ -80,6 +81,14 @@ struct MonteCarloEnergy {
 // optically thick medium: a random walk of more than ~3000 steps to reach a wall).
 inline constexpr double kCappedWarnShare = 1e-3;
 inline double capped_share(const MonteCarloEnergy& e) { return e.emitted > 0 ? e.capped / e.emitted : 0.0; }
+// The warning line for a channel above kCappedWarnShare ("" below it); `what` lacks the energy.
+inline std::string capped_warning(const MonteCarloEnergy& e, char channel, int orders, const std::string& what) {
+  if (!(capped_share(e) > kCappedWarnShare)) return "";
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "channel %c: %.3g %% of the emitted energy was still in the medium after %d scattering orders",
+                channel, 100 * capped_share(e), orders);
+  return buf + (": " + what + " lacks it (an underestimate; an optically thick medium)");
+}
 
 struct MonteCarloProfile : MonteCarloEnergy {
   std::vector<double> rho_edges_mm;                 // bins + 1 (tent: the centres, bins of them)
