@@ -122,7 +122,8 @@ class ForwardModel {
   size_t used_pixels_ = 0;                 // in the uploaded mask
   double fit_rho_floor_mm_ = 0;            // the uploaded mask's nearest footprint to the source (0: none)
   // The fit's sums scale the data by 2^data_exp_ (from the measurement) and the model by
-  // 2^model_exp_ (from the fit profile at the current medium), per channel (PC_FIT_*_SCALE).
+  // 2^model_exp_ (from the fit profile at the current medium), per channel (PC_FIT_DATA_SCALE,
+  // PC_FIT_SCALED_INTENSITY = I0 2^model_exp_, P_FIT_WEIGHT_FLOOR).
   std::array<int, 3> data_exp_{}, model_exp_{};
   static constexpr size_t kProjectionMinPixels = 65536;
   std::unique_ptr<vk::Buffer> profile_;

@@ -29,6 +29,16 @@ Scene camera_scene(int pixels) {
   return s;
 }
 
+// Fine pixels (0.15 mm: one footprint sample away from the source, so the fit projects), the
+// source 20 pixels from a corner: most pixels far from it.
+Scene fine_pixel_scene() {
+  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
+  s.camera.pixels = {400, 300};
+  s.camera.mm_per_pixel = 0.15;
+  s.camera.origin_mm = {147, 147};
+  return s;
+}
+
 struct Case {
   Medium truth;
   Medium start;
@@ -206,10 +216,7 @@ void expect_same_without_derivatives(ForwardModel& fm, Weighting w, double floor
 // onto the profile's basis: its sums must equal the plain pass over every pixel, for each
 // weighting, and a fit through it must recover the medium.
 TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
-  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
-  s.camera.pixels = {400, 300};
-  s.camera.mm_per_pixel = 0.15;
-  s.camera.origin_mm = {147, 147};  // the source 20 pixels from a corner: most pixels far from it
+  const Scene s = fine_pixel_scene();
   ForwardModel fm(context(), s, Precision::FP64, default_quadrature(Precision::FP64));
   const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
   fm.set_medium(truth);
@@ -252,10 +259,7 @@ TEST(Fit, ProjectedSumsEqualThePlainPassAndRecoverTheMedium) {
 // and in float32 too, where both passes sum in float32 per invocation (so their agreement is
 // float32's, not the projection's).
 TEST(Fit, ProjectedSumsHoldAtHardMediaInBothPrecisions) {
-  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
-  s.camera.pixels = {400, 300};
-  s.camera.mm_per_pixel = 0.15;
-  s.camera.origin_mm = {147, 147};
+  const Scene s = fine_pixel_scene();
   const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
   const Medium hard{{1e-6, 0.005, 0.04}, {1e-6, 0.005, 1e-7}, {0.99, -0.99, 0.0}};
   for (Precision p : {Precision::FP64, Precision::FP32}) {
@@ -338,13 +342,10 @@ TEST(Fit, Float32FitsAreIndifferentToTheRadianceUnits) {
 }
 
 // The projection's sums (fine pixels) undo the scales too: the image at 2^-83 W/sr gives the
-// sums at 1 W/sr times the powers of two they carry, for each weighting (float32's rounding:
-// the listed pixels' order is an atomic's).
+// sums at 1 W/sr times the powers of two they carry, for each weighting (to float32's rounding;
+// the listed pixels are summed in pixel order, so the two agree closer than that).
 TEST(Fit, Float32ProjectedSumsAreIndifferentToTheRadianceUnits) {
-  Scene s = testing::point_scene(0.01, 0.01, 0.5, {150, 150, 125});
-  s.camera.pixels = {400, 300};
-  s.camera.mm_per_pixel = 0.15;
-  s.camera.origin_mm = {147, 147};
+  const Scene s = fine_pixel_scene();
   const Medium truth{{0.012, 0.02, 0.03}, {0.011, 0.01, 0.006}, {0.9, 0.5, -0.3}};
   const Medium other{{0.015, 0.015, 0.02}, {0.015, 0.015, 0.02}, {0.7, 0.3, 0.1}};
   std::array<std::array<ChannelSums, 3>, 3> at_one;
