@@ -111,6 +111,8 @@ RgbImage add_multiple_scattering(vk::Context& ctx, const Scene& scene, RgbImage&
                  (unsigned long long)runs[c].photons, runs[c].seconds, runs[c].batches);
     if (const std::string w = capped_warning(runs[c], "RGB"[c], set.max_bounces, "the image"); !w.empty())
       std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
+    if (const std::string w = balance_warning(runs[c], "RGB"[c], "the image's multiple scattering"); !w.empty())
+      std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
   }
   return se;
 }

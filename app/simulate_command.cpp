@@ -103,6 +103,8 @@ int run_simulate(const SimulateCommand& a) {
                  lobe ? "in expectation only, the camera lobe weights the turns at this |g|" : "per photon, to rounding");
     if (const std::string w = capped_warning(p, "RGB"[c], set.max_bounces, "the multiple-scattering profile"); !w.empty())
       std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
+    if (const std::string w = balance_warning(p, "RGB"[c], "the multiple-scattering profile"); !w.empty())
+      std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());
   }
   return kExitOk;
 }

@@ -253,10 +253,11 @@ int run_sweep(const SweepCommand& a) {
     if (tty) std::fprintf(stderr, "\rdilute: sweep validity: %zu points: %5.1f %%", media.size(), 100.0 * double(done) / double(total));
   };
   const std::vector<MonteCarloProfile> mc = run_monte_carlo_sweep(ctx, scene, media, set);
-  size_t thick = 0;
+  size_t thick = 0, heavy = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     pts[i].energy_difference = mc[i].multiple_fraction, pts[i].std_error = mc[i].multiple_fraction_se;
     thick += capped_share(mc[i]) > kCappedWarnShare;
+    heavy += balance_broken(mc[i]);
   }
   if (tty) std::fprintf(stderr, "\n");
   if (!InterruptScope::interrupted())
@@ -265,9 +266,15 @@ int run_sweep(const SweepCommand& a) {
   if (InterruptScope::interrupted()) throw Error(ExitCode(130), "interrupted: nothing written");
   if (thick > 0)
     std::fprintf(stderr,
-                 "dilute: warning: sweep validity: at %zu points more than %.1g %% of the emitted energy was still in the medium "
+                 "dilute: warning: sweep validity: at %zu of %zu points more than %.1g %% of the emitted energy was still in the medium "
                  "after %d scattering orders: their higher orders (the share single scattering misses) are underestimates\n",
-                 thick, 100 * kCappedWarnShare, set.max_bounces);
+                 thick, pts.size(), 100 * kCappedWarnShare, set.max_bounces);
+  if (heavy > 0)
+    std::fprintf(stderr,
+                 "dilute: warning: sweep validity: at %zu of %zu points the energy balance misses more than %.0f %% of the emitted energy "
+                 "(the camera lobe's weights heavy-tailed: |g| near 1 in an optically thick medium): their energy_difference "
+                 "and std_error are unreliable\n",
+                 heavy, pts.size(), 100 * kBalanceWarnShare);
   interrupt.close();
   std::string csv = kValidityHeader + "\n";
   char buf[160];

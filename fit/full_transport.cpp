@@ -60,8 +60,8 @@ constexpr double kLeftBetter = 1.5;
 // several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
 constexpr double kFreeAlbedo = 1.1;
 constexpr double kShareRho = 5;  // mm: the validity map's measure of the higher orders' share
-// The second start stops at its first full-photon outer iteration where its rms there, and its
-// inner solve's at the step's end, are above this times the first start's converged rms: its
+// The second start stops at a full-photon outer iteration where its rms there, and its inner
+// solve's at the step's end, are above this times the first start's converged rms: its
 // basin plainly fits worse (the other sign of g
 // of a forward-scattering medium, e.g. Head & Shoulders G at g -0.93: 2.75 % against 0.93 %,
 // 2.46 % once converged), so its remaining outer iterations (~70 % of its solve) buy nothing.
@@ -337,6 +337,9 @@ class FullModel {
   // frees a channel past albedo 1).
   void set_max_albedo(double a) { max_albedo_ = a; }
   uint64_t photons_used() const { return photons_used_; }
+  // Per channel: the energy balance of its last linearisation's Monte Carlo (its capped share:
+  // the higher orders the model lacks).
+  const MonteCarloEnergy& energy(int c) const { return energy_[c]; }
   int evaluations() const { return evaluations_; }
 
   MonteCarloSettings mc_settings(uint64_t photons) const {
@@ -401,6 +404,7 @@ class FullModel {
         }
       Linear& L = lin_[c];
       set_value(L, x0[c], mc[next], scale_[c]);
+      energy_[c] = mc[next];
       next += 4;
       for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, m[h][0], m[h]);
       L.valid = true;
@@ -463,6 +467,7 @@ class FullModel {
       }
       Linear& L = lin_[c];
       set_value(L, x0[c], value[next], scale_[c]);
+      energy_[c] = value[next];
       ++next;
       for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, v[h], d);
       L.valid = true;
@@ -813,6 +818,7 @@ class FullModel {
   bool r0_valid_ = false;  // r0_ holds the unit render at r0_sigma_, r0_g_
   std::array<double, 3> r0_sigma_{}, r0_g_{};
   std::array<Linear, 3> lin_;
+  std::array<MonteCarloEnergy, 3> energy_{};
   uint64_t photons_used_ = 0;
   int evaluations_ = 0;
 };
@@ -1114,9 +1120,9 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // model's noise moves the fixed point farther than kRefMove (beer B's g by 0.04 in atanh g), a
   // following reference random-walks there, and over the 15 media it was worse (beer B beta +109 %
   // against +16 %, "outside 1" R and G no longer converging).
-  // abandon_above (rms %, per channel; a second start): a channel whose rms at its first
-  // full-photon outer iteration and its inner solve's rms there are both above it, and which is
-  // no longer travelling, stops there (LmState::abandoned).
+  // abandon_above (rms %, per channel; a second start): a channel whose rms at a full-photon
+  // outer iteration and its inner solve's rms there are both above it, which has fitted within
+  // it at none before, and which is no longer travelling, stops there (LmState::abandoned).
   auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
                    int coarse_outers, bool follow, const std::array<double, 3>* abandon_above = nullptr) {
     std::array<bool, 3> converged{};
@@ -1168,14 +1174,21 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         // had rms 5.13 % at x against the bar 4.97 %, but its step led to an inner 2.74 %, on the
         // way into the truth's basin (which fits better than the first start's 3.3 %); stopped
         // on x's rms alone, the first start's sigma 5x, g +0.93 stood, unwarned.
-        if (abandon_above && outer == coarse_outers && st[c].x_rms > (*abandon_above)[c] &&
-            rms_percent(st[c].at) > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
+        //
+        // Asked at every full-photon outer iteration, not only the first, of a start that has
+        // not yet fitted within the bar at any (best_rms): the 5 mm bulb's 512^2 fit (sea water)
+        // had R and G still travelling (a step at its bound) at the first and then spent 16 more
+        // outer iterations each at rms > 6 % against a bar of ~0.8 %, most of the fit's photons
+        // (docs/FULL_TRANSPORT.md, "The early stop asked again"). A start that has passed a point
+        // within the bar is never stopped: its best point may feed the third solve (seed 11).
+        if (abandon_above && outer >= coarse_outers && st[c].best_rms > (*abandon_above)[c] &&
+            st[c].x_rms > (*abandon_above)[c] && rms_percent(st[c].at) > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
           converged[c] = true, st[c].abandoned = true, st[c].stopped = "abandoned: its basin fits plainly worse than the first start's";
           if (ft.progress) {
             char buf[300];
-            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f, rms %.3f %% (inner "
-                          "%.3f %%) against the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(), x[c].beta(),
-                          x[c].g(), st[c].x_rms, rms_percent(st[c].at), (*abandon_above)[c] / kAbandonRms);
+            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f (outer %d), rms %.3f %% "
+                          "(inner %.3f %%) against the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(),
+                          x[c].beta(), x[c].g(), outer + 1, st[c].x_rms, rms_percent(st[c].at), (*abandon_above)[c] / kAbandonRms);
             ft.progress(buf);
           }
           continue;
@@ -1318,7 +1331,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // the floor. A medium of albedo 0.9, g 0.3 (sigma 0.02, 32^2) had its other-sign node at
     // 2.3x, so only the wrong basin was solved (sigma -28 %, ~40 sd, unwarned), although the
     // truth's fits better (rms 0.34 % against 0.46 %); where the other basin is plainly worse the
-    // early stop (kAbandonRms) ends it after its first full-photon outer iteration.
+    // early stop (kAbandonRms) ends it at a full-photon outer iteration once off its step bound.
     second[c] = start.cost[c][1] < HUGE_VAL;
     any_second = any_second || second[c];
   }
@@ -1664,6 +1677,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                                 "): this channel's estimate and its error are not reliable");
     if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
       result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
+    // The model's Monte Carlo stops a path after max_bounces orders: in a medium thick and white
+    // enough what is left then is missing from the model's higher orders, and the fit makes up
+    // for it with a biased medium. In the paper's tank at albedo 1 (`dilute simulate`, 2^16
+    // photons): at sigma 0.2 mm^-1 (the fit's bound) 0.023 % at g 0 but 1.67 % at g -0.9, 0.53 %
+    // at sigma 0.18, g -0.9, 0.05 % at sigma 0.15 (kCappedWarnShare 0.1 %).
+    const std::string capped = capped_warning(fm.energy(c), ch[0],
+                                              MonteCarloSettings{}.max_bounces, "the full model at the estimate");
+    if (!capped.empty()) result.warnings.push_back(capped + ": the estimate is biased by it");
     if (step_left[c])
       result.warnings.push_back("channel " + ch + ": an independent last step ran beyond the outer iteration's step bound (the "
                                 "linear model's reach; too few photons?): not taken - the estimate is the one before it, "

@@ -5,6 +5,7 @@
 #pragma once
 #include <array>
 #include <atomic>
+#include <cmath>
 #include <string>
 #include <cstdint>
 #include <cstdio>
@@ -84,10 +85,34 @@ inline double capped_share(const MonteCarloEnergy& e) { return e.emitted > 0 ? e
 // The warning line for a channel above kCappedWarnShare ("" below it); `what` lacks the energy.
 inline std::string capped_warning(const MonteCarloEnergy& e, char channel, int orders, const std::string& what) {
   if (!(capped_share(e) > kCappedWarnShare)) return "";
-  char buf[96];
+  char buf[160];
   std::snprintf(buf, sizeof buf, "channel %c: %.3g %% of the emitted energy was still in the medium after %d scattering orders",
                 channel, 100 * capped_share(e), orders);
   return buf + (": " + what + " lacks it (an underestimate; an optically thick medium)");
+}
+
+// Where the camera lobe weights the turns (MonteCarloSettings::camera_lobe_percent) the balance
+// emitted = escaped + absorbed + bulb + capped holds in expectation only. Off by more than
+// kBalanceWarnShare of the emitted energy and kBalanceWarnSe of its standard error, the weights
+// are heavy-tailed: where g <= -0.95 keeps a path turning back hundreds of times, each turn a
+// lobe turn at the lobe's share with a weight near 0 then, the expectation rests on the rare
+// paths that took none (sigma 0.2 mm^-1, albedo 1, g -0.95, 2^16 photons: 1.9e-5 of 12.6 W
+// escaped, its standard error 9.4e-6; docs/MONTE_CARLO.md). Without the lobe the balance holds
+// per photon and this never fires.
+inline constexpr double kBalanceWarnShare = 0.01, kBalanceWarnSe = 3;
+inline double balance_miss(const MonteCarloEnergy& e) { return e.emitted - e.escaped - e.absorbed - e.bulb - e.capped; }
+inline bool balance_broken(const MonteCarloEnergy& e) {
+  const double miss = std::abs(balance_miss(e));
+  const double se = std::sqrt(e.escaped_se * e.escaped_se + e.absorbed_se * e.absorbed_se + e.bulb_se * e.bulb_se);
+  return e.emitted > 0 && miss > kBalanceWarnShare * e.emitted && miss > kBalanceWarnSe * se;
+}
+// The warning line for such a channel ("" otherwise); `what` is what the weights make unreliable.
+inline std::string balance_warning(const MonteCarloEnergy& e, char channel, const std::string& what) {
+  if (!balance_broken(e)) return "";
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "channel %c: the energy balance misses %.3g %% of the emitted energy: the camera lobe's weights are "
+                "heavy-tailed here (|g| near 1 in an optically thick medium), ", channel, 100 * balance_miss(e) / e.emitted);
+  return buf + what + " and its standard errors are unreliable (far too low, likely), and more photons mend it only slowly";
 }
 
 struct MonteCarloProfile : MonteCarloEnergy {

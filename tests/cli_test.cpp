@@ -398,6 +398,19 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   Result f = run("simulate " + path("forward.json") + " --photons 65536 --bins 12 -o " + path("mc_forward.csv"));
   ASSERT_EQ(f.code, 0) << f.err;
   EXPECT_NE(f.err.find("in expectation only"), std::string::npos) << f.err;
+  EXPECT_EQ(f.err.find("the energy balance misses"), std::string::npos) << f.err;
+  // g -0.95 in a thick white medium: a path turns back hundreds of times, the lobe's weights
+  // are heavy-tailed and the balance misses most of the energy (2e-5 of 12.6 W escaped at 2^16
+  // photons), which the run must say; R (g 0, no lobe) balances per photon and says nothing.
+  write("backward.json", R"({"tank": {"size_mm": [300, 300, 250]},
+      "source": {"kind": "point", "position_mm": [150, 150, 125], "intensity": 1},
+      "medium": {"extinction": 0.2, "scattering": 0.2, "g": [0, 0.5, -0.95]},
+      "camera": {"pixels": [64, 64], "mm_per_pixel": 4.6875}})");
+  Result h = run("simulate " + path("backward.json") + " --photons 16384 --bins 12 -o " + path("mc_backward.csv"));
+  ASSERT_EQ(h.code, 0) << h.err;
+  EXPECT_NE(h.err.find("warning: channel B: the energy balance misses"), std::string::npos) << h.err;
+  EXPECT_EQ(h.err.find("channel R: the energy balance"), std::string::npos) << h.err;
+  EXPECT_EQ(h.err.find("channel G: the energy balance"), std::string::npos) << h.err;
   std::ifstream mc(path("mc.csv"));
   std::string line;
   std::getline(mc, line);
@@ -425,6 +438,12 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   EXPECT_GT(at(0.03, 0.0), at(0.01, 0.0));    // denser: more multiple scattering
   EXPECT_LT(at(0.01, 0.004), at(0.01, 0.0));  // absorbing: less
   EXPECT_TRUE(fs::exists(path("v.png")));
+  EXPECT_EQ(r.err.find("energy balance misses"), std::string::npos) << r.err;
+  // The heavy-tailed point above (g -0.95, sigma 0.2, albedo 1) in a sweep: counted and said.
+  r = run("sweep validity --scene " + path("centre.json") + " --extinction 0.2 --absorption 0 --g -0.95,0 --photons 16384 -o " +
+          path("v_heavy.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: sweep validity: at 1 of 2 points the energy balance misses more than 1 %"), std::string::npos) << r.err;
   struct Case {
     std::string args, says;
   } cases[] = {

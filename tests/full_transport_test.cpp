@@ -652,6 +652,30 @@ TEST(FullTransport, HardCasesStayFiniteAndTheFitAbleOnesWithinTheirErrors) {
                        {Ask::Within, Ask::WithinOrWarned, Ask::WithinOrWarned}, "float32: sigma 2e-4, 0.004, 0.02");
 }
 
+// The model's Monte Carlo ends a path after 3000 orders; where more than 0.1 % of the energy is
+// still in the medium then, the model lacks it and the estimate is biased: the fit must say so
+// for that channel and for no other. R: sigma 0.2 mm^-1 (the fit's bound), albedo 1, g -0.9
+// (1.67 % capped, `dilute simulate`; 0.5 % at sigma 0.18); G and B dilute (nothing capped). From
+// the truth, at few photons (what is asked is the warning, not the estimate: finite).
+TEST(FullTransport, WarnsWhereItsMonteCarloLeavesEnergyInTheMedium) {
+  const Medium truth{{0.2, 0.01, 0.005}, {0.2, 0.009, 0.004}, {-0.9, 0.5, 0.3}};
+  ForwardModel fm(context(), tank(12, truth), Precision::FP64, default_quadrature(Precision::FP64));
+  fit::FullTransportOptions ft;
+  ft.photons = 1 << 12;
+  ft.seed = 7;
+  if (std::getenv("DILUTE_TEST_VERBOSE")) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
+  const auto [img, mask] = own_model_image(fm, ft, truth);
+  fit::FitOptions opt;
+  opt.start = truth, opt.global_start = false;
+  const fit::FitResult r = fit::fit_full_transport(fm, img, mask, opt, ft);
+  ASSERT_EQ(r.transport, "full");
+  for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
+  EXPECT_TRUE(channel_warned(r, 0, {"of the emitted energy was still in the medium after 3000 scattering orders"}));
+  for (int c = 1; c < 3; ++c) EXPECT_FALSE(channel_warned(r, c, {"still in the medium"})) << c;
+  for (const auto& ch : r.channels)
+    for (double v : {ch.extinction, ch.scattering, ch.g}) EXPECT_TRUE(std::isfinite(v));
+}
+
 // The hard cases from the start grid, at the fit's default 2^21 photons: the grid and its
 // second start (the other sign of g) must find the truth's basin or say that they did not.
 // Measured before the second start was solved whatever its grid cost (2026-12-22, eighteenth
