@@ -714,7 +714,13 @@ TEST(FullTransport, ASecondStartAcrossGZeroFromTheFirstStartsSide) {
 // a point its other start passed. (The same wrong basin
 // was warned at fit seeds 10, 12, 14 in the nineteenth session's code; its inner solve ended
 // later, and seed 10 was this test's draw.)
+//
+// Skipped unless DILUTE_LONG_TESTS is set (twenty-seventh session): the sanitized CI ran 31.5 min
+// on a slow day (tests 1501 s), this test 165 s of it, and it checks a warning of a non-default
+// option (the fit's defaults run the third solve, next test). Run it with
+// `DILUTE_LONG_TESTS=1 ctest --test-dir build -R WarnsWhereTheOtherStart`.
 TEST(FullTransport, WarnsWhereTheOtherStartPassedAPointThatFitsBetter) {
+  if (!std::getenv("DILUTE_LONG_TESTS")) GTEST_SKIP() << "a long test (165 s sanitized): set DILUTE_LONG_TESTS=1 to run it";
   const Medium truth{{0.01, 0.01, 0.01}, {0.009, 0.009, 0.0001}, {0.98, -0.95, 0.5}};
   const fit::FitResult r = fit_hard_case_recipe(tank(32, truth), truth, Precision::FP64, 1 << 21, true, nullptr, 11, false);
   for (const auto& w : r.warnings) std::printf("warning: %s\n", w.c_str());
