@@ -237,14 +237,19 @@ void tally_pixel(vec3 x, int order, float value) {
 // REFERENCE, where the path is the reference's: every draw below is the same for all of them,
 // so each medium's tallies are bit for bit those of its own run). A medium whose photon has
 // ended carries weight 0: adding its zero tallies changes nothing.
-void trace_photon(uint id) {
+// A path is walked a flight at a time (step_photon) from the state below, so that main can
+// start an invocation's next photon as soon as its last one ends (see there).
+vec3 x_, d_;       // position (mm), direction
+float w_[GROUP];   // each medium's weight
+int order_;        // collisions so far
+void start_photon(uint id) {
   // The seed's key is mixed in after the id is hashed: xor-ed into the raw ids it maps [0, N)
   // onto one aligned block of states, the same block for any two keys that agree above their
   // log2 N low bits - two seeds then ran the same photons, permuted (fit seeds 2006 and 2022
   // gave one estimate at 2^23 photons; tests/monte_carlo_test.cpp, ...SeedsWhoseKeysShare...).
   rng = pcg(pcg(id) ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
   const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
-  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
+  const float r = SPHERE ? par(P_RADIUS) : 0.0;
   vec3 x = src, d = isotropic();
   float w0 = 1.0;
   if (SPHERE) {  // a point of the surface, uniform; its Lambertian (cosine) direction
@@ -253,13 +258,26 @@ void trace_photon(uint id) {
     w0 = emission_weight(n);
     d = turn(n, 1.0 - sqrt(uniform01()));
   }
-  float w[GROUP];
-  [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w0;
+  x_ = x, d_ = d;
+  [[unroll]] for (int m = 0; m < GROUP; ++m) w_[m] = w0;
   score_ = vec3(0.0);
   log_lobe_ = 0.0;
-  int order = 0;
-  for (int bounce = 0; bounce < MAX_BOUNCES; ++bounce) {
-    ++loop_count;
+  order_ = 0;
+}
+
+// One flight and collision of the photon; false where it has ended.
+bool step_photon() {
+  if (order_ >= MAX_BOUNCES) {  // still alive at the bounce cap
+    [[unroll]] for (int m = 0; m < GROUP; ++m) capped[m] += w_[m];
+    return false;
+  }
+  const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
+  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
+  vec3 x = x_, d = d_;
+  float w[GROUP];
+  [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w_[m];
+  int order = order_;
+  {
     float wall = exit_distance(x, d);
     float t;
     if (FORCED) {
@@ -271,7 +289,7 @@ void trace_photon(uint id) {
       float pr = swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr);
       if (!(pr > 0.0)) {
         [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
-        return;
+        return false;
       }
       [[unroll]] for (int m = 0; m < GROUP; ++m) {
         float sw = sigma_[m] * wall;
@@ -291,12 +309,12 @@ void trace_photon(uint id) {
       float tb = bulb_distance(x, d, src, r);
       if (tb < wall && t >= tb) {
         [[unroll]] for (int m = 0; m < GROUP; ++m) bulb[m] += w[m];
-        return;
+        return false;
       }
     }
     if (t >= wall) {
       [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
-      return;
+      return false;
     }
     x += t * d;
     ++order;
@@ -337,14 +355,16 @@ void trace_photon(uint id) {
     }
     if (TANGENTS) score_ += vec3(-1.0, 1.0, 0.0);  // the albedo beta / sigma
     if (FORCED) {
-      if (!alive) return;
+      if (!alive) return false;
     } else if (w[0] < 1e-3 && (log_lobe_ == 0.0 || log(w[0]) - log_lobe_ < log(1e-3))) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
-      if (uniform01() > 0.1) return;
+      if (uniform01() > 0.1) return false;
       w[0] *= 10.0;
     }
     d = scatter(d, w);
   }
-  [[unroll]] for (int m = 0; m < GROUP; ++m) capped[m] += w[m];  // still alive at the bounce cap
+  x_ = x, d_ = d, order_ = order;
+  [[unroll]] for (int m = 0; m < GROUP; ++m) w_[m] = w[m];
+  return true;
 }
 
 void main() {
@@ -356,10 +376,22 @@ void main() {
   load_medium();
   for (int k = 0; k < 2 * BINS * SETS; ++k) acc[k] = 0.0;
   [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] = absorbed[m] = capped[m] = bulb[m] = 0.0;
-  for (int j = 0; j < PER_INVOCATION; ++j) {
-    int local = int(gid) * PER_INVOCATION + j;
-    if (local >= pc.width) break;
-    trace_photon(uint(pc.row0) + uint(local));
+  // The invocation's photons one after another in one loop of flights: a lane whose photon
+  // ends starts its next at the next iteration. (Nested - a loop over photons around one over
+  // flights - the lanes of a SIMD group, in lockstep on lavapipe, each waited at every photon
+  // for the group's longest path: 12-17 % of the start grid's time and ~7 % of a linearisation's
+  // at albedo 0.999, measured 2026-12-24.) Each photon's draws and adds are the same, in the
+  // same order: the result is bit for bit the nested loop's. Iterations: the flights plus one
+  // per photon, within lavapipe's loop budget (MAX_BOUNCES x PER_INVOCATION).
+  const int first = int(gid) * PER_INVOCATION, n = min(PER_INVOCATION, pc.width - first);
+  int j = 0;
+  start_photon(uint(pc.row0) + uint(first));
+  for (int it = 0; it < PER_INVOCATION * (MAX_BOUNCES + 1); ++it) {
+    ++loop_count;
+    if (!step_photon()) {
+      if (++j >= n) break;
+      start_photon(uint(pc.row0) + uint(first + j));
+    }
   }
   const int stride = 2 * BINS + 4;
   // Output p's slots follow output p-1's (pc.nbins: invocations per output); row y holds
