@@ -748,6 +748,29 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
   EXPECT_NE(j["warnings"].dump().find("dilute:effects"), std::string::npos) << j["warnings"];
 }
 
+// The start grid's record in a fit's JSON (j) and its table (out): its photons as its decision to
+// run again says (`coarse` photons per node, 4x where it ran again), the table saying so where it
+// did; each other-sign cost ratio the other sign's best over the better sign's (>= 1), and the
+// grid run again exactly where one is below 1.5.
+void expect_start_grid_record(const nlohmann::json& j, const std::string& out, int coarse) {
+  const nlohmann::json& grid = j["start_grid"];
+  ASSERT_TRUE(grid.is_object()) << j.dump();
+  const bool again = grid["ran_again"].get<bool>();
+  EXPECT_EQ(grid["coarse_photons_per_medium"], again ? 4 * coarse : coarse) << grid.dump();
+  EXPECT_EQ(grid["other_sign_cost_ratio_again"].is_null(), !again) << grid.dump();
+  EXPECT_EQ(out.find("the start grid ran again") != std::string::npos, again) << out;
+  double closest = HUGE_VAL;
+  for (const auto& q : grid["other_sign_cost_ratio"]) {
+    EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
+    if (!q.is_null()) closest = std::min(closest, q.get<double>());
+  }
+  EXPECT_EQ(again, closest < 1.5) << grid.dump();
+  if (again) {
+    EXPECT_EQ(grid["other_sign_cost_ratio_again"].size(), 3u) << grid.dump();
+    for (const auto& q : grid["other_sign_cost_ratio_again"]) EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
+  }
+}
+
 // At few photons the model's own Monte Carlo noise can decide between two basins: the plain rms
 // adds that noise's variance, which is smaller at low sigma. This 32 x 32 all-orders rendering
 // (sigma 0.02, albedo 0.9, g 0.6) fitted unbinned at 2^16 photons landed at sigma 0.0068,
@@ -770,6 +793,7 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
     r = run(fit + std::to_string(seed) + " -o " + path("grid.json"));
     ASSERT_EQ(r.code, 0) << r.err;
     const nlohmann::json grid = nlohmann::json::parse(std::ifstream(path("grid.json")));
+    expect_start_grid_record(grid, r.out, 16384);
     for (int c = 0; c < 3; ++c) {
       const auto& ch = grid["channels"][c];
       bool warned = false;
@@ -820,13 +844,8 @@ TEST_F(Cli, FitBuysTheStartGridPhotonsWhereItsSignsOfGAreCloseToCall) {
   const nlohmann::json j = nlohmann::json::parse(std::ifstream(path("binned.json")));
   EXPECT_EQ(j["binning"], 2);
   // The result says that the grid ran again, and why: a channel's two signs within 1.5x.
-  const nlohmann::json& grid = j["start_grid"];
-  EXPECT_EQ(grid["ran_again"], true) << grid.dump();
-  EXPECT_EQ(grid["coarse_photons_per_medium"], 4 * 16384) << grid.dump();
-  double closest = HUGE_VAL;
-  for (const auto& q : grid["other_sign_cost_ratio"]) closest = std::min(closest, q.is_null() ? HUGE_VAL : q.get<double>());
-  EXPECT_LT(closest, 1.5) << grid.dump();
-  EXPECT_EQ(grid["other_sign_cost_ratio_again"].size(), 3u) << grid.dump();
+  EXPECT_EQ(j["start_grid"]["ran_again"], true) << j["start_grid"].dump();
+  expect_start_grid_record(j, r.out, 16384);
   for (const auto& ch : j["channels"]) {
     std::printf("binned, fit seed 2: sigma %.5g +- %.2g, g %.4f +- %.2g\n", ch["extinction"].get<double>(),
                 ch["uncertainty"]["extinction"].get<double>(), ch["g"].get<double>(), ch["uncertainty"]["g"].get<double>());
@@ -849,7 +868,13 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   ASSERT_EQ(run("render " + path("dense_all.json") + " -o " + path("dense_all.exr") + " --photons 4194304").code, 0);
   const std::string fit = "fit " + path("dense.exr") + " --scene " + path("dense.json");
   // --max-pixels below the ~780 used: fitted in 2 x 2 blocks (the residuals at full resolution).
-  Result r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --photons 16384 --max-pixels 256 -o " +
+  // From the scene's medium (--start scene): this test is the command's plumbing, and the start
+  // grid was ~95 % of its time (two grids, 246 s of the sanitized CI); the grid's record is
+  // checked where a fit from the grid runs (expect_start_grid_record, the two tests above), the
+  // auto decision here is the given start's own Monte Carlo. At 2^16 photons (at 2^14 from the
+  // truth the fixed point wandered to sigma +45 %, a false fixed point warned; 2^16: -13 %, 0.7 sd,
+  // 3 s; measured 2026-12-24).
+  Result r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --start scene --photons 65536 --max-pixels 256 -o " +
                  path("full.json") + " --plot " + path("full.png") + " --residuals " + path("full_res.exr"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(fs::exists(path("full.png")));
@@ -876,36 +901,18 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   EXPECT_EQ(j["binning"], 2);
   EXPECT_NE(r.out.find("blocks of 2 x 2 pixels"), std::string::npos) << r.out;
   EXPECT_GT(j["monte_carlo_photons"].get<double>(), 0);
-  // The start grid's record: its photons as its decision to run again says, and the table says
-  // so where it did.
-  const nlohmann::json& grid = j["start_grid"];
-  ASSERT_TRUE(grid.is_object()) << j.dump();
-  const bool again = grid["ran_again"].get<bool>();
-  EXPECT_EQ(grid["coarse_photons_per_medium"], again ? 4 * 16384 : 16384) << grid.dump();
-  EXPECT_EQ(grid["other_sign_cost_ratio_again"].is_null(), !again) << grid.dump();
-  EXPECT_EQ(r.out.find("the start grid ran again") != std::string::npos, again) << r.out;
-  // Each ratio is the other sign's best over the better sign's (>= 1), and the grids ran again
-  // exactly where one is below 1.5.
-  double closest = HUGE_VAL;
-  for (const auto& q : grid["other_sign_cost_ratio"]) {
-    EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
-    if (!q.is_null()) closest = std::min(closest, q.get<double>());
-  }
-  EXPECT_EQ(again, closest < 1.5) << grid.dump();
-  if (again) {
-    for (const auto& q : grid["other_sign_cost_ratio_again"]) EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
-  }
+  EXPECT_FALSE(j.contains("start_grid")) << "--start scene: no grid ran";
   for (const auto& ch : j["channels"]) {
     EXPECT_TRUE(ch["higher_order_share"].is_number()) << ch.dump();
     EXPECT_TRUE(ch["uncertainty"]["monte_carlo"]["extinction"].is_number()) << ch.dump();
     const double top = ch["uncertainty"]["monte_carlo"]["top_batch_share"].get<double>();
     EXPECT_TRUE(top > 0 && top <= 1) << ch.dump();
-    EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 16384) << "no --target-error: the photons stay";
+    EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 65536) << "no --target-error: the photons stay";
     const int taken = ch["independent_steps_taken"].get<int>();
     EXPECT_TRUE(taken == 0 || taken == 1) << "the default: one independent last step (0 where it left its reach, warned)";
   }
   // --independent-steps 0: the estimate is the fixed point - the default run's, on the same seed.
-  r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --photons 16384 --max-pixels 256 " +
+  r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --start scene --photons 65536 --max-pixels 256 " +
           "--independent-steps 0 --bounded-albedo -o " + path("steps0.json"));
   ASSERT_EQ(r.code, 0) << r.err;
   const nlohmann::json j0 = nlohmann::json::parse(std::ifstream(path("steps0.json")));
