@@ -99,7 +99,7 @@ int run_simulate(const SimulateCommand& a) {
                  "dilute: channel %c: %llu photons in %.2f s; of %.6g W emitted: escaped %.6g +- %.2g, absorbed %.6g +- %.2g%s, "
                  "capped %.2g (balance %.2g: %s)\n",
                  "RGB"[c], (unsigned long long)p.photons, p.seconds, p.emitted, p.escaped, p.escaped_se, p.absorbed, p.absorbed_se,
-                 bulb, p.capped, p.emitted - p.escaped - p.absorbed - p.bulb - p.capped,
+                 bulb, p.capped, balance_miss(p),
                  lobe ? "in expectation only, the camera lobe weights the turns at this |g|" : "per photon, to rounding");
     if (const std::string w = capped_warning(p, "RGB"[c], set.max_bounces, "the multiple-scattering profile"); !w.empty())
       std::fprintf(stderr, "dilute: warning: %s\n", w.c_str());

@@ -29,7 +29,10 @@ namespace dilute::cmd {
 
 namespace {
 
-const std::string kValidityHeader = "extinction,absorption,g,energy_difference,std_error";
+// capped_share: the emitted energy still in the medium at the bounce cap; balance_miss_share: what
+// the energy balance misses (both fractions of the emitted); unreliable: 1 where either is past
+// its warning threshold (host/monte_carlo.h), the figure then not to be trusted.
+const std::string kValidityHeader = "extinction,absorption,g,energy_difference,std_error,capped_share,balance_miss_share,unreliable";
 const std::string kAccuracyHeader = "extinction,g,seeds,sigma_error,g_error,sigma_error_max,g_error_max";
 
 MapStyle accuracy_style(const std::vector<ValidityPoint>& map) {
@@ -154,7 +157,8 @@ int run_merge(const SweepCommand& a) {
   for (const auto& [key, line] : rows) {
     csv += line + "\n";
     auto f = split_csv(line);
-    if (header == kValidityHeader) pts.push_back({std::stod(f[0]), std::stod(f[1]), std::stod(f[2]), std::stod(f[3]), std::stod(f[4])});
+    if (header == kValidityHeader)
+      pts.push_back({std::stod(f[0]), std::stod(f[1]), std::stod(f[2]), std::stod(f[3]), std::stod(f[4]), std::stod(f[7]) != 0});
     else pts.push_back({std::stod(f[0]), std::stod(f[1]), 0.0, std::stod(f[3]), 0.0});
   }
   write_text_atomically(a.output, csv);
@@ -180,7 +184,9 @@ CLI::App* add_sweep_command(CLI::App& app, SweepCommand& a) {
   v->add_option("--photons", a.photons, "Photons per point (default 2^20)");
   v->add_option("--seed", a.seed, "Seed (same seed, same output)");
   v->add_option("--exclude-mm", a.exclude_mm, "Count pixels at rho >= this only (default 5 mm, as the paper's)")->check(kFinite);
-  v->add_option("-o,--output", a.output, "CSV: extinction,absorption,g,energy_difference,std_error")->required();
+  v->add_option("-o,--output", a.output,
+                "CSV: extinction,absorption,g,energy_difference,std_error,capped_share,balance_miss_share,unreliable")
+      ->required();
   v->add_option("--plot", a.plot, "Map with the 5 % contour (PNG)");
   v->add_option("--device", a.device, "Vulkan device index (see `dilute devices`)");
   v->add_option("--shard", a.shard, "I/N: run every N-th point from the I-th (join the parts with `dilute sweep merge`)");
@@ -256,8 +262,10 @@ int run_sweep(const SweepCommand& a) {
   size_t thick = 0, heavy = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     pts[i].energy_difference = mc[i].multiple_fraction, pts[i].std_error = mc[i].multiple_fraction_se;
-    thick += capped_share(mc[i]) > kCappedWarnShare;
-    heavy += balance_broken(mc[i]);
+    const bool capped = capped_share(mc[i]) > kCappedWarnShare, broken = balance_broken(mc[i]);
+    thick += capped;
+    heavy += broken;
+    pts[i].unreliable = capped || broken;
   }
   if (tty) std::fprintf(stderr, "\n");
   if (!InterruptScope::interrupted())
@@ -277,9 +285,12 @@ int run_sweep(const SweepCommand& a) {
                  heavy, pts.size(), 100 * kBalanceWarnShare);
   interrupt.close();
   std::string csv = kValidityHeader + "\n";
-  char buf[160];
-  for (const auto& p : pts) {
-    std::snprintf(buf, sizeof buf, "%.6g,%.6g,%.6g,%.6g,%.3g\n", p.extinction, p.absorption, p.g, p.energy_difference, p.std_error);
+  char buf[200];
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const auto& p = pts[i];
+    const double emitted = mc[i].emitted > 0 ? mc[i].emitted : 1;
+    std::snprintf(buf, sizeof buf, "%.6g,%.6g,%.6g,%.6g,%.3g,%.3g,%.3g,%d\n", p.extinction, p.absorption, p.g, p.energy_difference,
+                  p.std_error, capped_share(mc[i]), balance_miss(mc[i]) / emitted, p.unreliable ? 1 : 0);
     csv += buf;
   }
   write_text_atomically(a.output, csv);

@@ -51,6 +51,15 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
         cairo_set_source_rgb(cr, rgb[0], rgb[1], rgb[2]);
         cairo_rectangle(cr, X(p.extinction - 0.5 * dx), Y(p.absorption + 0.5 * dy), X(x0 + dx) - X(x0), Y(y0) - Y(y0 + dy));
         cairo_fill(cr);
+        if (p.unreliable) {  // crossed out: its figure is not to be trusted
+          cairo_set_source_rgb(cr, 0, 0, 0);
+          cairo_set_line_width(cr, 1);
+          const double ax = X(p.extinction - 0.4 * dx), bx = X(p.extinction + 0.4 * dx);
+          const double ay = Y(p.absorption - 0.4 * dy), by = Y(p.absorption + 0.4 * dy);
+          cairo_move_to(cr, ax, ay), cairo_line_to(cr, bx, by);
+          cairo_move_to(cr, ax, by), cairo_line_to(cr, bx, ay);
+          cairo_stroke(cr);
+        }
       }
     // 5 % contour: the cell edges where the value crosses 0.05.
     cairo_set_source_rgb(cr, 0, 0, 0);
@@ -109,7 +118,8 @@ void write_validity_plot(const std::string& path, const std::vector<ValidityPoin
   }
   cairo_set_font_size(cr, 11);
   cairo_move_to(cr, 20, H - 12);
-  cairo_show_text(cr, style.legend.c_str());
+  const bool crossed = std::any_of(pts.begin(), pts.end(), [](const ValidityPoint& p) { return p.unreliable; });
+  cairo_show_text(cr, (style.legend + (crossed ? "; crossed out: the Monte Carlo unreliable there (the CSV's unreliable column)" : "")).c_str());
   canvas.save(path);
 }
 

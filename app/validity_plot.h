@@ -8,6 +8,9 @@ namespace dilute::cmd {
 
 struct ValidityPoint {
   double extinction, absorption, g, energy_difference, std_error;
+  // The Monte Carlo's figure is not to be trusted here (energy left in the medium at the bounce
+  // cap, or the camera lobe's energy balance broken: host/monte_carlo.h): the map crosses it out.
+  bool unreliable = false;
 };
 
 // The map's axes and legend: x and y are a point's extinction and absorption fields (a sweep

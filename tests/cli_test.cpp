@@ -423,14 +423,19 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   ASSERT_EQ(r.code, 0) << r.err;
   std::ifstream v(path("v.csv"));
   std::getline(v, line);
-  EXPECT_EQ(line, "extinction,absorption,g,energy_difference,std_error");
+  EXPECT_EQ(line, "extinction,absorption,g,energy_difference,std_error,capped_share,balance_miss_share,unreliable");
   std::map<std::pair<double, double>, double> e;
   while (std::getline(v, line)) {
-    double s, k, g, d, se;
-    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf", &s, &k, &g, &d, &se), 5) << line;
+    double s, k, g, d, se, capped, miss;
+    int unreliable;
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%d", &s, &k, &g, &d, &se, &capped, &miss, &unreliable), 8) << line;
     EXPECT_GT(d, 0);
     EXPECT_LT(d, 1);
     EXPECT_GT(se, 0);
+    // Dilute, g 0.5 (no lobe): nothing capped, the balance per photon to rounding.
+    EXPECT_LT(capped, 1e-3) << line;
+    EXPECT_LT(std::abs(miss), 1e-4) << line;
+    EXPECT_EQ(unreliable, 0) << line;
     e[{s, k}] = d;
   }
   EXPECT_EQ(e.size(), 4u);
@@ -444,6 +449,23 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
           path("v_heavy.csv"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.err.find("warning: sweep validity: at 1 of 2 points the energy balance misses more than 1 %"), std::string::npos) << r.err;
+  // ... and marked in the CSV: the g -0.95 row unreliable, its balance's miss there; g 0 not.
+  {
+    std::ifstream h(path("v_heavy.csv"));
+    std::getline(h, line);
+    std::map<double, std::pair<double, int>> row;  // g -> (balance_miss_share, unreliable)
+    while (std::getline(h, line)) {
+      double s, k, g, d, se, capped, miss;
+      int unreliable;
+      ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf,%lf,%lf,%d", &s, &k, &g, &d, &se, &capped, &miss, &unreliable), 8) << line;
+      row[g] = {miss, unreliable};
+    }
+    ASSERT_EQ(row.size(), 2u);
+    EXPECT_EQ(row[-0.95].second, 1);
+    EXPECT_GT(row[-0.95].first, 0.01);
+    EXPECT_EQ(row[0.0].second, 0);
+    EXPECT_LT(std::abs(row[0.0].first), 1e-3);
+  }
   struct Case {
     std::string args, says;
   } cases[] = {
