@@ -410,8 +410,9 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   ASSERT_EQ(h.code, 0) << h.err;
   EXPECT_NE(h.err.find("warning: channel B: the energy balance misses"), std::string::npos) << h.err;
   EXPECT_EQ(h.err.find("channel R: the energy balance"), std::string::npos) << h.err;
+  EXPECT_EQ(h.err.find("channel G: the energy balance"), std::string::npos) << h.err;
   // The per-pixel Monte Carlo of `render` (multiple scattering) runs the same check: the image of
-  // that medium warns for B, not for R.
+  // that medium warns for B, not for R or G.
   nlohmann::json back = nlohmann::json::parse(std::ifstream(path("backward.json")));
   back["effects"] = {"single", "multiple"};
   back["camera"] = {{"pixels", {16, 16}}, {"mm_per_pixel", 18.75}};
@@ -420,7 +421,7 @@ TEST_F(Cli, SimulateAndSweepValidityWriteTheirCsvAndRefuseBadGrids) {
   ASSERT_EQ(hr.code, 0) << hr.err;
   EXPECT_NE(hr.err.find("warning: channel B: the energy balance misses"), std::string::npos) << hr.err;
   EXPECT_EQ(hr.err.find("channel R: the energy balance"), std::string::npos) << hr.err;
-  EXPECT_EQ(h.err.find("channel G: the energy balance"), std::string::npos) << h.err;
+  EXPECT_EQ(hr.err.find("channel G: the energy balance"), std::string::npos) << hr.err;
   std::ifstream mc(path("mc.csv"));
   std::string line;
   std::getline(mc, line);
