@@ -242,14 +242,21 @@ void tally_pixel(vec3 x, int order, float value) {
 vec3 x_, d_;       // position (mm), direction
 float w_[GROUP];   // each medium's weight
 int order_;        // collisions so far
+vec3 src_;         // the source's centre (mm)
+float r_ = 0.0, u0_ = 0.0, du_ = 1.0;  // the sphere's radius (mm), the log-rho bins' origin and step
+void load_source() {
+  src_ = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
+  r_ = SPHERE ? par(P_RADIUS) : 0.0;
+  u0_ = par(P_LOG_RHO0), du_ = par(P_LOG_RHO_STEP);
+}
 void start_photon(uint id) {
   // The seed's key is mixed in after the id is hashed: xor-ed into the raw ids it maps [0, N)
   // onto one aligned block of states, the same block for any two keys that agree above their
   // log2 N low bits - two seeds then ran the same photons, permuted (fit seeds 2006 and 2022
   // gave one estimate at 2^23 photons; tests/monte_carlo_test.cpp, ...SeedsWhoseKeysShare...).
   rng = pcg(pcg(id) ^ pcg(uint(pc.pad0) ^ pcg(uint(pc.pad1) + 0x9E3779B9u)));
-  const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
-  const float r = SPHERE ? par(P_RADIUS) : 0.0;
+  const vec3 src = src_;
+  const float r = r_;
   vec3 x = src, d = isotropic();
   float w0 = 1.0;
   if (SPHERE) {  // a point of the surface, uniform; its Lambertian (cosine) direction
@@ -271,97 +278,95 @@ bool step_photon() {
     [[unroll]] for (int m = 0; m < GROUP; ++m) capped[m] += w_[m];
     return false;
   }
-  const vec3 src = vec3(par(P_SOURCE_X), par(P_SOURCE_Y), par(P_SOURCE_Z));
-  const float u0 = par(P_LOG_RHO0), du = par(P_LOG_RHO_STEP), r = SPHERE ? par(P_RADIUS) : 0.0;
+  const vec3 src = src_;
+  const float u0 = u0_, du = du_, r = r_;
   vec3 x = x_, d = d_;
   float w[GROUP];
   [[unroll]] for (int m = 0; m < GROUP; ++m) w[m] = w_[m];
   int order = order_;
-  {
-    float wall = exit_distance(x, d);
-    float t;
-    if (FORCED) {
-      // The chance pr of colliding before the wall in the sampled medium (the reference with
-      // REFERENCE, else the medium itself); t from its truncated exponential. Each medium's
-      // weight: its own chance p of colliding (the rest tallied as escaped) and, with REFERENCE,
-      // the ratio sigma e^{-sigma t} / (sigma_r e^{-sigma_r t}) over pr / p.
-      float sr = REFERENCE ? sigr_ : sigma_[0], swr = sr * wall;
-      float pr = swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr);
-      if (!(pr > 0.0)) {
-        [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
-        return false;
-      }
-      [[unroll]] for (int m = 0; m < GROUP; ++m) {
-        float sw = sigma_[m] * wall;
-        float p = REFERENCE ? (sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw)) : pr;
-        escaped[m] += w[m] * (1.0 - p);
-      }
-      float up = uniform01() * pr;
-      t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sr;
-      t = min(t, wall * 0.999999);
-      [[unroll]] for (int m = 0; m < GROUP; ++m)
-        if (w[m] != 0.0) w[m] *= REFERENCE ? pr * (sigma_[m] / sr) * exp(-(sigma_[m] - sr) * t) : pr;
-      if (TANGENTS) score_.x += 1.0 - sigma_[0] * t;  // d log(sigma e^{-sigma t}) / d log sigma
-    } else {
-      t = sigma_[0] > 0.0 ? -log(uniform01()) / sigma_[0] : 1e30;
-    }
-    if (SPHERE) {
-      float tb = bulb_distance(x, d, src, r);
-      if (tb < wall && t >= tb) {
-        [[unroll]] for (int m = 0; m < GROUP; ++m) bulb[m] += w[m];
-        return false;
-      }
-    }
-    if (t >= wall) {
+  float wall = exit_distance(x, d);
+  float t;
+  if (FORCED) {
+    // The chance pr of colliding before the wall in the sampled medium (the reference with
+    // REFERENCE, else the medium itself); t from its truncated exponential. Each medium's
+    // weight: its own chance p of colliding (the rest tallied as escaped) and, with REFERENCE,
+    // the ratio sigma e^{-sigma t} / (sigma_r e^{-sigma_r t}) over pr / p.
+    float sr = REFERENCE ? sigr_ : sigma_[0], swr = sr * wall;
+    float pr = swr < 1e-3 ? swr * (1.0 - 0.5 * swr) : 1.0 - exp(-swr);
+    if (!(pr > 0.0)) {
       [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
       return false;
     }
-    x += t * d;
-    ++order;
-    float rho = length(x.xy - src.xy);
-    bool hidden = SPHERE && rho < r && x.z > src.z;  // the bulb stands between U and the camera
-    if (!hidden) {
-#ifdef PIXEL_TALLIES
-      tally_pixel(x, order, w[0] * albedo_[0] * hg_to_camera(0, d) * exp(-sigma_[0] * x.z));  // GROUP 1
-#else
-      float b = (log(max(rho, 1e-30)) - u0) / du;
-      float k = floor(b), tk = b - k;
-      float value[8];  // SETS <= 8 (the host refuses larger groups)
-      [[unroll]] for (int m = 0; m < GROUP; ++m) value[m] = w[m] * albedo_[m] * hg_to_camera(m, d) * exp(-sigma_[m] * x.z);
-      if (TANGENTS) {  // the value's own factors: albedo (beta / sigma), the camera's phase, e^{-sigma z}
-        value[1] = value[0] * (score_.x - 1.0 - sigma_[0] * x.z);
-        value[2] = value[0] * (score_.y + 1.0);
-        value[3] = value[0] * (score_.z + dlog_hg(0, 1.0 + d.z));
-      }
-      [[unroll]] for (int m = 0; m < SETS; ++m) {
-        int o = (2 * m + min(order, 2) - 1) * BINS;
-        if (TENT) {
-          if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - tk) * value[m];
-          if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += tk * value[m];
-        } else if (b >= 0.0 && b < float(BINS)) {
-          acc[o + int(b)] += value[m];
-        }
-      }
-#endif
-    }
-    bool alive = false;
     [[unroll]] for (int m = 0; m < GROUP; ++m) {
-      absorbed[m] += w[m] * (1.0 - albedo_[m]);
-      w[m] *= albedo_[m];
-      // FORCED: no roulette (its kill switches a path off as the weight crosses the threshold):
-      // a photon ends below 1e-6 of its weight, a bias of that order.
-      if (FORCED && w[m] < 1e-6 && (log_lobe_ == 0.0 || log(w[m]) - log_lobe_ < log(1e-6))) capped[m] += w[m], w[m] = 0.0;
-      alive = alive || w[m] != 0.0;
+      float sw = sigma_[m] * wall;
+      float p = REFERENCE ? (sw < 1e-3 ? sw * (1.0 - 0.5 * sw) : 1.0 - exp(-sw)) : pr;
+      escaped[m] += w[m] * (1.0 - p);
     }
-    if (TANGENTS) score_ += vec3(-1.0, 1.0, 0.0);  // the albedo beta / sigma
-    if (FORCED) {
-      if (!alive) return false;
-    } else if (w[0] < 1e-3 && (log_lobe_ == 0.0 || log(w[0]) - log_lobe_ < log(1e-3))) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
-      if (uniform01() > 0.1) return false;
-      w[0] *= 10.0;
-    }
-    d = scatter(d, w);
+    float up = uniform01() * pr;
+    t = (up < 1e-3 ? up * (1.0 + 0.5 * up) : -log(1.0 - up)) / sr;
+    t = min(t, wall * 0.999999);
+    [[unroll]] for (int m = 0; m < GROUP; ++m)
+      if (w[m] != 0.0) w[m] *= REFERENCE ? pr * (sigma_[m] / sr) * exp(-(sigma_[m] - sr) * t) : pr;
+    if (TANGENTS) score_.x += 1.0 - sigma_[0] * t;  // d log(sigma e^{-sigma t}) / d log sigma
+  } else {
+    t = sigma_[0] > 0.0 ? -log(uniform01()) / sigma_[0] : 1e30;
   }
+  if (SPHERE) {
+    float tb = bulb_distance(x, d, src, r);
+    if (tb < wall && t >= tb) {
+      [[unroll]] for (int m = 0; m < GROUP; ++m) bulb[m] += w[m];
+      return false;
+    }
+  }
+  if (t >= wall) {
+    [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] += w[m];
+    return false;
+  }
+  x += t * d;
+  ++order;
+  float rho = length(x.xy - src.xy);
+  bool hidden = SPHERE && rho < r && x.z > src.z;  // the bulb stands between U and the camera
+  if (!hidden) {
+#ifdef PIXEL_TALLIES
+    tally_pixel(x, order, w[0] * albedo_[0] * hg_to_camera(0, d) * exp(-sigma_[0] * x.z));  // GROUP 1
+#else
+    float b = (log(max(rho, 1e-30)) - u0) / du;
+    float k = floor(b), tk = b - k;
+    float value[8];  // SETS <= 8 (the host refuses larger groups)
+    [[unroll]] for (int m = 0; m < GROUP; ++m) value[m] = w[m] * albedo_[m] * hg_to_camera(m, d) * exp(-sigma_[m] * x.z);
+    if (TANGENTS) {  // the value's own factors: albedo (beta / sigma), the camera's phase, e^{-sigma z}
+      value[1] = value[0] * (score_.x - 1.0 - sigma_[0] * x.z);
+      value[2] = value[0] * (score_.y + 1.0);
+      value[3] = value[0] * (score_.z + dlog_hg(0, 1.0 + d.z));
+    }
+    [[unroll]] for (int m = 0; m < SETS; ++m) {
+      int o = (2 * m + min(order, 2) - 1) * BINS;
+      if (TENT) {
+        if (k >= 0.0 && k < float(BINS)) acc[o + int(k)] += (1.0 - tk) * value[m];
+        if (k >= -1.0 && k < float(BINS - 1)) acc[o + int(k) + 1] += tk * value[m];
+      } else if (b >= 0.0 && b < float(BINS)) {
+        acc[o + int(b)] += value[m];
+      }
+    }
+#endif
+  }
+  bool alive = false;
+  [[unroll]] for (int m = 0; m < GROUP; ++m) {
+    absorbed[m] += w[m] * (1.0 - albedo_[m]);
+    w[m] *= albedo_[m];
+    // FORCED: no roulette (its kill switches a path off as the weight crosses the threshold):
+    // a photon ends below 1e-6 of its weight, a bias of that order.
+    if (FORCED && w[m] < 1e-6 && (log_lobe_ == 0.0 || log(w[m]) - log_lobe_ < log(1e-6))) capped[m] += w[m], w[m] = 0.0;
+    alive = alive || w[m] != 0.0;
+  }
+  if (TANGENTS) score_ += vec3(-1.0, 1.0, 0.0);  // the albedo beta / sigma
+  if (FORCED) {
+    if (!alive) return false;
+  } else if (w[0] < 1e-3 && (log_lobe_ == 0.0 || log(w[0]) - log_lobe_ < log(1e-3))) {  // Russian roulette (GROUP 1): survive with 1/10 at weight x 10 (unbiased)
+    if (uniform01() > 0.1) return false;
+    w[0] *= 10.0;
+  }
+  d = scatter(d, w);
   x_ = x, d_ = d, order_ = order;
   [[unroll]] for (int m = 0; m < GROUP; ++m) w_[m] = w[m];
   return true;
@@ -374,6 +379,7 @@ void main() {
   if (int(gid) * PER_INVOCATION >= pc.width) return;
   batch = int((uint(pc.height) + gid) % uint(BATCHES));
   load_medium();
+  load_source();
   for (int k = 0; k < 2 * BINS * SETS; ++k) acc[k] = 0.0;
   [[unroll]] for (int m = 0; m < GROUP; ++m) escaped[m] = absorbed[m] = capped[m] = bulb[m] = 0.0;
   // The invocation's photons one after another in one loop of flights: a lane whose photon
