@@ -76,6 +76,16 @@ constexpr double kSolveAgain = 1.2;
 // again at kSettlePhotons x the photons (its noise variance 1/16) and that decides.
 constexpr double kApartBasins = 0.1;
 constexpr uint64_t kSettlePhotons = 16;
+// The comparison at kSettlePhotons x is asked first at kSettleFirst x the photons (a quarter of
+// its Monte Carlo), and decided there where its outcome is plain: the difference of the two
+// costs, its noise bias's shrinkage to kSettlePhotons taken off (ChannelEval::noise_bias), more
+// than kSettleZ standard errors of that prediction (both Monte Carlos' batches paired: common
+// random numbers), and the rms without the model's noise ordering the two the same way.
+// Measured against running both: 10 of 23 comparisons decided at 4x, all as 16x did; the
+// prediction's misses 1.1 standard errors rms (docs/FULL_TRANSPORT.md, "The comparisons' Monte
+// Carlo").
+constexpr uint64_t kSettleFirst = 4;
+constexpr double kSettleZ = 3;
 // LmState::stopped of an estimate that is a best point no solve from it improved on.
 constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 16x the photons)";
 // The second start's coarse node is at least this far in g from the first start: the basin at
@@ -225,6 +235,12 @@ struct ChannelEval {
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3d> mc_shifts;  // each batch's sum_b g_b dm_b (mc is their covariance)
+  // How the model's noise enters mean_cost (FullModel::inner_eval's cost_noise): each batch's
+  // first-order shift of it, -2 sum w r dM (their scatter: mean_cost's standard error), and
+  // noise_bias, sum w Var(M) estimated from the batches (mean_cost's expectation less the
+  // noise-free cost: it falls as 1/photons).
+  std::vector<double> cost_shifts;
+  double noise_bias = 0;
 };
 
 struct LmState {
@@ -480,8 +496,9 @@ class FullModel {
   // Monte Carlo's batches move the estimate.
   // Without `jacobian` the cost alone (one render, not five): a Levenberg-Marquardt trial needs
   // its slopes only once accepted, and the render at x is kept for that second call.
+  // With `cost_noise` also how the Monte Carlo's batches move mean_cost (ChannelEval::cost_shifts).
   std::array<ChannelEval, 3> inner_eval(const std::array<Params, 3>& x, const std::array<bool, 3>& active, bool mc_noise = false,
-                                        bool jacobian = true) {
+                                        bool jacobian = true, bool cost_noise = false) {
     ++evaluations_;
     std::array<double, 3> sig, gg;
     for (int c = 0; c < 3; ++c) sig[c] = x[c].sigma(), gg[c] = x[c].g();
@@ -506,6 +523,9 @@ class FullModel {
       const double beta = x[c].beta();
       const RgbImage& R0 = r0_;
       std::vector<Eigen::Vector3d> gb(mc_noise ? kBins : 0, Eigen::Vector3d::Zero());
+      // cost_noise: d mean_cost / d m_b, and the quadratic form (diagonal, bin b with b + 1) of
+      // sum w dM^2 in the bins' deviations.
+      std::vector<double> gr(cost_noise ? kBins : 0, 0.0), qd(gr.size(), 0.0), qo(gr.size(), 0.0);
       double far_m = 0, far_all = 0;
       std::vector<double> far_pixels(kBins, 0.0);
       for (size_t i = 0; i < geo_.index.size(); ++i) {
@@ -544,6 +564,13 @@ class FullModel {
           gb[k0] += w * d0 * Jbar;
           gb[k0 + 1] += w * d1 * Jbar;
         }
+        if (cost_noise) {
+          const int k0 = geo_.k0[i];
+          double d0, d1;
+          interpolate_log_log(L.m0[k0], L.m0[k0 + 1], geo_.t[i], &d0, &d1);
+          gr[k0] -= 2 * w * rm * d0, gr[k0 + 1] -= 2 * w * rm * d1;
+          qd[k0] += w * d0 * d0, qd[k0 + 1] += w * d1 * d1, qo[k0] += 2 * w * d0 * d1;
+        }
       }
       e.share = far_all > 0 ? far_m / far_all : 0;
       double v = 0;
@@ -551,8 +578,37 @@ class FullModel {
         if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
       e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
       if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0, e.mc_shifts);
+      if (cost_noise) cost_noise_of_batches(gr, qd, qo, L.batches, e);
     }
     return out;
+  }
+
+  // The real cost's value at x alone, each medium sampled in itself (the model's linear part
+  // left at zero): for comparing two points, which needs no slopes. The value's draws are those
+  // of linearize(x, x, ...) - the tangents add tallies, not draws: the same profile and batches
+  // bit for bit (checked) - and its Monte Carlo ~0.8x the time (milk-like and g -0.95 media).
+  void linearize_value(const std::array<Params, 3>& x0, const std::array<bool, 3>& active, uint64_t photons) {
+    std::vector<SweepMedium> media;
+    for (int c = 0; c < 3; ++c)
+      if (active[c]) media.push_back(sweep_medium(x0[c].sigma(), x0[c].beta(), x0[c].g(), x0[c], max_albedo_));
+    const auto mc = simulate(media, photons, false);
+    const size_t n = geo_.index.size();
+    size_t next = 0;
+    for (int c = 0; c < 3; ++c) {
+      if (!active[c]) continue;
+      Linear& L = lin_[c];
+      set_value(L, x0[c], mc[next], scale_[c]);
+      energy_[c] = mc[next];
+      for (int h = 0; h < 2; ++h) {
+        std::vector<double> v = half_mean(mc[next].batch_multiple, h, mc[next].radiance[1]);
+        for (double& q : v) q *= scale_[c];
+        L.M0[h].resize(n);
+        for (size_t i = 0; i < n; ++i) L.M0[h][i] = interpolate_log_log(v[geo_.k0[i]], v[geo_.k0[i] + 1], geo_.t[i]);
+        for (auto& d : L.dM[h]) d.assign(n, 0.0f);
+      }
+      ++next;
+      L.valid = true;
+    }
   }
 
   // The start: the data's radial profile against a coarse (sigma, albedo, g) grid of the full
@@ -597,6 +653,23 @@ class FullModel {
       st.share[c] = first.share;
     }
     return st;
+  }
+
+  // grid_search with each channel's own photons (one simulation per photon count: a medium's
+  // draws do not depend on which media share it).
+  Grid grid_search_each(const std::array<std::vector<double>, 3>& sigmas, const std::array<std::vector<double>, 3>& gs,
+                        const std::array<uint64_t, 3>& photons) {
+    Grid out;
+    for (int c0 = 0; c0 < 3; ++c0) {
+      if (std::find(photons.begin(), photons.begin() + c0, photons[c0]) != photons.begin() + c0) continue;
+      std::array<std::vector<double>, 3> s, g;
+      for (int c = 0; c < 3; ++c)
+        if (photons[c] == photons[c0]) s[c] = sigmas[c], g[c] = gs[c];
+      Grid part = grid_search(s, g, photons[c0]);
+      for (int c = 0; c < 3; ++c)
+        if (photons[c] == photons[c0]) out[c] = std::move(part[c]);
+    }
+    return out;
   }
 
   // Per channel the grid sigmas[c] x gs[c] x kAlbedoNodes (channels with the same grid share
@@ -707,6 +780,13 @@ class FullModel {
     const bool close = std::any_of(q.begin(), q.end(), [](double r) { return r < kGridSignsClose; });
     const uint64_t photons = close ? kGridAgainPhotons * ft_.start_photons : ft_.start_photons;
     report.coarse_photons_per_medium = photons, report.ran_again = close;
+    // The coarse grid runs again for all channels (they share its media: one Monte Carlo), the
+    // finer grids at the higher photons only for the channels whose signs were close. Until the
+    // twenty-ninth session for all: the finer grids at 4x were 102 s of a 152 s fit of sea water,
+    // a juice and a moderate scatterer (tests/full_transport_test.cpp; now 42 s, 86 s), most of
+    // it for channels the first grid had already told apart.
+    std::array<uint64_t, 3> fine_photons;
+    for (int c = 0; c < 3; ++c) fine_photons[c] = q[c] < kGridSignsClose ? photons : ft_.start_photons;
     if (close) {
       if (ft_.progress) {
         char buf[200];
@@ -743,8 +823,12 @@ class FullModel {
         for (int i = -ng; i <= ng; ++i) fg[c].push_back(std::clamp(b.g() + 0.05 * i, lo, hi));
         fg[c].erase(std::unique(fg[c].begin(), fg[c].end()), fg[c].end());
       }
-      return best_of_each_sign(grid_search(fs, fg, other ? photons : 2 * photons));
+      std::array<uint64_t, 3> n = fine_photons;
+      if (!other)
+        for (auto& v : n) v *= 2;
+      return best_of_each_sign(grid_search_each(fs, fg, n));
     };
+    for (int c = 0; c < 3; ++c) report.fine_photons_per_medium[c] = 2 * fine_photons[c];
     Start best = fine_around({coarse.x[0][0], coarse.x[1][0], coarse.x[2][0]}, false);
     best.grid = report;
     // The second start's centre: the coarse grid's best node of the other sign than the first
@@ -802,6 +886,34 @@ class FullModel {
     return cov;
   }
 
+
+  // ChannelEval::cost_shifts and noise_bias from the batches' deviations from their mean (M is
+  // linear in the bins near their mean: M's batch mean is the mean of the batches' M).
+  static void cost_noise_of_batches(const std::vector<double>& gr, const std::vector<double>& qd, const std::vector<double>& qo,
+                                    const std::vector<std::vector<double>>& batches, ChannelEval& e) {
+    e.cost_shifts.clear(), e.noise_bias = 0;
+    std::vector<double> mean(kBins, 0.0);
+    int n = 0;
+    for (const auto& bm : batches)
+      if (int(bm.size()) == kBins) {
+        for (int b = 0; b < kBins; ++b) mean[b] += bm[b];
+        ++n;
+      }
+    if (n < 2) return;
+    for (double& v : mean) v /= n;
+    double q = 0;
+    for (const auto& bm : batches) {
+      if (int(bm.size()) != kBins) continue;
+      double s = 0;
+      for (int b = 0; b < kBins; ++b) {
+        const double d = bm[b] - mean[b];
+        s += gr[b] * d;
+        q += qd[b] * d * d + (b + 1 < kBins ? qo[b] * d * (bm[b + 1] - mean[b + 1]) : 0.0);
+      }
+      e.cost_shifts.push_back(s);
+    }
+    e.noise_bias = q / (double(n) * (n - 1));
+  }
 
   vk::Context& ctx_;
   const Scene& scene_;
@@ -1265,18 +1377,44 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       any = any || need[c];
     }
     if (!any) return;
-    final_eval(st, need, photons);
+    std::array<Params, 3> x;
+    for (int c = 0; c < 3; ++c) x[c] = st[c].x;
+    fm.linearize_value(x, need, photons);
+    const auto e = fm.inner_eval(x, need, false, false, true);
     for (int c = 0; c < 3; ++c)
-      if (need[c]) settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
+      if (need[c]) st[c].at = e[c], settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
+  };
+  // The predicted difference of y's cost less x's at kSettlePhotons x from their evaluations at
+  // kSettleFirst x, and the prediction's standard error (0: no estimate of it). A photon's draws
+  // hash (seed, photon id), so the higher count's first f = kSettleFirst / kSettlePhotons of its
+  // photons are the lower count's: its difference is f d_first + (1 - f) d_rest, and the
+  // prediction misses by (1 - f)(d_rest - d_first), variance (1 - f) V for V the first's.
+  const auto settle_difference = [](const ChannelEval& x, const ChannelEval& y) {
+    const double f = double(kSettleFirst) / double(kSettlePhotons);
+    const double d = y.mean_cost - x.mean_cost - (1 - f) * (y.noise_bias - x.noise_bias);
+    const size_t n = x.cost_shifts.size();
+    if (n < 2 || y.cost_shifts.size() != n) return std::pair<double, double>(d, 0.0);
+    double mean = 0, var = 0;
+    for (size_t k = 0; k < n; ++k) mean += (y.cost_shifts[k] - x.cost_shifts[k]) / double(n);
+    for (size_t k = 0; k < n; ++k) var += std::pow(y.cost_shifts[k] - x.cost_shifts[k] - mean, 2) / (double(n - 1) * double(n));
+    return std::pair<double, double>(d, std::sqrt(var * (1 - f)));
   };
   // Which of two ends wins, per channel of `active`: y where it fits better by the rms at
   // ft.photons. Where the two lie apart (kApartBasins: maybe in different basins) and the noise-free rms
   // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
   // are evaluated again at kSettlePhotons x the photons, each sampled in itself, and the rms there
-  // decides; where the two still disagree there, the fit warns. Their `at` stays at ft.photons.
+  // decides (asked first at kSettleFirst x, and decided there where the outcome is plain);
+  // where the two still disagree there, the fit warns. Their `at` stays at ft.photons.
   // `force`: those channels are compared at the higher photons whatever the two orders say (a
   // best point, sampled in itself, against ends sampled in their references: the plain rms
   // would not compare like with like).
+  // Where the comparison was decided at kSettleFirst x: how plainly.
+  const auto further_note = [](double z) {
+    char buf[120];
+    std::snprintf(buf, sizeof buf, " (decided there: the difference at %llux predicted at %.1f standard errors)",
+                  static_cast<unsigned long long>(kSettlePhotons), z);
+    return std::string(buf);
+  };
   const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active,
                           const std::array<bool, 3>& force = {}) {
     std::array<bool, 3> y_wins{}, settle{};
@@ -1290,11 +1428,29 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       any = any || settle[c];
     }
     if (!any) return y_wins;
-    const uint64_t more = std::min<uint64_t>(kMaxPhotons, kSettlePhotons * ft.photons);
+    const uint64_t first = std::min<uint64_t>(kMaxPhotons, kSettleFirst * ft.photons);
+    const uint64_t most = std::min<uint64_t>(kMaxPhotons, kSettlePhotons * ft.photons);
     std::array<LmState, 3> xs = x, ys = y;
     for (int c = 0; c < 3; ++c) xs[c].has_ref = ys[c].has_ref = false;
-    settle_eval(xs, settle, more);
-    settle_eval(ys, settle, more);
+    settle_eval(xs, settle, first);
+    settle_eval(ys, settle, first);
+    std::array<bool, 3> further{};
+    std::array<uint64_t, 3> more{};
+    std::array<double, 3> z{};
+    for (int c = 0; c < 3; ++c) {
+      if (!settle[c]) continue;
+      const auto [d, se] = settle_difference(xs[c].at, ys[c].at);
+      z[c] = se > 0 ? d / se : 0;
+      const bool plain = first < most && se > 0 && std::abs(d) > kSettleZ * se &&
+                         (d < 0) == (ys[c].at.mean_cost < xs[c].at.mean_cost) &&
+                         (d < 0) == (ys[c].at.cross_cost < xs[c].at.cross_cost);
+      further[c] = !plain && first < most;
+      more[c] = further[c] ? most : first;
+    }
+    if (std::any_of(further.begin(), further.end(), [](bool f) { return f; })) {
+      settle_eval(xs, further, most);
+      settle_eval(ys, further, most);
+    }
     for (int c = 0; c < 3; ++c) {
       if (!settle[c]) continue;
       settled[c] = true;
@@ -1304,10 +1460,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       char buf[700];
       std::snprintf(buf, sizeof buf, "channel %s: two ends apart (sigma %.5g mm^-1, g %.4f: rms %.3g %%, %.3g %% without "
                     "the model's noise; sigma %.5g mm^-1, g %.4f: %.3g %%, %.3g %%) at %.3g photons; at %.3g photons, each "
-                    "sampled in itself: %.3g %% (%.3g %%) and %.3g %% (%.3g %%)", kChannelName[c], x[c].x.sigma(), x[c].x.g(),
+                    "sampled in itself: %.3g %% (%.3g %%) and %.3g %% (%.3g %%)%s", kChannelName[c], x[c].x.sigma(), x[c].x.g(),
                     rms_percent(x[c].at), cross_rms_percent(x[c].at), y[c].x.sigma(), y[c].x.g(), rms_percent(y[c].at),
-                    cross_rms_percent(y[c].at), double(ft.photons), double(more), rms_percent(xs[c].at), cross_rms_percent(xs[c].at),
-                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at));
+                    cross_rms_percent(y[c].at), double(ft.photons), double(more[c]), rms_percent(xs[c].at), cross_rms_percent(xs[c].at),
+                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at), more[c] < most ? further_note(z[c]).c_str() : "");
       if (ft.progress) ft.progress(std::string("full transport, ") + buf);
       noise_decides[c].clear();
       if (!still) continue;
@@ -1315,7 +1471,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                     "%.5g mm^-1, g %.4f: rms %.3g %%, both at %.3g photons) whose order the model's own Monte Carlo noise decides "
                     "(without it %.3g %% and %.3g %%): the estimate (the first) may be in the wrong basin; more --photons tell "
                     "them apart", kChannelName[c], w.x.sigma(), w.x.g(), rms_percent(w.at), l.x.sigma(), l.x.g(), rms_percent(l.at),
-                    double(more), cross_rms_percent(w.at), cross_rms_percent(l.at));
+                    double(more[c]), cross_rms_percent(w.at), cross_rms_percent(l.at));
       noise_decides[c] = buf;
     }
     return y_wins;

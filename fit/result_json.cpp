@@ -62,7 +62,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
     j["start_grid"] = {{"coarse_photons_per_medium", sg.coarse_photons_per_medium},
                        {"other_sign_cost_ratio", ratios(sg.other_sign_cost_ratio)},
                        {"ran_again", sg.ran_again},
-                       {"other_sign_cost_ratio_again", sg.ran_again ? ratios(sg.other_sign_cost_ratio_again) : json(nullptr)}};
+                       {"other_sign_cost_ratio_again", sg.ran_again ? ratios(sg.other_sign_cost_ratio_again) : json(nullptr)},
+                       {"fine_photons_per_medium", sg.fine_photons_per_medium}};
   }
   if (cal) {
     auto rgb = [](const Rgb& v) { return json::array({v[0], v[1], v[2]}); };
@@ -81,7 +82,7 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
 std::string result_table(const FitResult& r) {
   std::string out = "channel  extinction(mm^-1)      scattering(mm^-1)      g                  rms%   iters\n";
   const char* names[3] = {"R", "G", "B"};
-  char buf[256];
+  char buf[400];
   for (int c = 0; c < 3; ++c) {
     const ChannelResult& ch = r.channels[c];
     char g[64];
@@ -104,8 +105,12 @@ std::string result_table(const FitResult& r) {
       const auto& q = r.start_grid->other_sign_cost_ratio;
       const auto& a = r.start_grid->other_sign_cost_ratio_again;
       std::snprintf(buf, sizeof buf, "transport full: the start grid ran again at %llu photons per node (the first coarse grid's best "
-                    "cost of the other sign of g over its best: R %.3g, G %.3g, B %.3g; again: %.3g, %.3g, %.3g)\n",
-                    static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium), q[0], q[1], q[2], a[0], a[1], a[2]);
+                    "cost of the other sign of g over its best: R %.3g, G %.3g, B %.3g; again: %.3g, %.3g, %.3g), its finer "
+                    "grids at R %llu, G %llu, B %llu\n",
+                    static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium), q[0], q[1], q[2], a[0], a[1], a[2],
+                    static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[0]),
+                    static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[1]),
+                    static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[2]));
       out += buf;
     }
     if (r.binning > 1) {

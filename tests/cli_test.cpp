@@ -784,7 +784,8 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
 // The start grid's record in a fit's JSON (j) and its table (out): its photons as its decision to
 // run again says (`coarse` photons per node, 4x where it ran again), the table saying so where it
 // did; each other-sign cost ratio the other sign's best over the better sign's (>= 1), and the
-// grid run again exactly where one is below 1.5.
+// grid run again exactly where one is below 1.5; the finer grids at 2x the coarse photons, 4x
+// more only for a channel below 1.5.
 void expect_start_grid_record(const nlohmann::json& j, const std::string& out, int coarse) {
   const nlohmann::json& grid = j["start_grid"];
   ASSERT_TRUE(grid.is_object()) << j.dump();
@@ -793,9 +794,14 @@ void expect_start_grid_record(const nlohmann::json& j, const std::string& out, i
   EXPECT_EQ(grid["other_sign_cost_ratio_again"].is_null(), !again) << grid.dump();
   EXPECT_EQ(out.find("the start grid ran again") != std::string::npos, again) << out;
   double closest = HUGE_VAL;
-  for (const auto& q : grid["other_sign_cost_ratio"]) {
+  ASSERT_EQ(grid["other_sign_cost_ratio"].size(), 3u) << grid.dump();
+  ASSERT_EQ(grid["fine_photons_per_medium"].size(), 3u) << grid.dump();
+  for (int c = 0; c < 3; ++c) {
+    const auto& q = grid["other_sign_cost_ratio"][c];
     EXPECT_TRUE(q.is_null() || q.get<double>() >= 1) << grid.dump();
     if (!q.is_null()) closest = std::min(closest, q.get<double>());
+    const bool close = !q.is_null() && q.get<double>() < 1.5;
+    EXPECT_EQ(grid["fine_photons_per_medium"][c], 2 * (close ? 4 * coarse : coarse)) << c << " " << grid.dump();
   }
   EXPECT_EQ(again, closest < 1.5) << grid.dump();
   if (again) {

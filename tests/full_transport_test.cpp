@@ -750,6 +750,11 @@ TEST(FullTransport, ASolveFromTheLosingStartsBestPointFindsTheTruthsBasin) {
     });
   };
   EXPECT_TRUE(kept('G')) << "the third solve did not run or was not kept: this draw no longer exercises it";
+  // Its two comparisons of ends apart are plain at 4x the photons (predicted at 3.3 and 3.7
+  // standard errors; the 16x runs they spare agreed, docs/FULL_TRANSPORT.md): decided there.
+  EXPECT_TRUE(std::any_of(said.begin(), said.end(), [](const std::string& l) {
+    return l.find("channel G: two ends apart") != std::string::npos && l.find("(decided there: ") != std::string::npos;
+  })) << "no comparison decided at 4x the photons: this draw no longer exercises it";
   const auto& g = r.channels[1];
   std::printf("G: sigma %.5g (true 0.01) sd %.2g, beta %.5g (0.009) sd %.2g, g %.4f (-0.95) sd %.2g\n", g.extinction,
               g.sd_extinction, g.scattering, g.sd_scattering, g.g, g.sd_g);

@@ -38,7 +38,7 @@ TEST(ResultJson, StartGridRatiosWithoutAFiniteCostAreNull) {
 
 TEST(ResultJson, AStartGridRunAgainIsRecordedAndSaid) {
   FitResult r = full_result();
-  r.start_grid = FitResult::StartGrid{65536, {1.15, 3.0, 40.0}, true, {1.4, 2.5, HUGE_VAL}};
+  r.start_grid = FitResult::StartGrid{65536, {1.15, 3.0, 40.0}, true, {1.4, 2.5, HUGE_VAL}, {131072, 32768, 32768}};
   const nlohmann::json j = nlohmann::json::parse(dilute::fit::result_json(r, nullptr));
   const nlohmann::json& g = j.at("start_grid");
   EXPECT_EQ(g.at("ran_again"), true);
@@ -46,7 +46,9 @@ TEST(ResultJson, AStartGridRunAgainIsRecordedAndSaid) {
   EXPECT_TRUE(g.at("other_sign_cost_ratio_again")[2].is_null());
   const std::string table = dilute::fit::result_table(r);
   EXPECT_NE(table.find("the start grid ran again at 65536 photons per node"), std::string::npos) << table;
-  EXPECT_NE(table.find("R 1.15, G 3, B 40; again: 1.4, 2.5, inf"), std::string::npos) << table;
+  EXPECT_NE(table.find("R 1.15, G 3, B 40; again: 1.4, 2.5, inf), its finer grids at R 131072, G 32768, B 32768\n"), std::string::npos)
+      << table;
+  EXPECT_EQ(g.at("fine_photons_per_medium"), nlohmann::json::array({131072, 32768, 32768}));
 }
 
 TEST(ResultJson, NoStartGridNoRecord) {
