@@ -68,10 +68,11 @@ struct FitResult {
   // Full transport from its start grid (none: a given start): the photons per node its last
   // coarse grid ran at, and per channel the first coarse grid's best cost of the other sign of g
   // over its best (not finite: a sign without a finite cost). Where a channel's is below the
-  // close-to-call bar the grids ran again at more photons (ran_again), and
-  // other_sign_cost_ratio_again is that grid's. fine_photons_per_medium: per channel the finer
-  // grid's around the first start (2x the coarse grid's; the other sign's finer grid at half
-  // that), at the higher photons only for a channel that was close.
+  // close-to-call bar that channel's grids ran again at more photons (ran_again: some channel's
+  // did; of its coarse grid the nodes near either sign's best), and other_sign_cost_ratio_again
+  // is that grid's (NaN for a channel not run again). fine_photons_per_medium: per channel the
+  // finer grid's around the first start (2x the coarse grid's; the other sign's finer grid at
+  // half that), at the higher photons only for a channel that was close.
   struct StartGrid {
     uint64_t coarse_photons_per_medium = 0;
     std::array<double, 3> other_sign_cost_ratio{};

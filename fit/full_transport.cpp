@@ -101,6 +101,11 @@ constexpr double kOtherSideG = 0.25;
 // more elsewhere.
 constexpr double kGridSignsClose = 1.5;
 constexpr uint64_t kGridAgainPhotons = 4;
+// Of a close channel's coarse grid, the (sigma, g) nodes run again: those within this factor of
+// their sign's best cost at the first photons. The truth's nodes in the case above were 2.0x
+// their sign's best (8.26e-6, 8.04e-6 against g 0.0's 4.08e-6) and first at 4x; 4x keeps 2-32
+// of the 130 nodes on the hard-case tests' channels.
+constexpr double kGridAgainKeep = 4;
 // The inner solve stops where the cost falls (or its quadratic model says it would fall) by less
 // than this, relative: a parameter change of ~5e-7 on a cost at rms 1 % (the outer step's
 // tolerance is 2e-4).
@@ -676,21 +681,28 @@ class FullModel {
   // one simulation).
   Grid grid_search(const std::array<std::vector<double>, 3>& sigmas, const std::array<std::vector<double>, 3>& gs,
                     uint64_t photons) {
+    std::array<std::vector<std::pair<double, double>>, 3> sg;
+    for (int c = 0; c < 3; ++c)
+      for (double s : sigmas[c])
+        for (double g : gs[c]) sg[c].push_back({s, g});
+    return grid_search(sg, photons);
+  }
+  // The same over each channel's list of (sigma, g) nodes.
+  Grid grid_search(const std::array<std::vector<std::pair<double, double>>, 3>& sgs, uint64_t photons) {
     static const std::vector<double> nodes = {0.05, 0.15, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0};  // albedo
     std::vector<SweepMedium> media;
     std::array<size_t, 3> first{};
     for (int c = 0; c < 3; ++c) {
       int same = -1;
       for (int d = 0; d < c; ++d)
-        if (sigmas[d] == sigmas[c] && gs[d] == gs[c]) same = d;
+        if (sgs[d] == sgs[c]) same = d;
       if (same >= 0) {
         first[c] = first[same];
         continue;
       }
       first[c] = media.size();
-      for (double s : sigmas[c])
-        for (double g : gs[c])
-          for (double w : nodes) media.push_back(sweep_medium(s, w * s, g));
+      for (const auto& [s, g] : sgs[c])
+        for (double w : nodes) media.push_back(sweep_medium(s, w * s, g));
     }
     // Each medium traced alone: tracing a (sigma, g)'s eight albedos along one path
     // (MonteCarloSettings::group, bit for bit the same) is 2x slower (bench/monte_carlo_bench
@@ -707,9 +719,7 @@ class FullModel {
     std::sort(scan.begin(), scan.end());
     Grid grid;
     for (int c = 0; c < 3; ++c) {
-      std::vector<std::pair<double, double>> sg;
-      for (double s : sigmas[c])
-        for (double g : gs[c]) sg.push_back({s, g});
+      const std::vector<std::pair<double, double>>& sg = sgs[c];
       std::vector<std::vector<double>> unit(sg.size());
       for (size_t q = 0; q < sg.size(); q += 3) {
         Medium m;
@@ -780,23 +790,46 @@ class FullModel {
     const bool close = std::any_of(q.begin(), q.end(), [](double r) { return r < kGridSignsClose; });
     const uint64_t photons = close ? kGridAgainPhotons * ft_.start_photons : ft_.start_photons;
     report.coarse_photons_per_medium = photons, report.ran_again = close;
-    // The coarse grid runs again for all channels (they share its media: one Monte Carlo), the
-    // finer grids at the higher photons only for the channels whose signs were close. Until the
-    // twenty-ninth session for all: the finer grids at 4x were 102 s of a 152 s fit of sea water,
-    // a juice and a moderate scatterer (tests/full_transport_test.cpp; now 42 s, 86 s), most of
-    // it for channels the first grid had already told apart.
+    // Only the close channels' grids run again (the rest as in a fit with no close channel), and
+    // of their coarse grid only the (sigma, g) nodes within kGridAgainKeep x of their sign's best.
+    // Until the twenty-ninth session all channels' grids ran again, and all 130 coarse nodes:
+    // of a 152 s fit of sea water, a juice and a moderate scatterer (only the last close;
+    // tests/full_transport_test.cpp) the coarse grid again took 35 s and the finer grids 102 s.
+    std::array<bool, 3> again{};
     std::array<uint64_t, 3> fine_photons;
-    for (int c = 0; c < 3; ++c) fine_photons[c] = q[c] < kGridSignsClose ? photons : ft_.start_photons;
+    for (int c = 0; c < 3; ++c)
+      again[c] = q[c] < kGridSignsClose, fine_photons[c] = again[c] ? photons : ft_.start_photons;
+    report.other_sign_cost_ratio_again.fill(std::nan(""));
     if (close) {
+      std::array<std::vector<std::pair<double, double>>, 3> nodes;
+      std::array<std::vector<size_t>, 3> index;
+      std::string which;
+      for (int c = 0; c < 3; ++c) {
+        if (!again[c]) continue;
+        std::array<double, 2> best{HUGE_VAL, HUGE_VAL};  // per sign: g < 0, g >= 0
+        for (const GridNode& n : coarse_grid[c]) best[n.x.g() >= 0] = std::min(best[n.x.g() >= 0], n.cost);
+        for (size_t k = 0; k < coarse_grid[c].size(); ++k) {
+          const double b = best[coarse_grid[c][k].x.g() >= 0];
+          if (std::isfinite(b) && coarse_grid[c][k].cost <= kGridAgainKeep * b)
+            nodes[c].push_back({sigmas[k / gs.size()], gs[k % gs.size()]}), index[c].push_back(k);
+        }
+        which += std::string(which.empty() ? "" : ", ") + kChannelName[c] + " " + std::to_string(nodes[c].size());
+      }
       if (ft_.progress) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf, "full transport: coarse grid's two signs of g within %.2gx: the grids again at %llux the photons",
-                      kGridSignsClose, static_cast<unsigned long long>(kGridAgainPhotons));
+        char buf[300];
+        std::snprintf(buf, sizeof buf, "full transport: coarse grid's two signs of g within %.2gx: the close channels' grids again at "
+                      "%llux the photons (coarse nodes within %.3gx of their sign's best: %s of %zu)",
+                      kGridSignsClose, static_cast<unsigned long long>(kGridAgainPhotons), kGridAgainKeep, which.c_str(),
+                      sigmas.size() * gs.size());
         ft_.progress(buf);
       }
-      coarse_grid = grid_search({sigmas, sigmas, sigmas}, {gs, gs, gs}, photons);
+      const Grid rerun = grid_search(nodes, photons);
+      for (int c = 0; c < 3; ++c)
+        for (size_t j = 0; j < index[c].size(); ++j) coarse_grid[c][index[c][j]] = rerun[c][j];
       coarse = best_of_each_sign(coarse_grid);
-      report.other_sign_cost_ratio_again = sign_ratios(coarse);
+      const auto r = sign_ratios(coarse);
+      for (int c = 0; c < 3; ++c)
+        if (again[c]) report.other_sign_cost_ratio_again[c] = r[c];
     }
     if (ft_.progress)
       for (int c = 0; c < 3; ++c) {

@@ -104,10 +104,18 @@ std::string result_table(const FitResult& r) {
     if (r.start_grid && r.start_grid->ran_again) {
       const auto& q = r.start_grid->other_sign_cost_ratio;
       const auto& a = r.start_grid->other_sign_cost_ratio_again;
+      // A channel not run again has no second ratio: "-".
+      std::array<std::string, 3> again;
+      for (int c = 0; c < 3; ++c) {
+        char v[32];
+        std::snprintf(v, sizeof v, "%.3g", a[c]);
+        again[c] = std::isnan(a[c]) ? "-" : v;
+      }
       std::snprintf(buf, sizeof buf, "transport full: the start grid ran again at %llu photons per node (the first coarse grid's best "
-                    "cost of the other sign of g over its best: R %.3g, G %.3g, B %.3g; again: %.3g, %.3g, %.3g), its finer "
+                    "cost of the other sign of g over its best: R %.3g, G %.3g, B %.3g; again: %s, %s, %s), its finer "
                     "grids at R %llu, G %llu, B %llu\n",
-                    static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium), q[0], q[1], q[2], a[0], a[1], a[2],
+                    static_cast<unsigned long long>(r.start_grid->coarse_photons_per_medium), q[0], q[1], q[2], again[0].c_str(),
+                    again[1].c_str(), again[2].c_str(),
                     static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[0]),
                     static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[1]),
                     static_cast<unsigned long long>(r.start_grid->fine_photons_per_medium[2]));

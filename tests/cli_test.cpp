@@ -785,7 +785,7 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
 // run again says (`coarse` photons per node, 4x where it ran again), the table saying so where it
 // did; each other-sign cost ratio the other sign's best over the better sign's (>= 1), and the
 // grid run again exactly where one is below 1.5; the finer grids at 2x the coarse photons, 4x
-// more only for a channel below 1.5.
+// more only for a channel below 1.5, and only such a channel with a ratio of the grid run again.
 void expect_start_grid_record(const nlohmann::json& j, const std::string& out, int coarse) {
   const nlohmann::json& grid = j["start_grid"];
   ASSERT_TRUE(grid.is_object()) << j.dump();
@@ -802,6 +802,10 @@ void expect_start_grid_record(const nlohmann::json& j, const std::string& out, i
     if (!q.is_null()) closest = std::min(closest, q.get<double>());
     const bool close = !q.is_null() && q.get<double>() < 1.5;
     EXPECT_EQ(grid["fine_photons_per_medium"][c], 2 * (close ? 4 * coarse : coarse)) << c << " " << grid.dump();
+    // A channel not close has no grid run again, hence no second ratio.
+    if (again && !close) {
+      EXPECT_TRUE(grid["other_sign_cost_ratio_again"][c].is_null()) << c << " " << grid.dump();
+    }
   }
   EXPECT_EQ(again, closest < 1.5) << grid.dump();
   if (again) {

@@ -38,17 +38,18 @@ TEST(ResultJson, StartGridRatiosWithoutAFiniteCostAreNull) {
 
 TEST(ResultJson, AStartGridRunAgainIsRecordedAndSaid) {
   FitResult r = full_result();
-  r.start_grid = FitResult::StartGrid{65536, {1.15, 3.0, 40.0}, true, {1.4, 2.5, HUGE_VAL}, {131072, 32768, 32768}};
+  r.start_grid = FitResult::StartGrid{65536, {1.15, 3.0, 1.3}, true, {1.4, std::nan(""), HUGE_VAL}, {131072, 32768, 131072}};
   const nlohmann::json j = nlohmann::json::parse(dilute::fit::result_json(r, nullptr));
   const nlohmann::json& g = j.at("start_grid");
   EXPECT_EQ(g.at("ran_again"), true);
-  EXPECT_DOUBLE_EQ(g.at("other_sign_cost_ratio_again")[1].get<double>(), 2.5);
+  EXPECT_DOUBLE_EQ(g.at("other_sign_cost_ratio_again")[0].get<double>(), 1.4);
+  EXPECT_TRUE(g.at("other_sign_cost_ratio_again")[1].is_null()) << "G was not run again";
   EXPECT_TRUE(g.at("other_sign_cost_ratio_again")[2].is_null());
   const std::string table = dilute::fit::result_table(r);
   EXPECT_NE(table.find("the start grid ran again at 65536 photons per node"), std::string::npos) << table;
-  EXPECT_NE(table.find("R 1.15, G 3, B 40; again: 1.4, 2.5, inf), its finer grids at R 131072, G 32768, B 32768\n"), std::string::npos)
+  EXPECT_NE(table.find("R 1.15, G 3, B 1.3; again: 1.4, -, inf), its finer grids at R 131072, G 32768, B 131072\n"), std::string::npos)
       << table;
-  EXPECT_EQ(g.at("fine_photons_per_medium"), nlohmann::json::array({131072, 32768, 32768}));
+  EXPECT_EQ(g.at("fine_photons_per_medium"), nlohmann::json::array({131072, 32768, 131072}));
 }
 
 TEST(ResultJson, NoStartGridNoRecord) {
