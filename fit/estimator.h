@@ -66,7 +66,7 @@ struct FitResult {
   std::string transport_why;         // --transport auto: why that one
   uint64_t monte_carlo_photons = 0;  // full transport: photons simulated in all
   // Full transport from its start grid (none: a given start): the photons per node its last
-  // coarse grid ran at, and per channel the first coarse grid's best cost of the other sign of g
+  // coarse grid ran at (the close channels' nodes run again: 4x), and per channel the first coarse grid's best cost of the other sign of g
   // over its best (not finite: a sign without a finite cost). Where a channel's is below the
   // close-to-call bar that channel's grids ran again at more photons (ran_again: some channel's
   // did; of its coarse grid the nodes near either sign's best), and other_sign_cost_ratio_again

@@ -87,7 +87,7 @@ constexpr uint64_t kSettlePhotons = 16;
 constexpr uint64_t kSettleFirst = 4;
 constexpr double kSettleZ = 3;
 // LmState::stopped of an estimate that is a best point no solve from it improved on.
-constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 16x the photons)";
+constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 4x-16x the photons)";
 // The second start's coarse node is at least this far in g from the first start: the basin at
 // g -0.1 of a medium at g 0.3 (albedo 0.9) reached g +0.05 (docs/FULL_TRANSPORT.md, "A basin
 // that straddles g = 0").
@@ -1417,13 +1417,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c)
       if (need[c]) st[c].at = e[c], settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
   };
-  // The predicted difference of y's cost less x's at kSettlePhotons x from their evaluations at
-  // kSettleFirst x, and the prediction's standard error (0: no estimate of it). A photon's draws
-  // hash (seed, photon id), so the higher count's first f = kSettleFirst / kSettlePhotons of its
-  // photons are the lower count's: its difference is f d_first + (1 - f) d_rest, and the
+  // The predicted difference of y's cost less x's at the higher photons from their evaluations
+  // at the lower, and the prediction's standard error (0: no estimate of it); f: the lower count
+  // over the higher (1/4, or more where kMaxPhotons caps the higher). A photon's draws hash
+  // (seed, photon id), so the higher count's first f of its photons are the lower count's: its difference is f d_first + (1 - f) d_rest, and the
   // prediction misses by (1 - f)(d_rest - d_first), variance (1 - f) V for V the first's.
-  const auto settle_difference = [](const ChannelEval& x, const ChannelEval& y) {
-    const double f = double(kSettleFirst) / double(kSettlePhotons);
+  const auto settle_difference = [](const ChannelEval& x, const ChannelEval& y, double f) {
     const double d = y.mean_cost - x.mean_cost - (1 - f) * (y.noise_bias - x.noise_bias);
     const size_t n = x.cost_shifts.size();
     if (n < 2 || y.cost_shifts.size() != n) return std::pair<double, double>(d, 0.0);
@@ -1441,11 +1440,10 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // `force`: those channels are compared at the higher photons whatever the two orders say (a
   // best point, sampled in itself, against ends sampled in their references: the plain rms
   // would not compare like with like).
-  // Where the comparison was decided at kSettleFirst x: how plainly.
-  const auto further_note = [](double z) {
+  // Where the comparison was decided at kSettleFirst x: how plainly (`most`: the higher count).
+  const auto further_note = [](double z, double most) {
     char buf[120];
-    std::snprintf(buf, sizeof buf, " (decided there: the difference at %llux predicted at %.1f standard errors)",
-                  static_cast<unsigned long long>(kSettlePhotons), z);
+    std::snprintf(buf, sizeof buf, " (decided there: the difference at %.3g photons predicted at %.1f standard errors)", most, z);
     return std::string(buf);
   };
   const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active,
@@ -1472,7 +1470,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     std::array<double, 3> z{};
     for (int c = 0; c < 3; ++c) {
       if (!settle[c]) continue;
-      const auto [d, se] = settle_difference(xs[c].at, ys[c].at);
+      const auto [d, se] = settle_difference(xs[c].at, ys[c].at, double(first) / double(most));
       z[c] = se > 0 ? d / se : 0;
       const bool plain = first < most && se > 0 && std::abs(d) > kSettleZ * se &&
                          (d < 0) == (ys[c].at.mean_cost < xs[c].at.mean_cost) &&
@@ -1496,7 +1494,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                     "sampled in itself: %.3g %% (%.3g %%) and %.3g %% (%.3g %%)%s", kChannelName[c], x[c].x.sigma(), x[c].x.g(),
                     rms_percent(x[c].at), cross_rms_percent(x[c].at), y[c].x.sigma(), y[c].x.g(), rms_percent(y[c].at),
                     cross_rms_percent(y[c].at), double(ft.photons), double(more[c]), rms_percent(xs[c].at), cross_rms_percent(xs[c].at),
-                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at), more[c] < most ? further_note(z[c]).c_str() : "");
+                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at), more[c] < most ? further_note(z[c], double(most)).c_str() : "");
       if (ft.progress) ft.progress(std::string("full transport, ") + buf);
       noise_decides[c].clear();
       if (!still) continue;
@@ -1859,7 +1857,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // up to 8x the rms at the truth; docs/FULL_TRANSPORT.md).
     if (r.stopped == kPassedPoint)
       result.warnings.push_back("channel " + ch + ": the estimate is a point the fit's iteration passed, not where a solve "
-                                "ended (it fitted better than their ends at 16x the photons): the fixed point is not "
+                                "ended (it fitted better than their ends at 4x-16x the photons): the fixed point is not "
                                 "found at these photons; more --photons");
     if (r.stopped == "iteration limit" || r.stopped == "outer iteration limit")
       result.warnings.push_back("channel " + ch + ": the full-transport iteration did not converge (" + r.stopped +

@@ -785,7 +785,7 @@ TEST_F(Cli, RenderingsSayWhichEffectsTheyHold) {
 // run again says (`coarse` photons per node, 4x where it ran again), the table saying so where it
 // did; each other-sign cost ratio the other sign's best over the better sign's (>= 1), and the
 // grid run again exactly where one is below 1.5; the finer grids at 2x the coarse photons, 4x
-// more only for a channel below 1.5, and only such a channel with a ratio of the grid run again.
+// more only for a channel below 1.5, and exactly such a channel with a ratio of the grid run again.
 void expect_start_grid_record(const nlohmann::json& j, const std::string& out, int coarse) {
   const nlohmann::json& grid = j["start_grid"];
   ASSERT_TRUE(grid.is_object()) << j.dump();
@@ -802,9 +802,9 @@ void expect_start_grid_record(const nlohmann::json& j, const std::string& out, i
     if (!q.is_null()) closest = std::min(closest, q.get<double>());
     const bool close = !q.is_null() && q.get<double>() < 1.5;
     EXPECT_EQ(grid["fine_photons_per_medium"][c], 2 * (close ? 4 * coarse : coarse)) << c << " " << grid.dump();
-    // A channel not close has no grid run again, hence no second ratio.
-    if (again && !close) {
-      EXPECT_TRUE(grid["other_sign_cost_ratio_again"][c].is_null()) << c << " " << grid.dump();
+    // A channel not close has no grid run again, hence no second ratio; a close one has it.
+    if (again) {
+      EXPECT_EQ(grid["other_sign_cost_ratio_again"][c].is_null(), !close) << c << " " << grid.dump();
     }
   }
   EXPECT_EQ(again, closest < 1.5) << grid.dump();
@@ -852,7 +852,7 @@ TEST_F(Cli, FitComparesTwoBasinsBeyondTheModelsNoise) {
       EXPECT_TRUE((std::abs(sigma - 0.02) < 3.5 * sd_sigma && std::abs(g - 0.6) < 3.5 * sd_g) || warned)
           << "fit seed " << seed << ": " << ch.dump() << grid["warnings"];
       // Seed 6's estimate is the point its second start passed (no solve from it fitted better
-      // at 16x the photons): so marked, and said.
+      // at 4x-16x the photons): so marked, and said.
       if (seed == 6) {
         EXPECT_EQ(ch["stopped"].get<std::string>().rfind("a best point", 0), 0u) << ch.dump();
         EXPECT_NE(grid["warnings"].dump().find(std::string("channel ") + "RGB"[c] + ": the estimate is a point the fit's iteration passed"),
