@@ -246,6 +246,10 @@ struct ChannelEval {
   // noise-free cost: it falls as 1/photons).
   std::vector<double> cost_shifts;
   double noise_bias = 0;
+  // The energy balance of the Monte Carlo the linear model was drawn from (its capped share: the
+  // higher orders the model lacks), kept with the evaluation so that the warning at the estimate
+  // reads the estimate's own run, not whichever point the model ran last (a comparison's).
+  MonteCarloEnergy energy;
 };
 
 struct LmState {
@@ -290,6 +294,7 @@ struct Linear {
   Params x0;
   std::vector<double> m0, se;
   std::vector<std::vector<double>> batches;
+  MonteCarloEnergy energy;
   std::array<std::vector<float>, 2> M0;
   std::array<std::array<std::vector<float>, 3>, 2> dM;
 };
@@ -358,9 +363,6 @@ class FullModel {
   // frees a channel past albedo 1).
   void set_max_albedo(double a) { max_albedo_ = a; }
   uint64_t photons_used() const { return photons_used_; }
-  // Per channel: the energy balance of its last linearisation's Monte Carlo (its capped share:
-  // the higher orders the model lacks).
-  const MonteCarloEnergy& energy(int c) const { return energy_[c]; }
   int evaluations() const { return evaluations_; }
 
   MonteCarloSettings mc_settings(uint64_t photons) const {
@@ -425,7 +427,6 @@ class FullModel {
         }
       Linear& L = lin_[c];
       set_value(L, x0[c], mc[next], scale_[c]);
-      energy_[c] = mc[next];
       next += 4;
       for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, m[h][0], m[h]);
       L.valid = true;
@@ -454,6 +455,7 @@ class FullModel {
     L.m0 = p.radiance[1];
     L.se = p.std_error[1];
     L.batches = p.batch_multiple;
+    L.energy = static_cast<const MonteCarloEnergy&>(p);
     for (double& v : L.m0) v *= scale;
     for (double& v : L.se) v *= scale;
     for (auto& bm : L.batches)
@@ -488,7 +490,6 @@ class FullModel {
       }
       Linear& L = lin_[c];
       set_value(L, x0[c], value[next], scale_[c]);
-      energy_[c] = value[next];
       ++next;
       for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, v[h], d);
       L.valid = true;
@@ -578,6 +579,7 @@ class FullModel {
         }
       }
       e.share = far_all > 0 ? far_m / far_all : 0;
+      e.energy = L.energy;
       double v = 0;
       for (int b = 0; b < kBins; ++b)
         if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
@@ -603,7 +605,6 @@ class FullModel {
       if (!active[c]) continue;
       Linear& L = lin_[c];
       set_value(L, x0[c], mc[next], scale_[c]);
-      energy_[c] = mc[next];
       for (int h = 0; h < 2; ++h) {
         std::vector<double> v = half_mean(mc[next].batch_multiple, h, mc[next].radiance[1]);
         for (double& q : v) q *= scale_[c];
@@ -963,7 +964,6 @@ class FullModel {
   bool r0_valid_ = false;  // r0_ holds the unit render at r0_sigma_, r0_g_
   std::array<double, 3> r0_sigma_{}, r0_g_{};
   std::array<Linear, 3> lin_;
-  std::array<MonteCarloEnergy, 3> energy_{};
   uint64_t photons_used_ = 0;
   int evaluations_ = 0;
 };
@@ -1869,7 +1869,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // for it with a biased medium. In the paper's tank at albedo 1 (`dilute simulate`, 2^16
     // photons): at sigma 0.2 mm^-1 (the fit's bound) 0.023 % at g 0 but 1.67 % at g -0.9, 0.53 %
     // at sigma 0.18, g -0.9, 0.05 % at sigma 0.15 (kCappedWarnShare 0.1 %).
-    const std::string capped = capped_warning(fm.energy(c), ch[0],
+    const std::string capped = capped_warning(s.at.energy, ch[0],
                                               MonteCarloSettings{}.max_bounces, "the full model at the estimate");
     if (!capped.empty()) result.warnings.push_back(capped + ": the estimate is biased by it");
     if (step_left[c])
