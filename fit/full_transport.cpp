@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "batch_share.h"
+#include "cost_comparison.h"
 #include "errors.h"
 #include "monte_carlo.h"
 #include "pixel_binning.h"
@@ -78,7 +79,7 @@ constexpr double kApartBasins = 0.1;
 constexpr uint64_t kSettlePhotons = 16;
 // The comparison at kSettlePhotons x is asked first at kSettleFirst x the photons (a quarter of
 // its Monte Carlo), and decided there where its outcome is plain: the difference of the two
-// costs, its noise bias's shrinkage to kSettlePhotons taken off (ChannelEval::noise_bias), more
+// costs, its noise bias's shrinkage to kSettlePhotons taken off (ChannelEval::cost_noise), more
 // than kSettleZ standard errors of that prediction (both Monte Carlos' batches paired: common
 // random numbers), and the rms without the model's noise ordering the two the same way.
 // Measured against running both: 10 of 23 comparisons decided at 4x, all as 16x did; the
@@ -241,11 +242,8 @@ struct ChannelEval {
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3d> mc_shifts;  // each batch's sum_b g_b dm_b (mc is their covariance)
   // How the model's noise enters mean_cost (FullModel::inner_eval's cost_noise): each batch's
-  // first-order shift of it, -2 sum w r dM (their scatter: mean_cost's standard error), and
-  // noise_bias, sum w Var(M) estimated from the batches (mean_cost's expectation less the
-  // noise-free cost: it falls as 1/photons).
-  std::vector<double> cost_shifts;
-  double noise_bias = 0;
+  // first-order shift of it, -2 sum w r dM, and its noise bias (fit/cost_comparison.h).
+  CostNoise cost_noise;
   // The energy balance of the Monte Carlo the linear model was drawn from (its capped share: the
   // higher orders the model lacks), kept with the evaluation so that the warning at the estimate
   // reads the estimate's own run, not whichever point the model ran last (a comparison's).
@@ -437,16 +435,21 @@ class FullModel {
   // profile `value`, its slopes from tangent[1..3] through the interpolation's derivatives in its
   // two bins, taken at tangent[0] (the profile the tangents were drawn with).
   void spread_over_pixels(Linear& L, int h, const std::vector<double>& value, const std::array<std::vector<double>, 4>& tangent) const {
+    spread_value_over_pixels(L, h, value);
     const size_t n = geo_.index.size();
-    L.M0[h].resize(n);
     for (auto& d : L.dM[h]) d.resize(n);
     for (size_t i = 0; i < n; ++i) {
       const int k0 = geo_.k0[i];
       double d0, d1;
-      L.M0[h][i] = interpolate_log_log(value[k0], value[k0 + 1], geo_.t[i]);
       interpolate_log_log(tangent[0][k0], tangent[0][k0 + 1], geo_.t[i], &d0, &d1);
       for (int j = 0; j < 3; ++j) L.dM[h][j][i] = d0 * tangent[1 + j][k0] + d1 * tangent[1 + j][k0 + 1];
     }
+  }
+  // Half h's value alone (its slopes left to the caller).
+  void spread_value_over_pixels(Linear& L, int h, const std::vector<double>& value) const {
+    const size_t n = geo_.index.size();
+    L.M0[h].resize(n);
+    for (size_t i = 0; i < n; ++i) L.M0[h][i] = interpolate_log_log(value[geo_.k0[i]], value[geo_.k0[i] + 1], geo_.t[i]);
   }
 
   // The linear model's point, value, its errors and batches (scaled to the channel's intensity).
@@ -502,7 +505,7 @@ class FullModel {
   // Monte Carlo's batches move the estimate.
   // Without `jacobian` the cost alone (one render, not five): a Levenberg-Marquardt trial needs
   // its slopes only once accepted, and the render at x is kept for that second call.
-  // With `cost_noise` also how the Monte Carlo's batches move mean_cost (ChannelEval::cost_shifts).
+  // With `cost_noise` also how the Monte Carlo's batches move mean_cost (ChannelEval::cost_noise).
   std::array<ChannelEval, 3> inner_eval(const std::array<Params, 3>& x, const std::array<bool, 3>& active, bool mc_noise = false,
                                         bool jacobian = true, bool cost_noise = false) {
     ++evaluations_;
@@ -585,7 +588,7 @@ class FullModel {
         if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
       e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
       if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0, e.mc_shifts);
-      if (cost_noise) cost_noise_of_batches(gr, qd, qo, L.batches, e);
+      if (cost_noise) e.cost_noise = cost_noise_of_batches(gr, qd, qo, L.batches);
     }
     return out;
   }
@@ -608,8 +611,7 @@ class FullModel {
       for (int h = 0; h < 2; ++h) {
         std::vector<double> v = half_mean(mc[next].batch_multiple, h, mc[next].radiance[1]);
         for (double& q : v) q *= scale_[c];
-        L.M0[h].resize(n);
-        for (size_t i = 0; i < n; ++i) L.M0[h][i] = interpolate_log_log(v[geo_.k0[i]], v[geo_.k0[i] + 1], geo_.t[i]);
+        spread_value_over_pixels(L, h, v);
         for (auto& d : L.dM[h]) d.assign(n, 0.0f);
       }
       ++next;
@@ -921,33 +923,6 @@ class FullModel {
   }
 
 
-  // ChannelEval::cost_shifts and noise_bias from the batches' deviations from their mean (M is
-  // linear in the bins near their mean: M's batch mean is the mean of the batches' M).
-  static void cost_noise_of_batches(const std::vector<double>& gr, const std::vector<double>& qd, const std::vector<double>& qo,
-                                    const std::vector<std::vector<double>>& batches, ChannelEval& e) {
-    e.cost_shifts.clear(), e.noise_bias = 0;
-    std::vector<double> mean(kBins, 0.0);
-    int n = 0;
-    for (const auto& bm : batches)
-      if (int(bm.size()) == kBins) {
-        for (int b = 0; b < kBins; ++b) mean[b] += bm[b];
-        ++n;
-      }
-    if (n < 2) return;
-    for (double& v : mean) v /= n;
-    double q = 0;
-    for (const auto& bm : batches) {
-      if (int(bm.size()) != kBins) continue;
-      double s = 0;
-      for (int b = 0; b < kBins; ++b) {
-        const double d = bm[b] - mean[b];
-        s += gr[b] * d;
-        q += qd[b] * d * d + (b + 1 < kBins ? qo[b] * d * (bm[b + 1] - mean[b + 1]) : 0.0);
-      }
-      e.cost_shifts.push_back(s);
-    }
-    e.noise_bias = q / (double(n) * (n - 1));
-  }
 
   vk::Context& ctx_;
   const Scene& scene_;
@@ -1417,20 +1392,6 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c)
       if (need[c]) st[c].at = e[c], settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
   };
-  // The predicted difference of y's cost less x's at the higher photons from their evaluations
-  // at the lower, and the prediction's standard error (0: no estimate of it); f: the lower count
-  // over the higher (1/4, or more where kMaxPhotons caps the higher). A photon's draws hash
-  // (seed, photon id), so the higher count's first f of its photons are the lower count's: its difference is f d_first + (1 - f) d_rest, and the
-  // prediction misses by (1 - f)(d_rest - d_first), variance (1 - f) V for V the first's.
-  const auto settle_difference = [](const ChannelEval& x, const ChannelEval& y, double f) {
-    const double d = y.mean_cost - x.mean_cost - (1 - f) * (y.noise_bias - x.noise_bias);
-    const size_t n = x.cost_shifts.size();
-    if (n < 2 || y.cost_shifts.size() != n) return std::pair<double, double>(d, 0.0);
-    double mean = 0, var = 0;
-    for (size_t k = 0; k < n; ++k) mean += (y.cost_shifts[k] - x.cost_shifts[k]) / double(n);
-    for (size_t k = 0; k < n; ++k) var += std::pow(y.cost_shifts[k] - x.cost_shifts[k] - mean, 2) / (double(n - 1) * double(n));
-    return std::pair<double, double>(d, std::sqrt(var * (1 - f)));
-  };
   // Which of two ends wins, per channel of `active`: y where it fits better by the rms at
   // ft.photons. Where the two lie apart (kApartBasins: maybe in different basins) and the noise-free rms
   // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
@@ -1470,7 +1431,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     std::array<double, 3> z{};
     for (int c = 0; c < 3; ++c) {
       if (!settle[c]) continue;
-      const auto [d, se] = settle_difference(xs[c].at, ys[c].at, double(first) / double(most));
+      const auto [d, se] = predicted_cost_difference(xs[c].at.mean_cost, xs[c].at.cost_noise, ys[c].at.mean_cost,
+                                                      ys[c].at.cost_noise, double(first) / double(most));
       z[c] = se > 0 ? d / se : 0;
       const bool plain = first < most && se > 0 && std::abs(d) > kSettleZ * se &&
                          (d < 0) == (ys[c].at.mean_cost < xs[c].at.mean_cost) &&

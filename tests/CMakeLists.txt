@@ -34,6 +34,8 @@ target_compile_definitions(full_seeds_report_test PRIVATE DILUTE_BENCH="$<TARGET
 add_dependencies(full_seeds_report_test dilute-bench)
 dilute_test(batch_share_test)
 target_link_libraries(batch_share_test PRIVATE dilute_fit Eigen3::Eigen)
+dilute_test(cost_comparison_test)
+target_link_libraries(cost_comparison_test PRIVATE dilute_fit)
 dilute_test(result_json_test)
 target_link_libraries(result_json_test PRIVATE dilute_fit)
 dilute_test(forward_accuracy_test)
