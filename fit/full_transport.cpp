@@ -246,7 +246,8 @@ struct ChannelEval {
   CostNoise cost_noise;
   // The energy balance of the Monte Carlo the linear model was drawn from (its capped share: the
   // higher orders the model lacks), kept with the evaluation so that the warning at the estimate
-  // reads the estimate's own run, not whichever point the model ran last (a comparison's).
+  // reads the estimate's own run, not whichever point the model ran last (a comparison's). After
+  // an independent last step that run is at the step's start (within the step bound of its end).
   MonteCarloEnergy energy;
 };
 
@@ -1832,7 +1833,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // photons): at sigma 0.2 mm^-1 (the fit's bound) 0.023 % at g 0 but 1.67 % at g -0.9, 0.53 %
     // at sigma 0.18, g -0.9, 0.05 % at sigma 0.15 (kCappedWarnShare 0.1 %).
     const std::string capped = capped_warning(s.at.energy, ch[0],
-                                              MonteCarloSettings{}.max_bounces, "the full model at the estimate");
+                                              MonteCarloSettings{}.max_bounces, "the full model near the estimate");
     if (!capped.empty()) result.warnings.push_back(capped + ": the estimate is biased by it");
     if (step_left[c])
       result.warnings.push_back("channel " + ch + ": an independent last step ran beyond the outer iteration's step bound (the "

@@ -54,12 +54,35 @@ TEST(CostComparison, TheNoiseBiasIsTheSampleVarianceOfThePixelsModel) {
   EXPECT_NEAR(got.bias, want, 1e-12 * want);
   ASSERT_EQ(got.shifts.size(), size_t(batches));
   for (int k = 0; k < batches; ++k) EXPECT_NEAR(got.shifts[k], mean_shift[k], 1e-12 * std::abs(want) + 1e-12);
-  // A batch without photons is left out; with fewer than two nothing is said.
+  // A batch without photons is left out (its shift NaN, the rest as for the eight alone); with
+  // fewer than two nothing is said.
+  auto eight = m;
+  eight.erase(eight.begin() + 4);
+  const CostNoise of_eight = cost_noise_of_batches(gr, qd, qo, eight);
   m[4].clear();
-  EXPECT_EQ(cost_noise_of_batches(gr, qd, qo, m).shifts.size(), size_t(batches - 1));
+  const CostNoise left_out = cost_noise_of_batches(gr, qd, qo, m);
+  ASSERT_EQ(left_out.shifts.size(), size_t(batches));
+  EXPECT_TRUE(std::isnan(left_out.shifts[4]));
+  for (int k = 0; k < batches - 1; ++k) EXPECT_EQ(left_out.shifts[k + (k >= 4)], of_eight.shifts[k]) << k;
+  EXPECT_EQ(left_out.bias, of_eight.bias);
+  EXPECT_NE(of_eight.bias, got.bias);
   const CostNoise one = cost_noise_of_batches(gr, qd, qo, {m[0], {}});
   EXPECT_TRUE(one.shifts.empty());
   EXPECT_EQ(one.bias, 0.0);
+  // The prediction pairs a batch with its own: a batch one point lacks is left out of both.
+  CostNoise x = got, y = got;
+  for (double& v : y.shifts) v *= 1.5;
+  y.shifts[2] = std::nan("");
+  x.shifts[6] = std::nan("");
+  std::vector<double> diff;
+  for (int k = 0; k < batches; ++k)
+    if (k != 2 && k != 6) diff.push_back(0.5 * got.shifts[k]);
+  double mean = 0, var = 0;
+  for (double v : diff) mean += v / diff.size();
+  for (double v : diff) var += (v - mean) * (v - mean) / ((diff.size() - 1.0) * diff.size());
+  const auto [d, se] = predicted_cost_difference(1.0, x, 2.0, y, 0.25);
+  EXPECT_DOUBLE_EQ(d, 1.0);  // the same bias in both: nothing to take off
+  EXPECT_NEAR(se, std::sqrt(0.75 * var), 1e-12 * se);
 }
 
 // Two points x, y whose Monte Carlos share their random numbers (correlation rho per batch), y's
@@ -96,7 +119,8 @@ TEST(CostComparison, PredictsTheDifferenceAtMorePhotonsWithinItsStandardError) {
   for (const double f : {0.25, 0.5}) {
     double sum_miss = 0, sum_miss2 = 0, sum_se2 = 0, sum_bias_step = 0;
     for (int t = 0; t < draws; ++t) {
-      // The lower run's batches (each batch mean's sd sigma * sqrt(batches): the run's mean has sd sigma).
+      // The lower run's batches (each batch mean's per-bin sd sigma * sqrt(batches), its run's mean's
+      // sigma, at bin 0; less further out, where the part common to all bins fades).
       std::vector<std::vector<double>> bx(batches, std::vector<double>(bins)), by = bx;
       std::vector<double> ex(bins), ey(bins), Mx(bins, 0.0), My(bins, 0.0);
       for (int k = 0; k < batches; ++k) {
@@ -125,11 +149,14 @@ TEST(CostComparison, PredictsTheDifferenceAtMorePhotonsWithinItsStandardError) {
                 std::sqrt(var) / se_rms, sum_bias_step / draws / se_rms);
     // The shrinkage taken off matters here (leaving it would centre the miss ~0.7 se off) ...
     EXPECT_GT(sum_bias_step / draws / se_rms, 0.3) << f;
-    // ... and with it the miss is centred (its mean's own sd: 1 / sqrt(4000) = 0.016 se) and
-    // spread as said (the spread's own sd ~1.1 %; second-order terms add ~2 % here).
-    EXPECT_LT(std::abs(mean / se_rms), 0.08) << f;
-    EXPECT_GT(std::sqrt(var) / se_rms, 0.92) << f;
-    EXPECT_LT(std::sqrt(var) / se_rms, 1.1) << f;
+    // ... and with it the miss is centred and spread as said, within 3 of their own sd over
+    // 4000 draws (the mean's 0.016 se; the spread ratio's ~1.15 %, of it 0.3 % the se's own
+    // noise). Second-order terms (the cost's quadratic part, the slope's own noise) are not in
+    // the se; measured here they are within that (0.990). The test does not resolve the
+    // variance's n(n - 1) from n^2 (3 %).
+    EXPECT_LT(std::abs(mean / se_rms), 0.05) << f;
+    EXPECT_GT(std::sqrt(var) / se_rms, 0.965) << f;
+    EXPECT_LT(std::sqrt(var) / se_rms, 1.035) << f;
   }
 }
 
