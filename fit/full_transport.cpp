@@ -923,8 +923,6 @@ class FullModel {
     return cov;
   }
 
-
-
   vk::Context& ctx_;
   const Scene& scene_;
   const FullTransportOptions& ft_;
