@@ -5,7 +5,9 @@
 //     one shared path (group7; bit for bit the same), or by tangents along the medium's paths
 //     (the differences' limit). Compare the times: the same question answered. /sphere5: the
 //     tangents with a frosted bulb of radius 5 mm (photons leave its surface, and it absorbs
-//     what returns) instead of the point.
+//     what returns) instead of the point. /value: the medium's value alone on the same photons
+//     (no tangents: what the fit's comparisons of two points at 4x-16x the photons run,
+//     FullModel::linearize_value) - against /tangents, what the slopes cost on top.
 //   BM_StartGrid/<way> - a grid shaped as the full-transport fit's coarse start (13 sigmas x
 //     10 g x 8 albedo nodes, 2^14 photons each): every medium traced alone (group1, what the fit
 //     runs), or each (sigma, g)'s eight albedos along one path (group8; bit for bit the same).
@@ -46,7 +48,7 @@ MonteCarloSettings fit_settings(uint64_t photons) {
   return s;
 }
 
-// group 0: tangents.
+// group 0: tangents; -1: the value alone.
 void BM_Linearisation(benchmark::State& state, double sigma, double albedo, double g, int group, double radius_mm = 0) {
   Scene scene = centred_tank();
   if (radius_mm > 0) scene.source.kind = Source::Kind::Sphere, scene.source.radius_mm = radius_mm, scene.source.samples = {8, 8};
@@ -120,9 +122,11 @@ BENCHMARK_CAPTURE(BM_StartGrid, group8, 8)->Unit(benchmark::kMillisecond)->UseRe
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/group1, 0.0336, 0.0718, 0.842, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/group7, 0.0336, 0.0718, 0.842, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents, 0.0336, 0.0718, 0.842, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, sea_water/value, 0.0336, 0.0718, 0.842, -1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group1, 0.03, 0.999, 0.9, 1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/group7, 0.03, 0.999, 0.9, 7)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents, 0.03, 0.999, 0.9, 0)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Linearisation, milk/value, 0.03, 0.999, 0.9, -1)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, sea_water/tangents/sphere5, 0.0336, 0.0718, 0.842, 0, 5.0)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_Linearisation, milk/tangents/sphere5, 0.03, 0.999, 0.9, 0, 5.0)->Unit(benchmark::kMillisecond)->UseRealTime();
 
