@@ -23,14 +23,14 @@ struct LmState {
   Params ref;  // the Monte Carlo's reference medium (sampling) for this state's outer iterations
   bool has_ref = false;
   int references = 0;
-  int recentres = 0;      // of them, at a fixed point far from the last (kMaxRecentres)
+  int recentres = 0;      // of them, at a fixed point far from the last (kMaxRecentres, full_transport.cpp)
   bool recentre = false;  // the next outer iteration moves the reference to the iterate
   ChannelEval at;
   double lambda = 1e-2;
   bool done = false;
   int iterations = 0;
   std::string stopped;
-  bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms)
+  bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms, full_transport.cpp)
   double predicted_gain = HUGE_VAL;          // the trial's relative decrease of the cost, by the quadratic model
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double x_cross_rms = 0;                   // % : the same without the model's own Monte Carlo noise (cross_rms_percent)
@@ -44,7 +44,7 @@ struct LmState {
 // (J^T W J)^-1 chi^2 / (n - 3), chi^2 from the product of the halves' residuals (the model's
 // own Monte Carlo noise cancels in it, so it is not counted twice). The model's Monte Carlo
 // noise propagated through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
-// At the bound beta = sigma: between the bound's own and the free problem's (below).
+// At the bound beta = sigma: between the bound's own and the free problem's (full_inner_solve.cpp).
 struct EstimateCovariance {
   Eigen::Matrix3d data, mc;
 };

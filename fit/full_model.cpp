@@ -1,5 +1,8 @@
 #include "full_model.h"
 
+#include <cmath>
+#include <string>
+
 #include "radial_interpolation.h"
 
 namespace dilute::fit::full {

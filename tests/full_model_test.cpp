@@ -168,8 +168,10 @@ TEST(FullModel, TheValueOnlyMonteCarloIsTheFullRunsValue) {
     EXPECT_EQ(v.se, full[c].se) << c;
     EXPECT_EQ(v.batches, full[c].batches) << c;
     EXPECT_EQ(v.M0, full[c].M0) << c;
-    EXPECT_EQ(v.energy.capped, full[c].energy.capped) << c;
-    EXPECT_EQ(v.energy.escaped, full[c].energy.escaped) << c;
+    EXPECT_EQ(v.energy.photons, full[c].energy.photons) << c;
+    for (auto f : {&MonteCarloEnergy::emitted, &MonteCarloEnergy::escaped, &MonteCarloEnergy::absorbed, &MonteCarloEnergy::capped,
+                   &MonteCarloEnergy::bulb, &MonteCarloEnergy::escaped_se, &MonteCarloEnergy::absorbed_se, &MonteCarloEnergy::bulb_se})
+      EXPECT_EQ(v.energy.*f, full[c].energy.*f) << c;
     for (int h = 0; h < 2; ++h)
       for (int j = 0; j < 3; ++j) {
         const auto& d = v.dM[h][j];
@@ -190,7 +192,8 @@ TEST(FullModel, TheValueOnlyMonteCarloIsTheFullRunsValue) {
 // simulation): a subset of a channel's product grid, in another order, is that grid's nodes - its
 // Monte Carlo bit for bit (monte_carlo_test), its single scattering to the quadrature's accuracy
 // (three nodes share a render, one per colour channel, and its quadrature is set by all three:
-// measured 9e-13 relative in the cost, 1e-12 in the share); a channel with no nodes gets none.
+// measured 9e-13 relative in the cost, 1e-12 in the share; asked within 1e-11); a channel with no
+// nodes gets none.
 TEST(FullModel, AGridNodeCostsTheSameWhicheverNodesRunBesideIt) {
   const Photograph u = photograph(kTruth);
   FullModel fm(context(), u.scene, Precision::FP64, u.image, u.mask, Weighting::Poisson, u.ft);
@@ -210,21 +213,26 @@ TEST(FullModel, AGridNodeCostsTheSameWhicheverNodesRunBesideIt) {
     const auto& a = part[0][q];
     const auto& b = product[0][pick[q]];
     std::printf("node %zu: cost %.17g against %.17g, share %.17g against %.17g\n", pick[q], a.cost, b.cost, a.share, b.share);
-    EXPECT_NEAR(a.cost, b.cost, 1e-10 * b.cost) << q;
-    EXPECT_NEAR(a.share, b.share, 1e-10 * b.share) << q;
+    EXPECT_NEAR(a.cost, b.cost, 1e-11 * b.cost) << q;
+    EXPECT_NEAR(a.share, b.share, 1e-11 * b.share) << q;
     EXPECT_EQ(a.x.ls, b.x.ls) << q;
     EXPECT_EQ(a.x.lb, b.x.lb) << q;
     EXPECT_EQ(a.x.t, b.x.t) << q;
     EXPECT_TRUE(std::isfinite(a.cost) && a.cost > 0) << q;
   }
-  EXPECT_NEAR(part[2][0].cost, product[2][pick[1]].cost, 1e-10 * product[2][pick[1]].cost);
+  EXPECT_NEAR(part[2][0].cost, product[2][pick[1]].cost, 1e-11 * product[2][pick[1]].cost);
   EXPECT_NE(product[0][0].cost, product[0][1].cost);  // the nodes differ
   // The best of each sign: the lower-cost sign first, its share with it.
   const FullModel::Start st = FullModel::best_of_each_sign(product);
   for (int c = 0; c < 3; ++c) {
     double best[2] = {HUGE_VAL, HUGE_VAL};  // g < 0, g >= 0
-    for (const auto& n : product[c]) best[n.x.g() >= 0] = std::min(best[n.x.g() >= 0], n.cost);
+    const FullModel::GridNode* first = nullptr;
+    for (const auto& n : product[c]) {
+      best[n.x.g() >= 0] = std::min(best[n.x.g() >= 0], n.cost);
+      if (!first || n.cost < first->cost) first = &n;
+    }
     EXPECT_EQ(st.cost[c][0], std::min(best[0], best[1])) << c;
+    EXPECT_EQ(st.share[c], first->share) << c;
     EXPECT_EQ(st.cost[c][1], std::max(best[0], best[1])) << c;
     EXPECT_EQ(st.x[c][0].g() >= 0, best[1] <= best[0]) << c;
     EXPECT_EQ(st.x[c][1].g() >= 0, best[1] > best[0]) << c;
