@@ -1,7 +1,8 @@
 // The full-transport fit's model on its own (fit/full_model.h): the inner problem's gradient
 // against its cost's slope, the linear model's per-pixel slopes against differences of its value
 // on the same paths, the comparisons' value-only Monte Carlo against the full run's value, and
-// the start grid's nodes against their own runs. The fit built on it: full_transport_test.
+// the start grid's nodes against their own runs, and the model finite at the fit's bounds. The fit
+// built on it: full_transport_test.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -236,6 +237,51 @@ TEST(FullModel, AGridNodeCostsTheSameWhicheverNodesRunBesideIt) {
     EXPECT_EQ(st.cost[c][1], std::max(best[0], best[1])) << c;
     EXPECT_EQ(st.x[c][0].g() >= 0, best[1] <= best[0]) << c;
     EXPECT_EQ(st.x[c][1].g() >= 0, best[1] > best[0]) << c;
+  }
+}
+
+// The model at the fit's bounds (g -> +-1, beta -> 0, tiny and huge sigma), in both precisions:
+// its linear model, the inner problem's cost, Gauss-Newton system and Monte Carlo covariance,
+// the comparisons' cost noise and the share all finite (the optimiser reaches these points as
+// it travels; a NaN there would end a fit silently wrong). Per channel: R sigma 0.2 mm^-1 (the
+// upper bound), albedo 0.999, g -0.99 (|g|'s bound: the camera lobe's weights heavy-tailed in so
+// thick a medium, its energy balance unreliable - `dilute simulate` warns so - but finite); G
+// sigma 1e-5 (the lower bound: higher orders ~ sigma L of the light), albedo 1, g +0.99; B
+// albedo 1e-6 (beta's lower bound), g 0.
+TEST(FullModel, StaysFiniteAtTheFitsBounds) {
+  const Photograph u = photograph(kTruth);
+  for (Precision precision : {Precision::FP64, Precision::FP32}) {
+    SCOPED_TRACE(precision == Precision::FP64 ? "float64" : "float32");
+    FullModel fm(context(), u.scene, precision, u.image, u.mask, Weighting::Poisson, u.ft);
+    std::array<Params, 3> x = {params(0.2, 0.1998, -0.99), params(1e-5, 1e-5, 0.99), params(0.01, 1e-8, 0.0)};
+    for (auto& p : x) p = fit::full::clamp(p);
+    EXPECT_NEAR(x[0].g(), -0.99, 1e-12);
+    EXPECT_NEAR(x[2].beta(), 1e-8, 1e-20);
+    fm.linearize(x, x, kAll, 1 << 12);
+    const auto e = fm.inner_eval(x, kAll, true, true, true);
+    for (int c = 0; c < 3; ++c) {
+      const fit::full::Linear& L = fm.linear(c);
+      for (int h = 0; h < 2; ++h) {
+        for (float v : L.M0[h]) ASSERT_TRUE(std::isfinite(v) && v >= 0) << c;
+        for (const auto& d : L.dM[h])
+          for (float v : d) ASSERT_TRUE(std::isfinite(v)) << c;
+      }
+      for (double v : {e[c].cost, e[c].mean_cost, e[c].cross_cost, e[c].share, e[c].share_se, e[c].cost_noise.bias})
+        EXPECT_TRUE(std::isfinite(v)) << c;
+      EXPECT_TRUE(e[c].H.allFinite() && e[c].b.allFinite() && e[c].mc.allFinite()) << c;
+      EXPECT_GE(e[c].share, 0) << c;
+      EXPECT_LE(e[c].share, 1) << c;
+      for (double v : e[c].cost_noise.shifts) EXPECT_TRUE(std::isfinite(v)) << c;  // 2^12 photons fill every batch
+      std::printf("%s, channel %c: rms %.3g %%, higher orders' share %.3g (se %.2g), capped %.3g of the emitted\n",
+                  precision == Precision::FP64 ? "float64" : "float32", "RGB"[c], fit::full::rms_percent(e[c]), e[c].share,
+                  e[c].share_se, L.energy.capped / std::max(L.energy.emitted, 1e-300));
+    }
+    EXPECT_GT(e[0].share, 0.5);   // sigma 0.2: nearly all the light at rho >= 5 mm is scattered more than once
+    EXPECT_LT(e[1].share, 1e-2);  // sigma 1e-5: of the order of sigma L ~ 3e-3 (measured 1.65e-3)
+    EXPECT_LT(e[2].share, 1e-3);  // albedo 1e-6: next to none
+    fm.linearize_value(x, kAll, 1 << 12);
+    const auto v = fm.inner_eval(x, kAll, false, false, true);
+    for (int c = 0; c < 3; ++c) EXPECT_TRUE(std::isfinite(v[c].mean_cost) && std::isfinite(v[c].cost_noise.bias)) << c;
   }
 }
 
