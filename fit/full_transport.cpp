@@ -7,18 +7,15 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <functional>
 #include <limits>
-#include <memory>
 #include <optional>
-#include <tuple>
 #include <vector>
 
 #include "batch_share.h"
-#include "cost_comparison.h"
 #include "errors.h"
 #include "full_inner_solve.h"
 #include "full_model.h"
+#include "full_outer_solve.h"
 #include "monte_carlo.h"
 #include "pixel_binning.h"
 #include "radial_interpolation.h"
@@ -29,21 +26,6 @@ using namespace full;
 
 namespace {
 
-// At most kMaxReferences moves per start: the cap is against a random walk of the reference at
-// the fixed point (below), not against the approach to it, so a move while the iterate travels
-// (its last outer step, plain or Anderson's, at the step's bound) does not count. Wine R at
-// 2^21, started 14x low in sigma, had spent its five moves on the way up and stopped at the
-// outer limit at sigma -4.8 %, its reference frozen at a quarter of the truth's sigma. Counting
-// an Anderson jump as travel can follow it to a bad point (the float32 hard case at 2^16, fit
-// seed 18: a reference at rms 89 %, a fixed point at sigma +58 %, warned only as a false fixed
-// point); the plain step alone as travel failed seed 8 as badly (docs/FULL_TRANSPORT.md,
-// "A far start").
-constexpr int kMaxReferences = 5;
-// In a --target-error refit (below, `follow`) the reference keeps following the iterate: once
-// more where the iteration settles farther than kRefMove from a spent reference, or where it has
-// left it by kRunaway, at most kMaxRecentres times.
-constexpr int kMaxRecentres = 3;
-constexpr double kRunaway = 3 * kRefMove;
 // |g| and higher-order share beyond which the fit is not measured accurate: tested within its
 // errors at |g| >= 0.95 only where the higher orders carry at most 8 % (beer, apple juice, wine,
 // "outside 1" in the 15-media report); at albedo 0.9, g 0.98 / -0.95 on the 32^2 hard cases up
@@ -54,37 +36,11 @@ constexpr double kLeftBetter = 1.5;
 // How far past albedo 1 the independent steps' estimate may go (FullTransportOptions::free_albedo):
 // several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
 constexpr double kFreeAlbedo = 1.1;
-// The second start stops at a full-photon outer iteration where its rms there, and its inner
-// solve's at the step's end, are above this times the first start's converged rms: its
-// basin plainly fits worse (the other sign of g
-// of a forward-scattering medium, e.g. Head & Shoulders G at g -0.93: 2.75 % against 0.93 %,
-// 2.46 % once converged), so its remaining outer iterations (~70 % of its solve) buy nothing.
-// The two basins of "outside 2" (docs/FULL_TRANSPORT.md, "A second basin") are 3 % apart, and an
-// iterate there is within 10 % of its converged rms by that iteration.
-constexpr double kAbandonRms = 1.5;
 // A third solve where the two starts' winner ends fitting worse than this times the better of
 // the two starts' best full-photon points (both rms, %).
 constexpr double kSolveAgain = 1.2;
-// Two ends this far apart (log sigma or atanh g) may lie in different basins; where the rms and the
-// rms without the model's noise (cross_rms_percent) order them differently, both are evaluated
-// again at kSettlePhotons x the photons (its noise variance 1/16) and that decides.
-constexpr double kApartBasins = 0.1;
-constexpr uint64_t kSettlePhotons = 16;
-// The comparison at kSettlePhotons x is asked first at kSettleFirst x the photons (a quarter of
-// its Monte Carlo), and decided there where its outcome is plain: the difference of the two
-// costs, its noise bias's shrinkage to kSettlePhotons taken off (ChannelEval::cost_noise), more
-// than kSettleZ standard errors of that prediction (both Monte Carlos' batches paired: common
-// random numbers), and the rms without the model's noise ordering the two the same way.
-// Measured against running both: 10 of 23 comparisons decided at 4x, all as 16x did; the
-// prediction's misses 1.1 standard errors rms (docs/FULL_TRANSPORT.md, "The comparisons' Monte
-// Carlo").
-constexpr uint64_t kSettleFirst = 4;
-constexpr double kSettleZ = 3;
 // LmState::stopped of an estimate that is a best point no solve from it improved on.
 constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 4x-16x the photons)";
-constexpr int kMaxOuter = 20;  // outer iterations (Monte Carlo linearisations) per start
-constexpr int kAnderson = 3;   // the outer iteration's Anderson acceleration: secants kept
-constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
 
 // The photograph in the fit's blocks, or nothing where its used pixels fit ft.max_pixels.
 std::optional<BinnedImage> binned_for_fit(const Scene& scene, const RgbImage& image, const std::vector<uint8_t>& mask,
@@ -227,265 +183,12 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       return result;
     }
   }
-  // Outer iterations: the Monte Carlo linearised at the iterate (an eighth of the photons, at
-  // least 2^16, for the first three; then all), the inner problem solved exactly by
-  // Levenberg-Marquardt on the renders, until the outer step is below 2e-4 at full photons.
-  const uint64_t coarse = std::max(ft.photons / 8, std::min<uint64_t>(ft.photons, uint64_t(1) << 16));
-  const Eval inner = [&](const std::array<Params, 3>& x, const std::array<bool, 3>& act, bool jacobian) {
-    return fm.inner_eval(x, act, false, jacobian);
-  };
-  // A fixed-point iteration, not a descent on the real cost: that cost wiggles (false minima a
-  // few thousandths apart in g where g ~ 0.9) and a trust region on it stops in the first one;
-  // the linearised model follows the trend across them. The step is bounded (0.3 in log sigma
-  // and atanh g, 0.5 in log beta) since the linearisation holds near x only.
-  //
-  // The map x -> (inner solution at the linearisation at x) contracts slowly along the
-  // sigma-beta valley (measured on sea water: ~0.9 per outer iteration; 20 plain iterations
-  // stop 1-3 % short, and where they stop depends on the seed). It is deterministic (common
-  // random numbers), so Anderson acceleration (a multisecant step over the last kAnderson
-  // iterates, restarted when the photon count changes) finds its fixed point in a few steps.
-  // photons: the final stage's; the first `coarse_outers` run at `coarse` (none when refining
-  // an estimate at more photons: it is already near).
-  //
-  // follow (the --target-error refits, which start at an estimate): each channel's reference
-  // starts afresh at its start and keeps following the iterate — once more where the iteration
-  // settles farther than kRefMove from a spent reference or leaves it by kRunaway (at most
-  // kMaxRecentres times) — and an Anderson step against the plain one restarts the secants.
-  // Measured on beer (docs/FULL_TRANSPORT.md, "Beer B"): its refit at 2^26 had kept the 2^21
-  // stage's spent reference, 0.15 in log sigma (R) from its start, and its B channel settled 0.3
-  // in atanh g from its reference fitting worse than the truth. Not in the first fit: at 2^21 the
-  // model's noise moves the fixed point farther than kRefMove (beer B's g by 0.04 in atanh g), a
-  // following reference random-walks there, and over the 15 media it was worse (beer B beta +109 %
-  // against +16 %, "outside 1" R and G no longer converging).
-  // abandon_above (rms %, per channel; a second start): a channel whose rms at a full-photon
-  // outer iteration and its inner solve's rms there are both above it, which has fitted within
-  // it at none before, and which is no longer travelling, stops there (LmState::abandoned).
-  auto solve = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, const std::string& label, uint64_t photons,
-                   int coarse_outers, bool follow, const std::array<double, 3>* abandon_above = nullptr) {
-    std::array<bool, 3> converged{};
-    std::array<std::vector<Eigen::Vector3d>, 3> hx, hf;  // per channel: iterates x_k, residuals F(x_k) - x_k
-    std::array<std::optional<Params>, 3> last;            // per channel: the last outer iteration's x
-    for (int c = 0; c < 3; ++c)
-      if (active[c]) st[c].best_rms = st[c].best_cross_rms = HUGE_VAL, st[c].abandoned = false;
-    for (int outer = 0; outer < kMaxOuter; ++outer) {
-      std::array<bool, 3> live{};
-      bool any = false;
-      for (int c = 0; c < 3; ++c) live[c] = active[c] && !converged[c], any = any || live[c];
-      if (!any) break;
-      std::array<Params, 3> x, ref;
-      for (int c = 0; c < 3; ++c) {
-        x[c] = st[c].x;
-        LmState& q = st[c];
-        // A new reference is another map (another noise realisation): its secants restart.
-        // After kMaxReferences (moves while travelling not counted) the reference stays: where the
-        // model's noise moves the fixed point by more than kRefMove (milk-like media at few
-        // photons) a moving reference would random-walk; a fixed one leaves a smooth map with a
-        // fixed point, its larger variance reported by the batches.
-        // In a refit (`follow`) the reference starts afresh at its start and keeps following;
-        // see `follow` above.
-        const bool stage = follow && outer == 0;
-        if (live[c] && stage) q.references = q.recentres = 0;
-        if (live[c] && follow && q.references >= kMaxReferences && !q.recentre && q.recentres < kMaxRecentres &&
-            far_from_reference(q, kRunaway))
-          q.recentre = true, ++q.recentres;
-        const bool travelling = last[c] && step_at_bound(*last[c], q.x);
-        const bool travel_move = live[c] && !follow && q.has_ref && travelling && far_from_reference(q);
-        if (live[c] && (!q.has_ref || stage || q.recentre || (q.references < kMaxReferences && far_from_reference(q)) || travel_move))
-          q.ref = q.x, q.has_ref = true, q.references += !travel_move, q.recentre = false, hx[c].clear(), hf[c].clear();
-        if (live[c]) last[c] = q.x;
-        ref[c] = q.ref;
-      }
-      fm.linearize(x, ref, live, outer < coarse_outers ? coarse : photons);
-      run_lm(inner, st, live, ft.max_iterations, 1e-8, label + ", outer " + std::to_string(outer + 1), ft);
-      for (int c = 0; c < 3; ++c) {
-        if (!live[c]) continue;
-        // The linearisation is exact at x, so the inner solve's start is the real cost there.
-        if (outer >= coarse_outers && st[c].x_rms < st[c].best_rms)
-          st[c].best_rms = st[c].x_rms, st[c].best_cross_rms = st[c].x_cross_rms, st[c].best_x = x[c];
-        Params& y = st[c].x;
-        y = clamp({x[c].ls + std::clamp(y.ls - x[c].ls, -kStepLs, kStepLs), x[c].lb + std::clamp(y.lb - x[c].lb, -kStepLb, kStepLb),
-                   x[c].t + std::clamp(y.t - x[c].t, -kStepT, kStepT)}, st[c].lam);
-        const Eigen::Vector3d xv(x[c].ls, x[c].lb, x[c].t), f = Eigen::Vector3d(y.ls, y.lb, y.t) - xv;
-        // Both the rms at x and the inner solve's (the linear model's at the step's end) above:
-        // at g -0.95, albedo 0.9 (32^2, fit seed 16) the second start's first full-photon outer
-        // had rms 5.13 % at x against the bar 4.97 %, but its step led to an inner 2.74 %, on the
-        // way into the truth's basin (which fits better than the first start's 3.3 %); stopped
-        // on x's rms alone, the first start's sigma 5x, g +0.93 stood, unwarned.
-        //
-        // Asked at every full-photon outer iteration, not only the first, of a start that has
-        // not yet fitted within the bar at any (best_rms): the 5 mm bulb's 512^2 fit (sea water)
-        // had R and G still travelling (a step at its bound) at the first and then spent 16 more
-        // outer iterations each at rms > 6 % against a bar of ~0.8 %, most of the fit's photons
-        // (docs/FULL_TRANSPORT.md, "The early stop asked again"). A start that has passed a point
-        // within the bar is never stopped: its best point may feed the third solve (seed 11).
-        if (abandon_above && outer >= coarse_outers && st[c].best_rms > (*abandon_above)[c] &&
-            st[c].x_rms > (*abandon_above)[c] && rms_percent(st[c].at) > (*abandon_above)[c] && !step_at_bound(x[c], y)) {
-          converged[c] = true, st[c].abandoned = true, st[c].stopped = "abandoned: its basin fits plainly worse than the first start's";
-          if (ft.progress) {
-            char buf[300];
-            std::snprintf(buf, sizeof buf, "full transport, %s, channel %s: abandoned at sigma %.5g beta %.5g g %.5f (outer %d), rms %.3f %% "
-                          "(inner %.3f %%) against the first start's %.3f %%", label.c_str(), kChannelName[c], x[c].sigma(),
-                          x[c].beta(), x[c].g(), outer + 1, st[c].x_rms, rms_percent(st[c].at), (*abandon_above)[c] / kAbandonRms);
-            ft.progress(buf);
-          }
-          continue;
-        }
-        if (ft.progress) {
-          char buf[400];
-          std::snprintf(buf, sizeof buf, "full transport, %s, outer %d, channel %s: from sigma %.5g beta %.5g g %.5f to sigma %.5g "
-                        "beta %.5g g %.5f (reference %d: sigma %.5g g %.5f), rms %.3f %% there (%.3f %% without the model's noise), inner rms %.3f %% (%s)", label.c_str(), outer + 1,
-                        kChannelName[c], x[c].sigma(), x[c].beta(), x[c].g(), y.sigma(), y.beta(), y.g(), st[c].references,
-                        ref[c].sigma(), ref[c].g(), st[c].x_rms, st[c].x_cross_rms, rms_percent(st[c].at), st[c].stopped.c_str());
-          ft.progress(buf);
-        }
-        if (outer >= coarse_outers && f.cwiseAbs().maxCoeff() < 2e-4) {
-          if (follow && far_from_reference(st[c]) && st[c].recentres < kMaxRecentres) {
-            // Not settled yet: the next outer iteration (at a new reference) decides; if there is
-            // none, the limit is what stopped it.
-            st[c].recentre = true, ++st[c].recentres, st[c].stopped = "outer iteration limit";
-            continue;
-          }
-          converged[c] = true, st[c].stopped = "outer step below tolerance";
-          continue;
-        }
-        st[c].stopped = "outer iteration limit";
-        if (outer == coarse_outers) hx[c].clear(), hf[c].clear();  // the photon count changed: another map
-        hx[c].push_back(xv), hf[c].push_back(f);
-        if (int(hx[c].size()) > kAnderson + 1) hx[c].erase(hx[c].begin()), hf[c].erase(hf[c].begin());
-        const int m = int(hx[c].size()) - 1;
-        if (m < 1) continue;
-        Eigen::MatrixXd dX(3, m), dF(3, m);
-        for (int j = 0; j < m; ++j) dX.col(j) = hx[c][j + 1] - hx[c][j], dF.col(j) = hf[c][j + 1] - hf[c][j];
-        const Eigen::VectorXd gamma = dF.colPivHouseholderQr().solve(f);
-        const Eigen::Vector3d next = xv + f - (dX + dF) * gamma, d = next - xv;
-        // In a refit, a secant step against the plain one (d . f <= 0) is taken for the secants'
-        // noise (F - I is near singular along the sigma-beta-g valley): the plain step, and the
-        // secants restart from it.
-        if (!next.allFinite() || (follow && d.dot(f) <= 0)) {
-          if (follow) hx[c].erase(hx[c].begin(), hx[c].end() - 1), hf[c].erase(hf[c].begin(), hf[c].end() - 1);
-          continue;  // keep the plain step y
-        }
-        y = clamp({xv(0) + std::clamp(d(0), -kStepLs, kStepLs), xv(1) + std::clamp(d(1), -kStepLb, kStepLb),
-                   xv(2) + std::clamp(d(2), -kStepT, kStepT)}, st[c].lam);
-      }
-    }
-  };
-  // The real cost (the Monte Carlo at full photons at the point itself) of each channel's state.
-  auto final_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, uint64_t photons) {
-    std::array<Params, 3> x, ref;
-    for (int c = 0; c < 3; ++c) x[c] = st[c].x, ref[c] = st[c].has_ref ? st[c].ref : st[c].x;
-    fm.linearize(x, ref, active, photons);
-    const auto e = fm.inner_eval(x, active, true);
-    for (int c = 0; c < 3; ++c)
-      if (active[c]) st[c].at = e[c];
-  };
+  // The starts' solves, the real cost at their ends and their comparisons (full_outer_solve.h).
+  OuterSolve outer(fm, ft);
   std::array<LmState, 3> a, b;
   // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
   std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL}, other_best_cross_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
   std::array<Params, 3> other_best_x;
-  // Per channel: where the two basins' order is the model's noise's (a warning, below).
-  std::array<std::string, 3> noise_decides;
-  std::array<bool, 3> settled{};  // a channel whose basins the model's noise ordered: its later comparisons at more photons too
-  // Per channel: the points already evaluated for a comparison at more photons (photons, point,
-  // evaluation). A winner can be compared more than once - with the other start's end, a best
-  // point, the third solve's end - and the same point, seed and photons give the same numbers
-  // (~30 s a time at 2^25 photons on the g -0.95 hard case).
-  std::array<std::vector<std::tuple<uint64_t, Params, ChannelEval>>, 3> settled_evals;
-  const auto settle_eval = [&](std::array<LmState, 3>& st, const std::array<bool, 3>& active, uint64_t photons) {
-    std::array<bool, 3> need{};
-    bool any = false;
-    for (int c = 0; c < 3; ++c) {
-      if (!active[c]) continue;
-      need[c] = true;
-      for (const auto& [n, p, e] : settled_evals[c])
-        if (n == photons && p.ls == st[c].x.ls && p.lb == st[c].x.lb && p.t == st[c].x.t) st[c].at = e, need[c] = false;
-      any = any || need[c];
-    }
-    if (!any) return;
-    std::array<Params, 3> x;
-    for (int c = 0; c < 3; ++c) x[c] = st[c].x;
-    fm.linearize_value(x, need, photons);
-    const auto e = fm.inner_eval(x, need, false, false, true);
-    for (int c = 0; c < 3; ++c)
-      if (need[c]) st[c].at = e[c], settled_evals[c].emplace_back(photons, st[c].x, st[c].at);
-  };
-  // Which of two ends wins, per channel of `active`: y where it fits better by the rms at
-  // ft.photons. Where the two lie apart (kApartBasins: maybe in different basins) and the noise-free rms
-  // (cross_rms_percent) orders them the other way, the model's own noise may be deciding: both
-  // are evaluated again at kSettlePhotons x the photons, each sampled in itself, and the rms there
-  // decides (asked first at kSettleFirst x, and decided there where the outcome is plain);
-  // where the two still disagree there, the fit warns. Their `at` stays at ft.photons.
-  // `force`: those channels are compared at the higher photons whatever the two orders say (a
-  // best point, sampled in itself, against ends sampled in their references: the plain rms
-  // would not compare like with like).
-  // Where the comparison was decided at kSettleFirst x: how plainly (`most`: the higher count).
-  const auto further_note = [](double z, double most) {
-    char buf[120];
-    std::snprintf(buf, sizeof buf, " (decided there: the difference at %.3g photons predicted at %.1f standard errors)", most, z);
-    return std::string(buf);
-  };
-  const auto decide = [&](const std::array<LmState, 3>& x, const std::array<LmState, 3>& y, const std::array<bool, 3>& active,
-                          const std::array<bool, 3>& force = {}) {
-    std::array<bool, 3> y_wins{}, settle{};
-    bool any = false;
-    for (int c = 0; c < 3; ++c) {
-      if (!active[c]) continue;
-      y_wins[c] = y[c].at.mean_cost < x[c].at.mean_cost;
-      const bool apart = std::abs(x[c].x.ls - y[c].x.ls) > kApartBasins || std::abs(x[c].x.t - y[c].x.t) > kApartBasins;
-      settle[c] = ft.settle_basins &&
-                  (force[c] || (apart && (settled[c] || (y[c].at.cross_cost < x[c].at.cross_cost) != y_wins[c])));
-      any = any || settle[c];
-    }
-    if (!any) return y_wins;
-    const uint64_t first = std::min<uint64_t>(kMaxPhotons, kSettleFirst * ft.photons);
-    const uint64_t most = std::min<uint64_t>(kMaxPhotons, kSettlePhotons * ft.photons);
-    std::array<LmState, 3> xs = x, ys = y;
-    for (int c = 0; c < 3; ++c) xs[c].has_ref = ys[c].has_ref = false;
-    settle_eval(xs, settle, first);
-    settle_eval(ys, settle, first);
-    std::array<bool, 3> further{};
-    std::array<uint64_t, 3> more{};
-    std::array<double, 3> z{};
-    for (int c = 0; c < 3; ++c) {
-      if (!settle[c]) continue;
-      const auto [d, se] = predicted_cost_difference(xs[c].at.mean_cost, xs[c].at.cost_noise, ys[c].at.mean_cost,
-                                                      ys[c].at.cost_noise, double(first) / double(most));
-      z[c] = se > 0 ? d / se : 0;
-      const bool plain = first < most && se > 0 && std::abs(d) > kSettleZ * se &&
-                         (d < 0) == (ys[c].at.mean_cost < xs[c].at.mean_cost) &&
-                         (d < 0) == (ys[c].at.cross_cost < xs[c].at.cross_cost);
-      further[c] = !plain && first < most;
-      more[c] = further[c] ? most : first;
-    }
-    if (std::any_of(further.begin(), further.end(), [](bool f) { return f; })) {
-      settle_eval(xs, further, most);
-      settle_eval(ys, further, most);
-    }
-    for (int c = 0; c < 3; ++c) {
-      if (!settle[c]) continue;
-      settled[c] = true;
-      y_wins[c] = ys[c].at.mean_cost < xs[c].at.mean_cost;
-      const LmState &w = y_wins[c] ? ys[c] : xs[c], &l = y_wins[c] ? xs[c] : ys[c];
-      const bool still = (l.at.cross_cost < w.at.cross_cost);
-      char buf[700];
-      std::snprintf(buf, sizeof buf, "channel %s: two ends apart (sigma %.5g mm^-1, g %.4f: rms %.3g %%, %.3g %% without "
-                    "the model's noise; sigma %.5g mm^-1, g %.4f: %.3g %%, %.3g %%) at %.3g photons; at %.3g photons, each "
-                    "sampled in itself: %.3g %% (%.3g %%) and %.3g %% (%.3g %%)%s", kChannelName[c], x[c].x.sigma(), x[c].x.g(),
-                    rms_percent(x[c].at), cross_rms_percent(x[c].at), y[c].x.sigma(), y[c].x.g(), rms_percent(y[c].at),
-                    cross_rms_percent(y[c].at), double(ft.photons), double(more[c]), rms_percent(xs[c].at), cross_rms_percent(xs[c].at),
-                    rms_percent(ys[c].at), cross_rms_percent(ys[c].at), more[c] < most ? further_note(z[c], double(most)).c_str() : "");
-      if (ft.progress) ft.progress(std::string("full transport, ") + buf);
-      noise_decides[c].clear();
-      if (!still) continue;
-      std::snprintf(buf, sizeof buf, "channel %s: the fit's starts reached two basins (sigma %.5g mm^-1, g %.4f: rms %.3g %%; sigma "
-                    "%.5g mm^-1, g %.4f: rms %.3g %%, both at %.3g photons) whose order the model's own Monte Carlo noise decides "
-                    "(without it %.3g %% and %.3g %%): the estimate (the first) may be in the wrong basin; more --photons tell "
-                    "them apart", kChannelName[c], w.x.sigma(), w.x.g(), rms_percent(w.at), l.x.sigma(), l.x.g(), rms_percent(l.at),
-                    double(more[c]), cross_rms_percent(w.at), cross_rms_percent(l.at));
-      noise_decides[c] = buf;
-    }
-    return y_wins;
-  };
   std::array<bool, 3> all{true, true, true}, second{}, rest = all;
   bool any_second = false;
   for (int c = 0; c < 3; ++c) {
@@ -505,18 +208,18 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     for (int c = 0; c < 3; ++c) a[c].stopped = "no fixed point (independent steps from the start)";
     any_second = false;
   } else
-    solve(a, all, "best start", ft.photons, 3, false);
+    outer.solve(a, all, "best start", ft.photons, 3, false);
   if (any_second) {
     std::array<double, 3> worse;
     for (int c = 0; c < 3; ++c) worse[c] = kAbandonRms * a[c].best_rms;
-    solve(b, second, "other sign of g", ft.photons, 3, false, &worse);
+    outer.solve(b, second, "other sign of g", ft.photons, 3, false, &worse);
     std::array<bool, 3> kept = second;
     for (int c = 0; c < 3; ++c) kept[c] = second[c] && !b[c].abandoned;
     if (std::any_of(kept.begin(), kept.end(), [](bool k) { return k; })) {  // none: nothing to compare (or simulate)
-      final_eval(a, kept, ft.photons);
-      final_eval(b, kept, ft.photons);
+      outer.final_eval(a, kept, ft.photons);
+      outer.final_eval(b, kept, ft.photons);
     }
-    const std::array<bool, 3> b_wins = decide(a, b, kept);
+    const std::array<bool, 3> b_wins = outer.decide(a, b, kept);
     for (int c = 0; c < 3; ++c) {
       if (!kept[c]) continue;
       const LmState& loser = b_wins[c] ? a[c] : b[c];
@@ -573,14 +276,14 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       probe[c] = true, probe_own[c] = own, candidate[c].x = p, candidate[c].has_ref = false;
     }
     if (std::any_of(probe.begin(), probe.end(), [](bool q) { return q; })) {
-      final_eval(candidate, probe, ft.photons);
+      outer.final_eval(candidate, probe, ft.photons);
       // Its warning where the two orders still disagree stands unless a later comparison of the
       // same channel settles it; a probe that the winner wins cleanly leaves the earlier one.
-      const std::array<std::string, 3> before = noise_decides;
-      const std::array<bool, 3> candidate_wins = decide(a, candidate, probe, probe);
+      const std::array<std::string, 3> before = outer.noise_decides;
+      const std::array<bool, 3> candidate_wins = outer.decide(a, candidate, probe, probe);
       for (int c = 0; c < 3; ++c) {
-        if (probe[c] && candidate_wins[c]) probe_warning[c] = noise_decides[c];
-        if (probe[c] && !candidate_wins[c] && noise_decides[c].empty()) noise_decides[c] = before[c];
+        if (probe[c] && candidate_wins[c]) probe_warning[c] = outer.noise_decides[c];
+        if (probe[c] && !candidate_wins[c] && outer.noise_decides[c].empty()) outer.noise_decides[c] = before[c];
       }
       for (int c = 0; c < 3; ++c) {
         if (!probe[c]) continue;
@@ -608,16 +311,16 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       }
     }
     if (std::any_of(again.begin(), again.end(), [](bool g) { return g; })) {
-      solve(third, again, "a start's best point", ft.photons, 0, false);
-      final_eval(third, again, ft.photons);
+      outer.solve(third, again, "a start's best point", ft.photons, 0, false);
+      outer.final_eval(third, again, ft.photons);
       for (int c = 0; c < 3; ++c)
-        if (again[c]) noise_decides[c].clear();  // the comparison that decides now is the next
+        if (again[c]) outer.noise_decides[c].clear();  // the comparison that decides now is the next
       // A best point that won is compared with the third solve's end at the higher photons too
       // (it is sampled in itself, the end in its reference); its own warning stands where this
       // comparison raises none.
-      const std::array<bool, 3> third_wins = decide(a, third, again, probe_won);
+      const std::array<bool, 3> third_wins = outer.decide(a, third, again, probe_won);
       for (int c = 0; c < 3; ++c)
-        if (probe_won[c] && noise_decides[c].empty()) noise_decides[c] = probe_warning[c];
+        if (probe_won[c] && outer.noise_decides[c].empty()) outer.noise_decides[c] = probe_warning[c];
       for (int c = 0; c < 3; ++c) {
         if (!again[c]) continue;
         if (ft.progress) {
@@ -640,7 +343,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // The kept channels' winners were evaluated above (the same seed and photons: a channel's
   // random numbers do not depend on which channels share the dispatch; its float32 render may
   // move at rounding level with the other channels' media), so only the rest.
-  if (std::any_of(rest.begin(), rest.end(), [](bool r) { return r; })) final_eval(a, rest, ft.photons);
+  if (std::any_of(rest.begin(), rest.end(), [](bool r) { return r; })) outer.final_eval(a, rest, ft.photons);
   std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
   // --target-error: each channel whose Monte Carlo error is above the target, refitted from its
   // estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
@@ -684,8 +387,8 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
                       double(next));
         ft.progress(buf);
       }
-      solve(a, more, "target error", next, 0, true);
-      final_eval(a, more, next);
+      outer.solve(a, more, "target error", next, 0, true);
+      outer.final_eval(a, more, next);
       // The refit should fit at least as well as its start does at the same photons. Where it
       // fits worse it ran to another fixed point: beer's B channel at 2^26 went to rms 1.40 %
       // (beta +141 %, 12 sd) from a start that fits to 0.93 % there (docs/FULL_TRANSPORT.md).
@@ -695,7 +398,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
       // itself there: its own reference may have been left far behind (the refit's follows it).
       std::array<LmState, 3> start_there = before;
       for (auto& q : start_there) q.has_ref = false;
-      final_eval(start_there, more, next);
+      outer.final_eval(start_there, more, next);
       for (int c = 0; c < 3; ++c) {
         if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;
         char buf[400];
@@ -746,7 +449,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
         break;
       }
       const std::array<LmState, 3> before = a;
-      run_lm(inner, a, group, ft.max_iterations, 1e-8, "independent last step", ft);
+      run_lm(outer.inner(), a, group, ft.max_iterations, 1e-8, "independent last step", ft);
       // A step beyond the outer iteration's bound has left the linear model's reach (few photons:
       // at 2^14 on a dense 32^2 image binned to 192 pixels one ran -32 % in sigma to albedo 1.1,
       // from a fixed point already far off): the start stays.
@@ -823,7 +526,7 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
     // the truth against the winner's 2.94 % at sigma 3x, g +0.90). Since the twentieth session a
     // third solve from that point usually mends it; this warns where that one too ends worse.
     fits_worse_than("the fit's other start", other_best_rms[c], other_best_x[c], "in the wrong basin");
-    if (!noise_decides[c].empty()) result.warnings.push_back(noise_decides[c]);
+    if (!outer.noise_decides[c].empty()) result.warnings.push_back(outer.noise_decides[c]);
     if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
       char buf[400];
       std::snprintf(buf, sizeof buf, "channel %s: g %.3f with %.0f %% of the light in higher orders: outside what the full "
