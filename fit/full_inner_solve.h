@@ -23,14 +23,14 @@ struct LmState {
   Params ref;  // the Monte Carlo's reference medium (sampling) for this state's outer iterations
   bool has_ref = false;
   int references = 0;
-  int recentres = 0;      // of them, at a fixed point far from the last (kMaxRecentres, full_transport.cpp)
+  int recentres = 0;      // of them, at a fixed point far from the last (kMaxRecentres, full_outer_solve.cpp)
   bool recentre = false;  // the next outer iteration moves the reference to the iterate
   ChannelEval at;
   double lambda = 1e-2;
   bool done = false;
   int iterations = 0;
   std::string stopped;
-  bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms, full_transport.cpp)
+  bool abandoned = false;  // a second start stopped early: its basin fits plainly worse (kAbandonRms, full_outer_solve.h)
   double predicted_gain = HUGE_VAL;          // the trial's relative decrease of the cost, by the quadratic model
   double x_rms = 0;                         // % : the real rms at x, the last inner solve's start
   double x_cross_rms = 0;                   // % : the same without the model's own Monte Carlo noise (cross_rms_percent)

@@ -140,7 +140,7 @@ inline double rms_percent(const ChannelEval& e) { return e.ee > 0 ? 100 * std::s
 // and the higher orders are: at 2^16 photons it made a wrong basin (sigma 1/3, g -0.53 against
 // +0.6) look better (rms 2.77 % against 3.68 %; 2.31 % against 2.04 % without the noise). Itself
 // too noisy to decide by (0-2.6 % between neighbouring outer iterations there), it says where the
-// plain rms may be wrong (kSettlePhotons, full_transport.cpp). docs/FULL_TRANSPORT.md, "The model's noise deciding
+// plain rms may be wrong (kSettlePhotons, full_outer_solve.h). docs/FULL_TRANSPORT.md, "The model's noise deciding
 // between two basins".
 inline double cross_rms_percent(const ChannelEval& e) { return e.ee > 0 ? 100 * std::sqrt(std::max(e.cross_cost, 0.0) / e.ee) : 0; }
 

@@ -14,7 +14,7 @@ namespace dilute::fit::full {
 namespace {
 
 // At most kMaxReferences moves per start: the cap is against a random walk of the reference at
-// the fixed point (below), not against the approach to it, so a move while the iterate travels
+// the fixed point (OuterSolve::solve), not against the approach to it, so a move while the iterate travels
 // (its last outer step, plain or Anderson's, at the step's bound) does not count. Wine R at
 // 2^21, started 14x low in sigma, had spent its five moves on the way up and stopped at the
 // outer limit at sigma -4.8 %, its reference frozen at a quarter of the truth's sigma. Counting
@@ -23,7 +23,7 @@ namespace {
 // point); the plain step alone as travel failed seed 8 as badly (docs/FULL_TRANSPORT.md,
 // "A far start").
 constexpr int kMaxReferences = 5;
-// In a --target-error refit (below, `follow`) the reference keeps following the iterate: once
+// In a --target-error refit (`follow`, full_outer_solve.h) the reference keeps following the iterate: once
 // more where the iteration settles farther than kRefMove from a spent reference, or where it has
 // left it by kRunaway, at most kMaxRecentres times.
 constexpr int kMaxRecentres = 3;
@@ -79,7 +79,7 @@ void OuterSolve::solve(std::array<LmState, 3>& st, const std::array<bool, 3>& ac
       // photons) a moving reference would random-walk; a fixed one leaves a smooth map with a
       // fixed point, its larger variance reported by the batches.
       // In a refit (`follow`) the reference starts afresh at its start and keeps following;
-      // see `follow` above.
+      // see `follow` in full_outer_solve.h.
       const bool stage = follow && outer == 0;
       if (live[c] && stage) q.references = q.recentres = 0;
       if (live[c] && follow && q.references >= kMaxReferences && !q.recentre && q.recentres < kMaxRecentres &&

@@ -1,7 +1,8 @@
 // The full-transport fit's inner solve on its own (fit/full_inner_solve.h): Levenberg-Marquardt
 // on quadratic costs whose minimum is known in closed form - free, and beyond the albedo bound
 // (the bound's own minimum, from below and at a bound past 1) - and the estimate's covariance
-// at the bound between the bound's and the free one's. No GPU: the cost is synthetic.
+// at the bound as documented, its censoring constant against a simulation. No GPU: the cost is
+// synthetic.
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
@@ -115,11 +116,12 @@ TEST(InnerSolve, EndsAtTheBoundsOwnMinimumWhereTheFreeOneIsBeyondIt) {
   }
 }
 
-// At the bound the reported covariance is the bound's plus 0.34 (the variance of a normal
-// censored at its mean, 1/2 - 1/(2 pi), as a share of the free one) of the difference: for every
-// direction between the bound's (smaller: a constraint) and the free one's; off the bound, the
-// free one. Both parts (photon noise from cross_cost / dof, the Monte Carlo's H^-1 mc H^-1).
-TEST(InnerSolve, TheErrorAtTheBoundLiesBetweenTheBoundsAndTheFreeOne) {
+// The reported covariance as docs/FULL_TRANSPORT.md documents it (a guard of the formula, not an
+// independent oracle of it): off the bound the free one, H^-1 cross_cost / dof and H^-1 mc H^-1;
+// at the bound, in every direction, the bound's plus 0.34 of the free one's excess over it - 0.34
+// the variance of a normal censored at its mean, 1/2 - 1/(2 pi), which is checked against
+// simulated censored normals.
+TEST(InnerSolve, TheErrorAtTheBoundIsTheBoundsPlusTheCensoredShareOfTheRest) {
   std::mt19937 rng(5);
   LmState s;
   s.at.H = spd(rng, 50);
@@ -151,7 +153,6 @@ TEST(InnerSolve, TheErrorAtTheBoundLiesBetweenTheBoundsAndTheFreeOne) {
   for (int k = 0; k < 200; ++k) {
     const Eigen::Vector3d v(n(rng), n(rng), n(rng));
     const double bound = v.dot(P * v), free = v.dot(Hi * v), reported = v.dot(at.data * v) / 0.01;
-    EXPECT_LE(bound, free * (1 + 1e-12)) << k;
     EXPECT_NEAR(reported, bound + share * (free - bound), 1e-10 * free) << k;
     const double bound_mc = v.dot(P * s.at.mc * P * v), free_mc = v.dot(Hi * s.at.mc * Hi * v);
     EXPECT_NEAR(v.dot(at.mc * v), bound_mc + share * (free_mc - bound_mc), 1e-10 * free_mc) << k;

@@ -1,7 +1,8 @@
-// The full-transport fit's outer solve on its own (fit/full_outer_solve.h): the comparison of
-// two ends (decide) on a photograph of the full model - the truth against a point far from it,
+// The full-transport fit's comparison of two ends on its own (OuterSolve::decide and final_eval,
+// fit/full_outer_solve.h; OuterSolve::solve, the fixed-point iteration, runs in the fit's tests,
+// full_transport_test): on a photograph of the full model the truth against a point far from it,
 // decided at 4x the photons where the outcome is plain, its evaluations kept for the next
-// comparison of the same points - and finite at the fit's bounds in float32, where the fit's own
+// comparison of the same points; and finite at the fit's bounds in float32, where the fit's own
 // tests run it only in float64 and at g -0.95.
 #include <gtest/gtest.h>
 
@@ -74,8 +75,8 @@ TEST(OuterSolve, TheTruthWinsAComparisonWithAPointFarFromIt) {
 
 // Two points at the fit's bounds per channel (R sigma 0.2 mm^-1, g -0.99; G sigma 1e-5, g +0.99;
 // B albedo 1e-6), float32 renders: their evaluation and comparison at 4x-16x the photons say only
-// finite numbers (every rms in the comparisons' lines), and the lower cost at the comparison's
-// photons wins.
+// finite numbers (every rms in the comparisons' lines), and the verdict is the lower cost at the
+// photons its line names (4x where decided there, else 16x; a guard of decide's last rule).
 TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
   const testing::Photograph u = testing::photograph(kTruth);
   fit::FullTransportOptions ft = u.ft;
@@ -87,7 +88,7 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
   std::array<Params, 3> p = {params(0.2, 0.1998, -0.99), params(1e-5, 1e-5, 0.99), params(0.01, 1e-8, 0.0)};
   for (auto& q : p) q = fit::full::clamp(q);
   std::array<Params, 3> r = p;
-  r[0].ls -= 0.15, r[0].lb -= 0.15, r[1].t -= 0.2, r[2].ls += 0.15;  // apart (> 0.1) within the bounds
+  r[0].ls -= 0.15, r[0].lb -= 0.15, r[1].t -= 0.2, r[2].ls += 0.15;  // other points within the bounds
   for (auto& q : r) q = fit::full::clamp(q);
   auto x = states(p), y = states(r);
   outer.final_eval(x, kAll, ft.photons);
