@@ -1,16 +1,26 @@
 // Shared by the full-transport fit's module tests: a small photograph of the full model.
 #pragma once
+#include <array>
 #include <cmath>
 #include <string>
 #include <vector>
 
 #include "fit_mask.h"
 #include "forward_model.h"
+#include "full_model.h"
 #include "full_transport.h"
 #include "scene.h"
 #include "test_support.h"
 
 namespace dilute::testing {
+
+// The optimiser's coordinates of a medium (log sigma, log beta, atanh g).
+inline fit::full::Params params(double sigma, double beta, double g) { return {std::log(sigma), std::log(beta), std::atanh(g)}; }
+
+// The modules' tests' medium (moderate: higher orders 30-50 % of the light at rho >= 5 mm) and
+// all three channels.
+inline const Medium kTruth{{0.01, 0.02, 0.005}, {0.006, 0.015, 0.004}, {0.6, 0.3, -0.4}};
+inline constexpr std::array<bool, 3> kAll{true, true, true};
 
 // The paper's tank seen at 32^2 with a centred bulb whose channels differ in intensity (so the
 // model's per-channel scaling to the brightest is in play), its media, and an image of the full

@@ -29,11 +29,10 @@ using fit::full::Params;
 using testing::context;
 using testing::Photograph;
 using testing::photograph;
+using testing::kAll;
+using testing::kTruth;
+using testing::params;
 
-Params params(double sigma, double beta, double g) { return {std::log(sigma), std::log(beta), std::atanh(g)}; }
-
-const Medium kTruth{{0.01, 0.02, 0.005}, {0.006, 0.015, 0.004}, {0.6, 0.3, -0.4}};
-const std::array<bool, 3> kAll{true, true, true};
 
 // The inner problem's right side b (LmState's step solves H d = b) is minus half the gradient of
 // its cost, whose value inner_eval gives without a Jacobian: central differences of that value

@@ -24,11 +24,27 @@ using fit::full::LmState;
 using fit::full::OuterSolve;
 using fit::full::Params;
 using testing::context;
+using testing::kAll;
+using testing::kTruth;
+using testing::params;
 
-Params params(double sigma, double beta, double g) { return {std::log(sigma), std::log(beta), std::atanh(g)}; }
 
-const Medium kTruth{{0.01, 0.02, 0.005}, {0.006, 0.015, 0.004}, {0.6, 0.3, -0.4}};
-const std::array<bool, 3> kAll{true, true, true};
+// The photograph, its model and outer solve at `photons`, the progress lines kept in `said`.
+struct Comparison {
+  Comparison(Precision precision, uint64_t photons)
+      : u(testing::photograph(kTruth)), ft(with(u.ft, photons, said)),
+        fm(context(), u.scene, precision, u.image, u.mask, Weighting::Poisson, ft), outer(fm, ft) {}
+  static fit::FullTransportOptions with(fit::FullTransportOptions ft, uint64_t photons, std::vector<std::string>& said) {
+    ft.photons = photons;
+    ft.progress = [&said](const std::string& l) { said.push_back(l); };
+    return ft;
+  }
+  std::vector<std::string> said;  // before ft, whose progress writes to it
+  testing::Photograph u;
+  fit::FullTransportOptions ft;
+  FullModel fm;
+  OuterSolve outer;
+};
 
 std::array<LmState, 3> states(const std::array<Params, 3>& x) {
   std::array<LmState, 3> st;
@@ -42,35 +58,29 @@ std::array<LmState, 3> states(const std::array<Params, 3>& x) {
 // the same points at the same photons: the same outcome from the kept evaluations, no Monte Carlo
 // run (the photon count unchanged).
 TEST(OuterSolve, TheTruthWinsAComparisonWithAPointFarFromIt) {
-  const testing::Photograph u = testing::photograph(kTruth);
-  fit::FullTransportOptions ft = u.ft;
-  ft.photons = 1 << 13;
-  std::vector<std::string> said;
-  ft.progress = [&](const std::string& l) { said.push_back(l); };
-  FullModel fm(context(), u.scene, Precision::FP64, u.image, u.mask, Weighting::Poisson, ft);
-  OuterSolve outer(fm, ft);
+  Comparison k(Precision::FP64, 1 << 13);
   std::array<Params, 3> truth, far;
   for (int c = 0; c < 3; ++c) {
     truth[c] = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
     far[c] = {truth[c].ls + std::log(1.5), truth[c].lb + std::log(1.5), truth[c].t + 0.2};
   }
   auto x = states(truth), y = states(far);
-  outer.final_eval(x, kAll, ft.photons);
-  outer.final_eval(y, kAll, ft.photons);
-  const auto y_wins = outer.decide(x, y, kAll, kAll);
+  k.outer.final_eval(x, kAll, k.ft.photons);
+  k.outer.final_eval(y, kAll, k.ft.photons);
+  const auto y_wins = k.outer.decide(x, y, kAll, kAll);
   int decided_at_4x = 0;
-  for (const auto& l : said) {
+  for (const auto& l : k.said) {
     std::printf("%s\n", l.c_str());
     decided_at_4x += l.find("decided there") != std::string::npos;
   }
   for (int c = 0; c < 3; ++c) {
     EXPECT_FALSE(y_wins[c]) << c;
-    EXPECT_TRUE(outer.noise_decides[c].empty()) << outer.noise_decides[c];
+    EXPECT_TRUE(k.outer.noise_decides[c].empty()) << k.outer.noise_decides[c];
   }
   EXPECT_EQ(decided_at_4x, 3);
-  const uint64_t photons = fm.photons_used();
-  EXPECT_EQ(outer.decide(x, y, kAll, kAll), y_wins);
-  EXPECT_EQ(fm.photons_used(), photons) << "the same comparison ran its Monte Carlo again";
+  const uint64_t photons = k.fm.photons_used();
+  EXPECT_EQ(k.outer.decide(x, y, kAll, kAll), y_wins);
+  EXPECT_EQ(k.fm.photons_used(), photons) << "the same comparison ran its Monte Carlo again";
 }
 
 // Two points at the fit's bounds per channel (R sigma 0.2 mm^-1, g -0.99; G sigma 1e-5, g +0.99;
@@ -78,27 +88,21 @@ TEST(OuterSolve, TheTruthWinsAComparisonWithAPointFarFromIt) {
 // finite numbers (every rms in the comparisons' lines), and the verdict is the lower cost at the
 // photons its line names (4x where decided there, else 16x; a guard of decide's last rule).
 TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
-  const testing::Photograph u = testing::photograph(kTruth);
-  fit::FullTransportOptions ft = u.ft;
-  ft.photons = 1 << 12;
-  std::vector<std::string> said;
-  ft.progress = [&](const std::string& l) { said.push_back(l); };
-  FullModel fm(context(), u.scene, Precision::FP32, u.image, u.mask, Weighting::Poisson, ft);
-  OuterSolve outer(fm, ft);
+  Comparison k(Precision::FP32, 1 << 12);
   std::array<Params, 3> p = {params(0.2, 0.1998, -0.99), params(1e-5, 1e-5, 0.99), params(0.01, 1e-8, 0.0)};
   for (auto& q : p) q = fit::full::clamp(q);
   std::array<Params, 3> r = p;
   r[0].ls -= 0.15, r[0].lb -= 0.15, r[1].t -= 0.2, r[2].ls += 0.15;  // other points within the bounds
   for (auto& q : r) q = fit::full::clamp(q);
   auto x = states(p), y = states(r);
-  outer.final_eval(x, kAll, ft.photons);
-  outer.final_eval(y, kAll, ft.photons);
+  k.outer.final_eval(x, kAll, k.ft.photons);
+  k.outer.final_eval(y, kAll, k.ft.photons);
   for (int c = 0; c < 3; ++c)
     for (const LmState* s : {&x[c], &y[c]})
       EXPECT_TRUE(std::isfinite(s->at.mean_cost) && std::isfinite(s->at.cross_cost) && s->at.H.allFinite()) << c;
-  const auto y_wins = outer.decide(x, y, kAll, kAll);
+  const auto y_wins = k.outer.decide(x, y, kAll, kAll);
   int compared = 0;
-  for (const auto& l : said) {
+  for (const auto& l : k.said) {
     std::printf("%s\n", l.c_str());
     if (l.find("two ends apart") == std::string::npos) continue;
     ++compared;
@@ -110,17 +114,17 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
   // lines name, asked of the model directly.
   for (int c = 0; c < 3; ++c) {
     const std::string tag = std::string("channel ") + "RGB"[c] + ":";
-    for (const auto& l : said)
+    for (const auto& l : k.said)
       if (l.find(tag) != std::string::npos && l.find("two ends apart") != std::string::npos) {
         const bool at_16x = l.find("decided there") == std::string::npos;
-        const uint64_t n = (at_16x ? 16 : 4) * ft.photons;
+        const uint64_t n = (at_16x ? 16 : 4) * k.ft.photons;
         std::array<bool, 3> one{};
         one[c] = true;
         std::array<Params, 3> px = p, py = r;
-        fm.linearize_value(px, one, n);
-        const double cx = fm.inner_eval(px, one, false, false)[c].mean_cost;
-        fm.linearize_value(py, one, n);
-        const double cy = fm.inner_eval(py, one, false, false)[c].mean_cost;
+        k.fm.linearize_value(px, one, n);
+        const double cx = k.fm.inner_eval(px, one, false, false)[c].mean_cost;
+        k.fm.linearize_value(py, one, n);
+        const double cy = k.fm.inner_eval(py, one, false, false)[c].mean_cost;
         EXPECT_EQ(y_wins[c], cy < cx) << c;
       }
   }
