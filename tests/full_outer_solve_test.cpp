@@ -1,9 +1,10 @@
-// The full-transport fit's comparison of two ends on its own (OuterSolve::decide and final_eval,
-// fit/full_outer_solve.h; OuterSolve::solve, the fixed-point iteration, runs in the fit's tests,
-// full_transport_test): on a photograph of the full model the truth against a point far from it,
-// decided at 4x the photons where the outcome is plain, its evaluations kept for the next
+// The full-transport fit's outer solve on its own (fit/full_outer_solve.h), on a photograph of
+// the full model. The comparison of two ends (decide, final_eval): the truth against a point far
+// from it, decided at 4x the photons where the outcome is plain, its evaluations kept for the next
 // comparison of the same points; and finite at the fit's bounds in float32, where the fit's own
-// tests run it only in float64 and at g -0.95.
+// tests run it only in float64 and at g -0.95. The fixed-point iteration (solve): its end against
+// its map's fixed point found without it, and the second start's early stop at a later outer
+// iteration (its whole use runs in the fit's tests, full_transport_test).
 #include <gtest/gtest.h>
 
 #include <array>
@@ -128,6 +129,110 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
         EXPECT_EQ(y_wins[c], cy < cx) << c;
       }
   }
+}
+
+
+// The fixed-point iteration's end (OuterSolve::solve) against its map's fixed point found
+// without it: from the end, the plain map (the Monte Carlo linearised at the iterate in the end's
+// reference, the inner problem solved) iterated until it stops moving - no Anderson step, no step
+// bound, no reference move. From a start 0.25 off in log sigma and log beta and 0.2 in atanh g
+// (travelling through three coarse outer iterations and five reference moves) every channel
+// reports its outer step below tolerance and lies within a hundredth of its reported standard
+// error of that fixed point (measured: 4e-4 at most): the stop leaves nothing that matters beside
+// the estimate's own error. This map contracts fast (its steps shrink ~10x per iteration near the
+// end), so the Anderson steps are not what it checks: with their sign flipped it passes (checked);
+// with the stop's 2e-4 made 2e-2 it fails (0.011 sd). Sea water's slow valley (~0.9 per
+// iteration, 64^2) is not reproduced by a 2^16-photon photograph at 32^2 (rms 5-11 %).
+TEST(OuterSolve, EndsAtTheFixedPointOfItsMap) {
+  Comparison k(Precision::FP64, 1 << 16);
+  std::array<Params, 3> start;
+  for (int c = 0; c < 3; ++c) {
+    const Params t = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
+    start[c] = {t.ls + 0.25, t.lb + 0.25, t.t + 0.2};
+  }
+  auto st = states(start);
+  k.outer.solve(st, kAll, "solve", k.ft.photons, 3, false);
+  auto fixed = st;
+  double last = HUGE_VAL;
+  for (int it = 0; it < 100 && last > 1e-9; ++it) {
+    std::array<Params, 3> x, ref;
+    for (int c = 0; c < 3; ++c) x[c] = fixed[c].x, ref[c] = fixed[c].ref;
+    k.fm.linearize(x, ref, kAll, k.ft.photons);
+    fit::full::run_lm(k.outer.inner(), fixed, kAll, k.ft.max_iterations, 1e-8, "plain map", k.ft);
+    last = 0;
+    for (int c = 0; c < 3; ++c)
+      last = std::max({last, std::abs(fixed[c].x.ls - x[c].ls), std::abs(fixed[c].x.lb - x[c].lb), std::abs(fixed[c].x.t - x[c].t)});
+  }
+  ASSERT_LE(last, 1e-9) << "the plain map did not settle";
+  k.outer.final_eval(st, kAll, k.ft.photons);
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_EQ(st[c].stopped, "outer step below tolerance") << c;
+    EXPECT_GE(st[c].references, 1) << c;
+    const auto cov = fit::full::estimate_covariance(st[c], k.fm.pixels());
+    const Eigen::Matrix3d v = cov.data + cov.mc;
+    const double d[3] = {st[c].x.ls - fixed[c].x.ls, st[c].x.lb - fixed[c].x.lb, st[c].x.t - fixed[c].x.t};
+    for (int i = 0; i < 3; ++i) {
+      std::printf("channel %d, coordinate %d: the end %.3g from the fixed point, %.3g of its sd %.3g\n", c, i, d[i],
+                  std::abs(d[i]) / std::sqrt(v(i, i)), std::sqrt(v(i, i)));
+      EXPECT_LE(std::abs(d[i]), 0.01 * std::sqrt(v(i, i))) << c << " " << i;
+    }
+  }
+}
+
+// The second start's early stop (solve's abandon_above) at a later outer iteration: R starts a
+// tenth of its sigma, so its first full-photon outer iterations travel (their steps at the step
+// bound) and must not stop; G and B start near the truth. With a bar no rms meets, G and B stop
+// at the first full-photon outer iteration and R at the first one off its step bound, after
+// every line it printed before showed a step at the bound; without a bar none stops.
+TEST(OuterSolve, AStartStopsEarlyOnlyOnceItNoLongerTravels) {
+  Comparison k(Precision::FP64, 1 << 14);
+  std::array<Params, 3> start;
+  for (int c = 0; c < 3; ++c) {
+    const Params t = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
+    start[c] = {t.ls + 0.05, t.lb + 0.05, t.t - 0.05};
+  }
+  start[0].ls -= std::log(10.0), start[0].lb -= std::log(10.0);
+  constexpr int kCoarse = 3;
+  const std::array<double, 3> bar{1e-6, 1e-6, 1e-6};
+  auto st = states(start);
+  k.outer.solve(st, kAll, "second", k.ft.photons, kCoarse, false, &bar);
+  std::array<int, 3> stopped_at{}, travelled{};
+  for (const auto& l : k.said) {
+    int outer = 0;
+    char ch = 0;
+    double s0, b0, g0, s1, b1, g1;
+    if (std::sscanf(l.c_str(), "full transport, second, outer %d, channel %c: from sigma %lf beta %lf g %lf to sigma %lf beta %lf g %lf",
+                    &outer, &ch, &s0, &b0, &g0, &s1, &b1, &g1) == 8) {
+      const int c = int(std::string("RGB").find(ch));
+      if (outer <= kCoarse) continue;
+      EXPECT_EQ(stopped_at[c], 0) << "a line after the stop: " << l;
+      // Printed to 5 digits: a step at its bound reads within 1e-3 of it.
+      const bool at_bound = std::abs(std::log(s1 / s0)) > fit::full::kStepLs - 1e-3 ||
+                            std::abs(std::log(b1 / b0)) > fit::full::kStepLb - 1e-3 ||
+                            std::abs(std::atanh(g1) - std::atanh(g0)) > fit::full::kStepT - 1e-3;
+      EXPECT_TRUE(at_bound) << "a full-photon outer iteration off its step bound went on: " << l;
+      ++travelled[c];
+    }
+    const size_t a = l.find(": abandoned at ");
+    if (a != std::string::npos) {
+      const int c = int(std::string("RGB").find(l[a - 1]));
+      ASSERT_EQ(std::sscanf(l.c_str() + l.find("(outer "), "(outer %d)", &stopped_at[c]), 1) << l;
+    }
+  }
+  for (int c = 0; c < 3; ++c) {
+    std::printf("channel %d: stopped at outer %d after %d travelling full-photon outer iterations\n", c, stopped_at[c], travelled[c]);
+    EXPECT_TRUE(st[c].abandoned) << c;
+    EXPECT_EQ(stopped_at[c], kCoarse + 1 + travelled[c]) << c;
+  }
+  EXPECT_EQ(travelled[1], 0);
+  EXPECT_EQ(travelled[2], 0);
+  EXPECT_GE(travelled[0], 2) << "R did not travel: the test's start is too near";
+
+  Comparison free(Precision::FP64, 1 << 14);
+  const std::array<double, 3> none{HUGE_VAL, HUGE_VAL, HUGE_VAL};
+  auto sf = states(start);
+  free.outer.solve(sf, kAll, "second", free.ft.photons, kCoarse, false, &none);
+  for (int c = 0; c < 3; ++c) EXPECT_FALSE(sf[c].abandoned) << c;
 }
 
 }  // namespace
