@@ -1,5 +1,5 @@
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-add_library(dilute_fit batch_share.cpp cost_comparison.cpp estimator.cpp full_inner_solve.cpp full_model.cpp full_outer_solve.cpp full_transport.cpp pixel_binning.cpp nelder_mead.cpp fit_mask.cpp profile_plot.cpp result_json.cpp water_calibration.cpp png_canvas.cpp)
+add_library(dilute_fit batch_share.cpp cost_comparison.cpp estimator.cpp full_inner_solve.cpp full_model.cpp full_outer_solve.cpp full_report.cpp full_transport.cpp pixel_binning.cpp nelder_mead.cpp fit_mask.cpp profile_plot.cpp result_json.cpp water_calibration.cpp png_canvas.cpp)
 target_include_directories(dilute_fit PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(dilute_fit PUBLIC dilute_host PkgConfig::CAIRO PRIVATE Eigen3::Eigen)

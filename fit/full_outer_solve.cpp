@@ -50,6 +50,14 @@ std::string further_note(double z, double most) {
 
 }  // namespace
 
+Eigen::Vector3d anderson_step(const std::vector<Eigen::Vector3d>& xs, const std::vector<Eigen::Vector3d>& fs) {
+  const int m = int(xs.size()) - 1;
+  Eigen::MatrixXd dX(3, m), dF(3, m);
+  for (int j = 0; j < m; ++j) dX.col(j) = xs[j + 1] - xs[j], dF.col(j) = fs[j + 1] - fs[j];
+  const Eigen::VectorXd gamma = dF.colPivHouseholderQr().solve(fs.back());
+  return xs.back() + fs.back() - (dX + dF) * gamma;
+}
+
 OuterSolve::OuterSolve(FullModel& fm, const FullTransportOptions& ft)
     : fm_(fm), ft_(ft), coarse_(std::max(ft.photons / 8, std::min<uint64_t>(ft.photons, uint64_t(1) << 16))) {
   inner_ = [this](const std::array<Params, 3>& x, const std::array<bool, 3>& act, bool jacobian) {
@@ -149,12 +157,8 @@ void OuterSolve::solve(std::array<LmState, 3>& st, const std::array<bool, 3>& ac
       if (outer == coarse_outers) hx[c].clear(), hf[c].clear();  // the photon count changed: another map
       hx[c].push_back(xv), hf[c].push_back(f);
       if (int(hx[c].size()) > kAnderson + 1) hx[c].erase(hx[c].begin()), hf[c].erase(hf[c].begin());
-      const int m = int(hx[c].size()) - 1;
-      if (m < 1) continue;
-      Eigen::MatrixXd dX(3, m), dF(3, m);
-      for (int j = 0; j < m; ++j) dX.col(j) = hx[c][j + 1] - hx[c][j], dF.col(j) = hf[c][j + 1] - hf[c][j];
-      const Eigen::VectorXd gamma = dF.colPivHouseholderQr().solve(f);
-      const Eigen::Vector3d next = xv + f - (dX + dF) * gamma, d = next - xv;
+      if (hx[c].size() < 2) continue;
+      const Eigen::Vector3d next = anderson_step(hx[c], hf[c]), d = next - xv;
       // In a refit, a secant step against the plain one (d . f <= 0) is taken for the secants'
       // noise (F - I is near singular along the sigma-beta-g valley): the plain step, and the
       // secants restart from it.

@@ -3,6 +3,8 @@
 // inner Levenberg-Marquardt solve (full_inner_solve.h); the real cost at a state; and the
 // comparison of two ends, at more photons where the model's own noise may be ordering them.
 #pragma once
+#include <Eigen/Dense>
+
 #include <array>
 #include <cstdint>
 #include <string>
@@ -28,6 +30,12 @@ inline constexpr double kAbandonRms = 1.5;
 inline constexpr double kApartBasins = 0.1;
 inline constexpr uint64_t kSettlePhotons = 16;
 inline constexpr uint64_t kMaxPhotons = uint64_t(1) << 31;  // per medium and evaluation (the CLI's range)
+
+// The Anderson (multisecant) step from the last of the iterates xs, whose residuals F(x) - x are
+// fs (at least two of each): x + f - (dX + dF) gamma, gamma the least-squares solution of
+// dF gamma = f over the differences of consecutive iterates and residuals. For an affine F and
+// three independent differences it is F's fixed point (tests/full_outer_solve_test.cpp).
+Eigen::Vector3d anderson_step(const std::vector<Eigen::Vector3d>& xs, const std::vector<Eigen::Vector3d>& fs);
 
 class OuterSolve {
  public:

@@ -11,11 +11,11 @@
 #include <optional>
 #include <vector>
 
-#include "batch_share.h"
 #include "errors.h"
 #include "full_inner_solve.h"
 #include "full_model.h"
 #include "full_outer_solve.h"
+#include "full_report.h"
 #include "monte_carlo.h"
 #include "pixel_binning.h"
 #include "radial_interpolation.h"
@@ -26,21 +26,12 @@ using namespace full;
 
 namespace {
 
-// |g| and higher-order share beyond which the fit is not measured accurate: tested within its
-// errors at |g| >= 0.95 only where the higher orders carry at most 8 % (beer, apple juice, wine,
-// "outside 1" in the 15-media report); at albedo 0.9, g 0.98 / -0.95 on the 32^2 hard cases up
-// to 8 sd off, converged and otherwise unwarned (docs/FULL_TRANSPORT.md, "Hard cases").
-constexpr double kTestedG = 0.95, kTestedShareAtG = 0.1;
-// The estimate's rms over the best full-photon outer iterate's beyond which the fit warns.
-constexpr double kLeftBetter = 1.5;
 // How far past albedo 1 the independent steps' estimate may go (FullTransportOptions::free_albedo):
 // several of its errors at 2^21 photons on the milks, where it was measured (docs/FULL_TRANSPORT.md).
 constexpr double kFreeAlbedo = 1.1;
 // A third solve where the two starts' winner ends fitting worse than this times the better of
 // the two starts' best full-photon points (both rms, %).
 constexpr double kSolveAgain = 1.2;
-// LmState::stopped of an estimate that is a best point no solve from it improved on.
-constexpr const char* kPassedPoint = "a best point (the solves' ends fitted worse at 4x-16x the photons)";
 
 // The photograph in the fit's blocks, or nothing where its used pixels fit ft.max_pixels.
 std::optional<BinnedImage> binned_for_fit(const Scene& scene, const RgbImage& image, const std::vector<uint8_t>& mask,
@@ -52,143 +43,157 @@ std::optional<BinnedImage> binned_for_fit(const Scene& scene, const RgbImage& im
   return bin_pixels(scene, image, mask, k);
 }
 
-}  // namespace
 
-std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
-                                         const FitOptions& o, const FullTransportOptions& ft, const Medium& medium) {
-  // Binned as the fit bins (comparable with its rms, and within the same memory).
-  const std::optional<BinnedImage> binned = binned_for_fit(model.scene(), image, mask, ft);
-  FullModel fm(model.context(), binned ? binned->scene : model.scene(), model.precision(), binned ? binned->image : image,
-               binned ? binned->mask : mask, o.weighting, ft);
-  std::array<Params, 3> x;
-  for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
-  fm.linearize(x, x, {true, true, true}, ft.photons);
-  const auto e = fm.inner_eval(x, {true, true, true});
-  std::array<double, 3> out;
-  for (int c = 0; c < 3; ++c) out[c] = rms_percent(e[c]);
-  return out;
-}
+// What the independent last steps did (FullTransportOptions::independent_steps).
+struct IndependentSteps {
+  bool diverged = false;       // a later step's Monte Carlo diverged past albedo 1: the estimate is the step before
+  std::array<bool, 3> left{};  // a step that left the linear model's reach was not taken
+  std::array<int, 3> taken{};
+};
 
-RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_t>& mask, const FullTransportOptions& ft,
-                                   const Medium& medium) {
-  // The fit's model at one medium without its per-pixel arrays (~200 bytes a pixel): the output
-  // and one render, so that a full-resolution residual image fits where the fit (binned) does.
-  const Scene& scene = model.scene();
-  double lo = HUGE_VAL;
-  for_each_used_pixel(scene, mask, [&](size_t, double r) { lo = std::min(lo, r); });
-  const auto extent = radial_extent(scene, lo);
-  const int ref = int(std::max_element(scene.source.intensity.begin(), scene.source.intensity.end()) - scene.source.intensity.begin());
-  MonteCarloSettings set;  // FullModel::mc_settings, each medium sampled in itself
-  set.photons = ft.photons;
-  set.seed = ft.seed;
-  set.bins = kBins;
-  set.rho_min_mm = extent[0], set.rho_max_mm = extent[1];
-  set.channel = ref;
-  set.tent = set.forced = set.reference = true;
-  set.camera_lobe_from_g = ft.camera_lobe_from_g;
-  std::vector<SweepMedium> media;
-  for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(medium.extinction[c], medium.scattering[c], medium.g[c]));
-  const auto mc = run_monte_carlo_sweep(model.context(), scene, media, set);
-  Scene s = scene;  // scattered light only, as the fit's (the bulb's own disk is outside the mask)
-  s.effects.direct = s.effects.multiple = s.effects.automatic = false;
-  s.medium = medium;
-  ForwardModel single(model.context(), s, model.precision(), default_quadrature(model.precision()));
-  RgbImage out = single.render(EvalPath::Auto);
-  std::vector<uint8_t> used(mask.size(), 0);
-  const double u0 = std::log(extent[0]), du = (std::log(extent[1]) - u0) / kBins;
-  const LogRadialGrid grid{u0, du, kBins, std::log(extent[1])};
-  for (int c = 0; c < 3; ++c) {
-    const double scale = scene.source.intensity[c] / scene.source.intensity[ref];
-    const auto& m = mc[c].radiance[1];
-    for_each_used_pixel(scene, mask, [&](size_t k, double r) {
-      const RadialPosition at = locate(grid, r);
-      out.channel[c][k] = float(out.channel[c][k] + scale * interpolate_log_log(m[at.k0], m[at.k0 + 1], at.t));
-      used[k] = 1;
-    });
+// The independent last steps from the fixed point `a` (each channel at its photons: the channels
+// refitted at more photons step at theirs).
+IndependentSteps take_independent_steps(FullModel& fm, const OuterSolve& outer, std::array<LmState, 3>& a,
+                                        const std::array<uint64_t, 3>& photons, const FullTransportOptions& ft) {
+  static const uint32_t kStepKeys[4][2] = {{0x9e3779b9u, 0x85ebca6bu}, {0xc2b2ae35u, 0x27d4eb2fu},
+                                            {0x165667b1u, 0xd3a2646cu}, {0xfd7046c5u, 0xb55a4f09u}};
+  // free_albedo: the steps' estimate free past albedo 1 (up to kFreeAlbedo). The fixed point stays
+  // bounded: a thick medium's orders diverge past 1, and a wandering iterate may meet one; the
+  // steps start at a converged estimate, and one step from the bound kills its censoring at first
+  // order (a Newton step from any nearby start). A later step's Monte Carlo past 1 that diverges
+  // ends the steps there (warned).
+  IndependentSteps done;
+  const bool free_steps = ft.free_albedo && ft.max_albedo == 1;
+  if (free_steps && ft.independent_steps > 0) {
+    fm.set_max_albedo(kFreeAlbedo);
+    for (auto& q : a) q.lam = std::log(kFreeAlbedo);
   }
-  for (size_t k = 0; k < used.size(); ++k)
-    if (!used[k])
-      for (auto& ch : out.channel) ch[k] = std::numeric_limits<float>::quiet_NaN();
-  return out;
-}
-
-FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
-                             const FullTransportOptions& ft) {
-  const auto t0 = std::chrono::steady_clock::now();
-  const Scene& scene = model.scene();
-  if (!scene.symmetric())
-    throw Error(kExitUsage, scene.origin + ": the full-transport fit needs a scene symmetric about the source's z line "
-                                           "(its Monte Carlo tallies radial bins)");
-  if (o.method != Method::LevenbergMarquardt)
-    throw Error(kExitUsage, std::string("the full-transport fit runs Levenberg-Marquardt only (asked ") + method_name(o.method) + ")");
-  if (ft.photons < 4096 || ft.start_photons < 256)
-    throw Error(kExitUsage, "the full-transport fit needs at least 4096 photons per medium (and 256 for the start)");
-  if (ft.photons > kMaxPhotons || (ft.target_error_percent > 0 && ft.max_photons > kMaxPhotons))
-    throw Error(kExitUsage, "the full-transport fit takes at most 2^31 photons per medium and evaluation");
-  if (!(ft.max_albedo >= 1 && ft.max_albedo <= 1.2)) throw Error(kExitUsage, "the full-transport fit's max_albedo must be 1..1.2");
-  if (ft.independent_steps < 0 || ft.independent_steps > 4) throw Error(kExitUsage, "the full-transport fit takes 0..4 independent steps");
-  FitResult result;
-  result.method = o.method;
-  result.weighting = o.weighting;
-  result.transport = "full";
-  // A full-resolution photograph is fitted binned to at most ft.max_pixels used pixels: the
-  // model holds ~200 bytes per pixel (6000 x 4000: 4.5 GB) and renders every pixel five times
-  // per step, while the radial profile it fits loses nothing (pixel_binning.h).
-  const std::optional<BinnedImage> binned = binned_for_fit(scene, image, mask, ft);
-  FullModel fm(model.context(), binned ? binned->scene : scene, model.precision(), binned ? binned->image : image,
-               binned ? binned->mask : mask, o.weighting, ft);
-  result.binning = binned ? binned->factor : 1;
-  result.pixels_used = fm.pixels();
-  // The grid's start, or (global_start off) the given one, else the scene's medium: as the
-  // single-scattering fit's (`--start scene` had silently run the grid here).
-  FullModel::Start start;
-  if (o.global_start) {
-    if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then a finer one x " +
-                                 std::to_string(2 * ft.start_photons) + " and the other sign of g's x " + std::to_string(ft.start_photons) + ")");
-    start = fm.grid_start();
-    result.start_grid = start.grid;
-  } else {
-    const Medium m = start_medium(o, scene);
-    for (int c = 0; c < 3; ++c) {
-      start.x[c][0] = start.x[c][1] = clamp({std::log(std::max(m.extinction[c], kSigmaLo)), std::log(std::max(m.scattering[c], 1e-12)),
-                                             std::atanh(std::clamp(m.g[c], -0.99, 0.99))});
-      start.cost[c] = {0, HUGE_VAL};
-    }
-  }
-  if (ft.progress)
-    for (int c = 0; c < 3; ++c)
-      for (int k = 0; k < 2; ++k) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf, "full transport: start %s %d: sigma %.4g beta %.4g g %.3f cost %.4g", kChannelName[c], k,
-                      start.x[c][k].sigma(), start.x[c][k].beta(), start.x[c][k].g(), start.cost[c][k]);
-        ft.progress(buf);
+  for (int step = 0; step < ft.independent_steps && !done.diverged; ++step) {
+    const uint32_t value_seed = ft.seed ^ kStepKeys[step][0], slope_seed = ft.seed ^ kStepKeys[step][1];
+    for (int c0 = 0; c0 < 3 && !done.diverged; ++c0) {
+      std::array<bool, 3> group{};
+      bool first = true;
+      for (int c = 0; c < 3; ++c) group[c] = photons[c] == photons[c0], first = first && !(group[c] && c < c0);
+      if (!first) continue;
+      std::array<Params, 3> x;
+      std::array<std::string, 3> stopped;
+      for (int c = 0; c < 3; ++c) x[c] = a[c].x, stopped[c] = a[c].stopped;
+      if (ft.progress) ft.progress("full transport: the independent last step at " + std::to_string(photons[c0]) + " photons");
+      try {
+        fm.linearize_independent(x, group, photons[c0], value_seed, slope_seed);
+      } catch (const DivergedError&) {  // not at the first step: it starts at the bounded fixed point
+        done.diverged = true;
+        break;
       }
-  if (ft.auto_tolerance > 0) {
-    if (!o.global_start) {  // a given start: its own share, from one Monte Carlo there
-      std::array<Params, 3> x0;
-      for (int c = 0; c < 3; ++c) x0[c] = start.x[c][0];
-      fm.linearize(x0, x0, {true, true, true}, std::max<uint64_t>(ft.start_photons, uint64_t(1) << 16));
-      const auto e = fm.inner_eval(x0, {true, true, true}, false, false);
-      for (int c = 0; c < 3; ++c) start.share[c] = e[c].share;
-    }
-    const double top = *std::max_element(start.share.begin(), start.share.end());
-    char buf[300];
-    std::snprintf(buf, sizeof buf, "the start predicts %.1f %%, %.1f %%, %.1f %% of the light at rho >= %g mm in higher orders (R, G, B); "
-                  "tolerance %.1f %%", 100 * start.share[0], 100 * start.share[1], 100 * start.share[2], kShareRho,
-                  100 * ft.auto_tolerance);
-    result.transport_why = buf;
-    if (top <= ft.auto_tolerance) {
-      result.transport = "single";
-      result.monte_carlo_photons = fm.photons_used();
-      return result;
+      const std::array<LmState, 3> before = a;
+      run_lm(outer.inner(), a, group, ft.max_iterations, 1e-8, "independent last step", ft);
+      // A step beyond the outer iteration's bound has left the linear model's reach (few photons:
+      // at 2^14 on a dense 32^2 image binned to 192 pixels one ran -32 % in sigma to albedo 1.1,
+      // from a fixed point already far off): the start stays.
+      for (int c = 0; c < 3; ++c) {
+        if (!group[c]) continue;
+        if (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
+            std::abs(a[c].x.t - x[c].t) > kStepT)
+          a[c] = before[c], done.left[c] = true;
+        else
+          ++done.taken[c];
+      }
+      const auto e = fm.inner_eval(std::array<Params, 3>{a[0].x, a[1].x, a[2].x}, group, true);
+      for (int c = 0; c < 3; ++c)
+        if (group[c]) a[c].at = e[c], a[c].stopped = stopped[c];
     }
   }
-  // The starts' solves, the real cost at their ends and their comparisons (full_outer_solve.h).
-  OuterSolve outer(fm, ft);
-  std::array<LmState, 3> a, b;
-  // Per channel: the losing start's best full-photon iterate (rms %, where), for the warning below.
-  std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL}, other_best_cross_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
+
+  return done;
+}
+
+// --target-error: each channel whose Monte Carlo error is above the target, refitted from its
+// estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
+// own scatter, as a power of 2); `photons` each channel's photons then. Whether the target was
+// missed in any channel (at --max-photons, or a refit that fitted worse kept its start, warned).
+bool refit_to_target_error(OuterSolve& outer, std::array<LmState, 3>& a, std::array<uint64_t, 3>& photons,
+                           const FullTransportOptions& ft, size_t pixels, std::vector<std::string>& warnings) {
+  bool target_missed = false;
+  std::array<bool, 3> refit_worse{};  // a refit that fitted worse than its start: kept the start
+  for (;;) {
+    std::array<bool, 3> more{};
+    bool any = false;
+    uint64_t next = 0;
+    for (int c = 0; c < 3; ++c) {
+      if (refit_worse[c]) {
+        target_missed = true;
+        continue;
+      }
+      const Eigen::Matrix3d mc = estimate_covariance(a[c], pixels).mc;
+      const double g = a[c].x.g();
+      const double sd[3] = {std::sqrt(mc(0, 0)), std::sqrt(mc(1, 1)), (1 - g * g) * std::sqrt(mc(2, 2))};
+      double worst = 0;
+      for (double v : sd) worst = std::isfinite(v) ? std::max(worst, v) : HUGE_VAL;  // no estimate of it: not met
+      worst /= ft.target_error_percent / 100;
+      if (worst <= 1) continue;
+      if (photons[c] >= ft.max_photons || !std::isfinite(worst)) {
+        target_missed = true;
+        continue;
+      }
+      uint64_t n = photons[c] * 4;  // photons <= max <= 2^31: no overflow
+      while (double(n) < 1.2 * worst * worst * double(photons[c]) && n < ft.max_photons) n *= 2;
+      more[c] = any = true, next = std::max(next, std::min(n, ft.max_photons));
+    }
+    if (!any) break;
+    // One photon count for the channels refitted together (one Monte Carlo dispatch).
+    const std::array<uint64_t, 3> photons_before = photons;
+    const std::array<LmState, 3> before = a;
+    for (int c = 0; c < 3; ++c)
+      if (more[c]) photons[c] = next;
+    if (ft.progress) {
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "full transport: --target-error %g %%: refitting at %.3g photons", ft.target_error_percent,
+                    double(next));
+      ft.progress(buf);
+    }
+    outer.solve(a, more, "target error", next, 0, true);
+    outer.final_eval(a, more, next);
+    // The refit should fit at least as well as its start does at the same photons. Where it
+    // fits worse it ran to another fixed point: beer's B channel at 2^26 went to rms 1.40 %
+    // (beta +141 %, 12 sd) from a start that fits to 0.93 % there (docs/FULL_TRANSPORT.md).
+    // Then the start stays, with its own photons' errors, and says so. (Its rms at its own,
+    // fewer photons - 3.3 % - is no guide: the model's noise is in it.) One Monte Carlo at
+    // the new photons more per refit: ~14 % of a beer fit's time. The start is sampled in
+    // itself there: its own reference may have been left far behind (the refit's follows it).
+    std::array<LmState, 3> start_there = before;
+    for (auto& q : start_there) q.has_ref = false;
+    outer.final_eval(start_there, more, next);
+    for (int c = 0; c < 3; ++c) {
+      if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;
+      char buf[400];
+      std::snprintf(buf, sizeof buf, "channel %s: the refit at %.3g photons ran to a worse fit (rms %.3g %% against %.3g %% at "
+                    "its start, both at those photons): the estimate at %.3g photons is kept, with its errors",
+                    kChannelName[c], double(next), rms_percent(a[c].at), rms_percent(start_there[c].at), double(photons_before[c]));
+      warnings.push_back(buf);
+      a[c] = before[c], photons[c] = photons_before[c], refit_worse[c] = true;
+    }
+  }
+  return target_missed;
+}
+
+// What the starts' solves leave (solve_from_starts): per channel the winner, its real cost at
+// ft.photons, and the losing start's best full-photon iterate (rms %, where; HUGE_VAL: none) for
+// the wrong-basin warning.
+struct StartsEnd {
+  std::array<LmState, 3> a;
+  std::array<double, 3> other_best_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
   std::array<Params, 3> other_best_x;
+};
+
+// The starts' solves, the real cost at their ends and their comparisons (full_outer_solve.h),
+// then a third solve from a start's best point where the winner fits plainly worse than it.
+StartsEnd solve_from_starts(OuterSolve& outer, const FullModel::Start& start, const FullTransportOptions& ft) {
+  StartsEnd end;
+  std::array<LmState, 3>& a = end.a;
+  std::array<LmState, 3> b;
+  std::array<double, 3>& other_best_rms = end.other_best_rms;
+  std::array<double, 3> other_best_cross_rms{HUGE_VAL, HUGE_VAL, HUGE_VAL};
+  std::array<Params, 3>& other_best_x = end.other_best_x;
   std::array<bool, 3> all{true, true, true}, second{}, rest = all;
   bool any_second = false;
   for (int c = 0; c < 3; ++c) {
@@ -344,240 +349,160 @@ FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const s
   // random numbers do not depend on which channels share the dispatch; its float32 render may
   // move at rounding level with the other channels' media), so only the rest.
   if (std::any_of(rest.begin(), rest.end(), [](bool r) { return r; })) outer.final_eval(a, rest, ft.photons);
-  std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
-  // --target-error: each channel whose Monte Carlo error is above the target, refitted from its
-  // estimate at the photons that error asks for ((sd / target)^2, 1.2x for the batch estimate's
-  // own scatter, as a power of 2).
-  bool target_missed = false;
-  std::array<bool, 3> refit_worse{};  // a refit that fitted worse than its start: kept the start
-  if (ft.target_error_percent > 0) {
-    for (;;) {
-      std::array<bool, 3> more{};
-      bool any = false;
-      uint64_t next = 0;
-      for (int c = 0; c < 3; ++c) {
-        if (refit_worse[c]) {
-          target_missed = true;
-          continue;
-        }
-        const Eigen::Matrix3d mc = estimate_covariance(a[c], result.pixels_used).mc;
-        const double g = a[c].x.g();
-        const double sd[3] = {std::sqrt(mc(0, 0)), std::sqrt(mc(1, 1)), (1 - g * g) * std::sqrt(mc(2, 2))};
-        double worst = 0;
-        for (double v : sd) worst = std::isfinite(v) ? std::max(worst, v) : HUGE_VAL;  // no estimate of it: not met
-        worst /= ft.target_error_percent / 100;
-        if (worst <= 1) continue;
-        if (photons[c] >= ft.max_photons || !std::isfinite(worst)) {
-          target_missed = true;
-          continue;
-        }
-        uint64_t n = photons[c] * 4;  // photons <= max <= 2^31: no overflow
-        while (double(n) < 1.2 * worst * worst * double(photons[c]) && n < ft.max_photons) n *= 2;
-        more[c] = any = true, next = std::max(next, std::min(n, ft.max_photons));
-      }
-      if (!any) break;
-      // One photon count for the channels refitted together (one Monte Carlo dispatch).
-      const std::array<uint64_t, 3> photons_before = photons;
-      const std::array<LmState, 3> before = a;
-      for (int c = 0; c < 3; ++c)
-        if (more[c]) photons[c] = next;
-      if (ft.progress) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf, "full transport: --target-error %g %%: refitting at %.3g photons", ft.target_error_percent,
-                      double(next));
-        ft.progress(buf);
-      }
-      outer.solve(a, more, "target error", next, 0, true);
-      outer.final_eval(a, more, next);
-      // The refit should fit at least as well as its start does at the same photons. Where it
-      // fits worse it ran to another fixed point: beer's B channel at 2^26 went to rms 1.40 %
-      // (beta +141 %, 12 sd) from a start that fits to 0.93 % there (docs/FULL_TRANSPORT.md).
-      // Then the start stays, with its own photons' errors, and says so. (Its rms at its own,
-      // fewer photons - 3.3 % - is no guide: the model's noise is in it.) One Monte Carlo at
-      // the new photons more per refit: ~14 % of a beer fit's time. The start is sampled in
-      // itself there: its own reference may have been left far behind (the refit's follows it).
-      std::array<LmState, 3> start_there = before;
-      for (auto& q : start_there) q.has_ref = false;
-      outer.final_eval(start_there, more, next);
-      for (int c = 0; c < 3; ++c) {
-        if (!more[c] || !(start_there[c].at.mean_cost < a[c].at.mean_cost)) continue;
-        char buf[400];
-        std::snprintf(buf, sizeof buf, "channel %s: the refit at %.3g photons ran to a worse fit (rms %.3g %% against %.3g %% at "
-                      "its start, both at those photons): the estimate at %.3g photons is kept, with its errors",
-                      kChannelName[c], double(next), rms_percent(a[c].at), rms_percent(start_there[c].at), double(photons_before[c]));
-        result.warnings.push_back(buf);
-        a[c] = before[c], photons[c] = photons_before[c], refit_worse[c] = true;
-      }
+  return end;
+}
+
+}  // namespace
+
+std::array<double, 3> full_transport_rms(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask,
+                                         const FitOptions& o, const FullTransportOptions& ft, const Medium& medium) {
+  // Binned as the fit bins (comparable with its rms, and within the same memory).
+  const std::optional<BinnedImage> binned = binned_for_fit(model.scene(), image, mask, ft);
+  FullModel fm(model.context(), binned ? binned->scene : model.scene(), model.precision(), binned ? binned->image : image,
+               binned ? binned->mask : mask, o.weighting, ft);
+  std::array<Params, 3> x;
+  for (int c = 0; c < 3; ++c) x[c] = {std::log(medium.extinction[c]), std::log(medium.scattering[c]), std::atanh(medium.g[c])};
+  fm.linearize(x, x, {true, true, true}, ft.photons);
+  const auto e = fm.inner_eval(x, {true, true, true});
+  std::array<double, 3> out;
+  for (int c = 0; c < 3; ++c) out[c] = rms_percent(e[c]);
+  return out;
+}
+
+RgbImage full_transport_prediction(ForwardModel& model, const std::vector<uint8_t>& mask, const FullTransportOptions& ft,
+                                   const Medium& medium) {
+  // The fit's model at one medium without its per-pixel arrays (~200 bytes a pixel): the output
+  // and one render, so that a full-resolution residual image fits where the fit (binned) does.
+  const Scene& scene = model.scene();
+  double lo = HUGE_VAL;
+  for_each_used_pixel(scene, mask, [&](size_t, double r) { lo = std::min(lo, r); });
+  const auto extent = radial_extent(scene, lo);
+  const int ref = int(std::max_element(scene.source.intensity.begin(), scene.source.intensity.end()) - scene.source.intensity.begin());
+  MonteCarloSettings set;  // FullModel::mc_settings, each medium sampled in itself
+  set.photons = ft.photons;
+  set.seed = ft.seed;
+  set.bins = kBins;
+  set.rho_min_mm = extent[0], set.rho_max_mm = extent[1];
+  set.channel = ref;
+  set.tent = set.forced = set.reference = true;
+  set.camera_lobe_from_g = ft.camera_lobe_from_g;
+  std::vector<SweepMedium> media;
+  for (int c = 0; c < 3; ++c) media.push_back(sweep_medium(medium.extinction[c], medium.scattering[c], medium.g[c]));
+  const auto mc = run_monte_carlo_sweep(model.context(), scene, media, set);
+  Scene s = scene;  // scattered light only, as the fit's (the bulb's own disk is outside the mask)
+  s.effects.direct = s.effects.multiple = s.effects.automatic = false;
+  s.medium = medium;
+  ForwardModel single(model.context(), s, model.precision(), default_quadrature(model.precision()));
+  RgbImage out = single.render(EvalPath::Auto);
+  std::vector<uint8_t> used(mask.size(), 0);
+  const double u0 = std::log(extent[0]), du = (std::log(extent[1]) - u0) / kBins;
+  const LogRadialGrid grid{u0, du, kBins, std::log(extent[1])};
+  for (int c = 0; c < 3; ++c) {
+    const double scale = scene.source.intensity[c] / scene.source.intensity[ref];
+    const auto& m = mc[c].radiance[1];
+    for_each_used_pixel(scene, mask, [&](size_t k, double r) {
+      const RadialPosition at = locate(grid, r);
+      out.channel[c][k] = float(out.channel[c][k] + scale * interpolate_log_log(m[at.k0], m[at.k0 + 1], at.t));
+      used[k] = 1;
+    });
+  }
+  for (size_t k = 0; k < used.size(); ++k)
+    if (!used[k])
+      for (auto& ch : out.channel) ch[k] = std::numeric_limits<float>::quiet_NaN();
+  return out;
+}
+
+FitResult fit_full_transport(ForwardModel& model, const RgbImage& image, const std::vector<uint8_t>& mask, const FitOptions& o,
+                             const FullTransportOptions& ft) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const Scene& scene = model.scene();
+  if (!scene.symmetric())
+    throw Error(kExitUsage, scene.origin + ": the full-transport fit needs a scene symmetric about the source's z line "
+                                           "(its Monte Carlo tallies radial bins)");
+  if (o.method != Method::LevenbergMarquardt)
+    throw Error(kExitUsage, std::string("the full-transport fit runs Levenberg-Marquardt only (asked ") + method_name(o.method) + ")");
+  if (ft.photons < 4096 || ft.start_photons < 256)
+    throw Error(kExitUsage, "the full-transport fit needs at least 4096 photons per medium (and 256 for the start)");
+  if (ft.photons > kMaxPhotons || (ft.target_error_percent > 0 && ft.max_photons > kMaxPhotons))
+    throw Error(kExitUsage, "the full-transport fit takes at most 2^31 photons per medium and evaluation");
+  if (!(ft.max_albedo >= 1 && ft.max_albedo <= 1.2)) throw Error(kExitUsage, "the full-transport fit's max_albedo must be 1..1.2");
+  if (ft.independent_steps < 0 || ft.independent_steps > 4) throw Error(kExitUsage, "the full-transport fit takes 0..4 independent steps");
+  FitResult result;
+  result.method = o.method;
+  result.weighting = o.weighting;
+  result.transport = "full";
+  // A full-resolution photograph is fitted binned to at most ft.max_pixels used pixels: the
+  // model holds ~200 bytes per pixel (6000 x 4000: 4.5 GB) and renders every pixel five times
+  // per step, while the radial profile it fits loses nothing (pixel_binning.h).
+  const std::optional<BinnedImage> binned = binned_for_fit(scene, image, mask, ft);
+  FullModel fm(model.context(), binned ? binned->scene : scene, model.precision(), binned ? binned->image : image,
+               binned ? binned->mask : mask, o.weighting, ft);
+  result.binning = binned ? binned->factor : 1;
+  result.pixels_used = fm.pixels();
+  // The grid's start, or (global_start off) the given one, else the scene's medium: as the
+  // single-scattering fit's (`--start scene` had silently run the grid here).
+  FullModel::Start start;
+  if (o.global_start) {
+    if (ft.progress) ft.progress("full transport: start grid (1040 media x " + std::to_string(ft.start_photons) + " photons, then a finer one x " +
+                                 std::to_string(2 * ft.start_photons) + " and the other sign of g's x " + std::to_string(ft.start_photons) + ")");
+    start = fm.grid_start();
+    result.start_grid = start.grid;
+  } else {
+    const Medium m = start_medium(o, scene);
+    for (int c = 0; c < 3; ++c) {
+      start.x[c][0] = start.x[c][1] = clamp({std::log(std::max(m.extinction[c], kSigmaLo)), std::log(std::max(m.scattering[c], 1e-12)),
+                                             std::atanh(std::clamp(m.g[c], -0.99, 0.99))});
+      start.cost[c] = {0, HUGE_VAL};
     }
   }
+  if (ft.progress)
+    for (int c = 0; c < 3; ++c)
+      for (int k = 0; k < 2; ++k) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "full transport: start %s %d: sigma %.4g beta %.4g g %.3f cost %.4g", kChannelName[c], k,
+                      start.x[c][k].sigma(), start.x[c][k].beta(), start.x[c][k].g(), start.cost[c][k]);
+        ft.progress(buf);
+      }
+  if (ft.auto_tolerance > 0) {
+    if (!o.global_start) {  // a given start: its own share, from one Monte Carlo there
+      std::array<Params, 3> x0;
+      for (int c = 0; c < 3; ++c) x0[c] = start.x[c][0];
+      fm.linearize(x0, x0, {true, true, true}, std::max<uint64_t>(ft.start_photons, uint64_t(1) << 16));
+      const auto e = fm.inner_eval(x0, {true, true, true}, false, false);
+      for (int c = 0; c < 3; ++c) start.share[c] = e[c].share;
+    }
+    const double top = *std::max_element(start.share.begin(), start.share.end());
+    char buf[300];
+    std::snprintf(buf, sizeof buf, "the start predicts %.1f %%, %.1f %%, %.1f %% of the light at rho >= %g mm in higher orders (R, G, B); "
+                  "tolerance %.1f %%", 100 * start.share[0], 100 * start.share[1], 100 * start.share[2], kShareRho,
+                  100 * ft.auto_tolerance);
+    result.transport_why = buf;
+    if (top <= ft.auto_tolerance) {
+      result.transport = "single";
+      result.monte_carlo_photons = fm.photons_used();
+      return result;
+    }
+  }
+  // The starts' solves, the real cost at their ends and their comparisons (full_outer_solve.h).
+  OuterSolve outer(fm, ft);
+  StartsEnd ends = solve_from_starts(outer, start, ft);
+  std::array<LmState, 3>& a = ends.a;
+  std::array<uint64_t, 3> photons{ft.photons, ft.photons, ft.photons};
+  const bool target_missed = ft.target_error_percent > 0 && refit_to_target_error(outer, a, photons, ft, result.pixels_used, result.warnings);
 
   // The independent last steps (FullTransportOptions::independent_steps), per photon count (the
   // channels refitted at more photons step at theirs). The fixed point's own rms stays what the
   // false-fixed-point check compares (the step's is another draw's).
   std::array<double, 3> fixed_point_rms;
   for (int c = 0; c < 3; ++c) fixed_point_rms[c] = rms_percent(a[c].at);
-  static const uint32_t kStepKeys[4][2] = {{0x9e3779b9u, 0x85ebca6bu}, {0xc2b2ae35u, 0x27d4eb2fu},
-                                            {0x165667b1u, 0xd3a2646cu}, {0xfd7046c5u, 0xb55a4f09u}};
-  // free_albedo: the steps' estimate free past albedo 1 (up to kFreeAlbedo). The fixed point stays
-  // bounded: a thick medium's orders diverge past 1, and a wandering iterate may meet one; the
-  // steps start at a converged estimate, and one step from the bound kills its censoring at first
-  // order (a Newton step from any nearby start). A later step's Monte Carlo past 1 that diverges
-  // ends the steps there (warned).
-  bool steps_diverged = false;
-  std::array<bool, 3> step_left{};  // a step that left the linear model's reach was not taken
-  std::array<int, 3> steps_taken{};
-  const bool free_steps = ft.free_albedo && ft.max_albedo == 1;
-  if (free_steps && ft.independent_steps > 0) {
-    fm.set_max_albedo(kFreeAlbedo);
-    for (auto& q : a) q.lam = std::log(kFreeAlbedo);
-  }
-  for (int step = 0; step < ft.independent_steps && !steps_diverged; ++step) {
-    const uint32_t value_seed = ft.seed ^ kStepKeys[step][0], slope_seed = ft.seed ^ kStepKeys[step][1];
-    for (int c0 = 0; c0 < 3 && !steps_diverged; ++c0) {
-      std::array<bool, 3> group{};
-      bool first = true;
-      for (int c = 0; c < 3; ++c) group[c] = photons[c] == photons[c0], first = first && !(group[c] && c < c0);
-      if (!first) continue;
-      std::array<Params, 3> x;
-      std::array<std::string, 3> stopped;
-      for (int c = 0; c < 3; ++c) x[c] = a[c].x, stopped[c] = a[c].stopped;
-      if (ft.progress) ft.progress("full transport: the independent last step at " + std::to_string(photons[c0]) + " photons");
-      try {
-        fm.linearize_independent(x, group, photons[c0], value_seed, slope_seed);
-      } catch (const DivergedError&) {  // not at the first step: it starts at the bounded fixed point
-        steps_diverged = true;
-        break;
-      }
-      const std::array<LmState, 3> before = a;
-      run_lm(outer.inner(), a, group, ft.max_iterations, 1e-8, "independent last step", ft);
-      // A step beyond the outer iteration's bound has left the linear model's reach (few photons:
-      // at 2^14 on a dense 32^2 image binned to 192 pixels one ran -32 % in sigma to albedo 1.1,
-      // from a fixed point already far off): the start stays.
-      for (int c = 0; c < 3; ++c) {
-        if (!group[c]) continue;
-        if (std::abs(a[c].x.ls - x[c].ls) > kStepLs || std::abs(a[c].x.lb - x[c].lb) > kStepLb ||
-            std::abs(a[c].x.t - x[c].t) > kStepT)
-          a[c] = before[c], step_left[c] = true;
-        else
-          ++steps_taken[c];
-      }
-      const auto e = fm.inner_eval(std::array<Params, 3>{a[0].x, a[1].x, a[2].x}, group, true);
-      for (int c = 0; c < 3; ++c)
-        if (group[c]) a[c].at = e[c], a[c].stopped = stopped[c];
-    }
-  }
-
+  const IndependentSteps steps = take_independent_steps(fm, outer, a, photons, ft);
   for (int c = 0; c < 3; ++c) {
-    ChannelResult& r = result.channels[c];
-    const LmState& s = a[c];
-    r.extinction = s.x.sigma();
-    r.scattering = s.x.beta();
-    r.g = s.x.g();
-    r.iterations = s.iterations;
-    r.stopped = s.stopped;
-    r.rms_error_percent = rms_percent(s.at);
-    r.outer_best_rms_percent = std::isfinite(s.best_rms) ? s.best_rms : 0;
-    r.fixed_point_rms_percent = fixed_point_rms[c];
-    r.independent_steps_taken = steps_taken[c];
-    r.higher_order_share = s.at.share, r.higher_order_share_se = s.at.share_se;
-    const bool at_bound = at_albedo_bound(s.x, s.lam);
-    const EstimateCovariance ec = estimate_covariance(s, result.pixels_used);
-    const Eigen::Matrix3d& mc = ec.mc;
-    const Eigen::Matrix3d cov = ec.data + ec.mc;
-    r.photons_per_evaluation = photons[c];
-    const double jac[3] = {r.extinction, r.scattering, 1 - r.g * r.g};
-    if (cov.allFinite()) {
-      r.sd_extinction = jac[0] * std::sqrt(std::max(cov(0, 0), 0.0));
-      r.sd_scattering = jac[1] * std::sqrt(std::max(cov(1, 1), 0.0));
-      r.sd_g = jac[2] * std::sqrt(std::max(cov(2, 2), 0.0));
-      r.sd_mc_extinction = jac[0] * std::sqrt(std::max(mc(0, 0), 0.0));
-      r.sd_mc_scattering = jac[1] * std::sqrt(std::max(mc(1, 1), 0.0));
-      r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
-    }
-    const std::string ch = kChannelName[c];
-    // Near g = +-1 the camera's phase factor at a collision ranges over (1 + |g|)^2 / (1 - |g|)^2
-    // (~10^4 at 0.98) and its relative variance per collision is (1 + g^2) / (1 - g^2)^3, so a rare
-    // collision decides the tally, the batches miss how rare, and the error they report is too
-    // small: top_batch_share (batch_share.h) looks for it.
-    r.mc_top_batch_share = top_batch_share(s.at.H, s.at.mc_shifts);
-    if (r.mc_top_batch_share > kTopBatchShare) {
-      char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: one of the Monte Carlo's batches carries %.0f %% of the variance of its part of the "
-                    "error (heavy-tailed, as near g = +-1 where a rare collision decides the higher orders; g here %.3f): the "
-                    "reported error is too small and the estimate may be off by more; raise --photons", ch.c_str(),
-                    100 * r.mc_top_batch_share, r.g);
-      result.warnings.push_back(buf);
-    }
-    // A fixed point of the linearised map need not be the real cost's minimum: the iteration can
-    // leave a point that fits far better (milk-like own-model seed 15: rms 0.57 % at sigma -1.1 %
-    // left for 2.31 % at +7.8 %, reported converged; docs/FULL_TRANSPORT.md). Never above 1.014x
-    // on the 45 channels of the 15-media report.
-    const auto fits_worse_than = [&](const char* who_passed, double rms, const Params& x, const char* what_it_may_be) {
-      if (!std::isfinite(rms) || !(fixed_point_rms[c] > kLeftBetter * rms)) return;
-      char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: the estimate fits worse (rms %.3g %%) than a point %s passed (%.3g %% at sigma "
-                    "%.5g, beta %.5g mm^-1, g %.4f): it may be %s, off by more than its error", ch.c_str(), fixed_point_rms[c],
-                    who_passed, rms, x.sigma(), x.beta(), x.g(), what_it_may_be);
-      result.warnings.push_back(buf);
-    };
-    fits_worse_than("the full-transport iteration", s.best_rms, s.best_x, "a false fixed point");
-    // The same across the two starts: the losing start can have passed a point that fits far
-    // better than where either ended (g -0.95 at albedo 0.9, 32^2, fit seed 11: rms 1.55 % near
-    // the truth against the winner's 2.94 % at sigma 3x, g +0.90). Since the twentieth session a
-    // third solve from that point usually mends it; this warns where that one too ends worse.
-    fits_worse_than("the fit's other start", other_best_rms[c], other_best_x[c], "in the wrong basin");
-    if (!outer.noise_decides[c].empty()) result.warnings.push_back(outer.noise_decides[c]);
-    if (std::abs(r.g) >= kTestedG && s.at.share > kTestedShareAtG) {
-      char buf[400];
-      std::snprintf(buf, sizeof buf, "channel %s: g %.3f with %.0f %% of the light in higher orders: outside what the full "
-                    "transport is tested accurate on (|g| >= %.2f only up to %.0f %%); there its estimate was measured up to "
-                    "8 sd off with its error unwarned (docs/FULL_TRANSPORT.md, Hard cases)", ch.c_str(), r.g,
-                    100 * s.at.share, kTestedG, 100 * kTestedShareAtG);
-      result.warnings.push_back(buf);
-    }
-    // Not converged: on the 15-media report the worst failures stopped so (rms at the estimate
-    // up to 8x the rms at the truth; docs/FULL_TRANSPORT.md).
-    if (r.stopped == kPassedPoint)
-      result.warnings.push_back("channel " + ch + ": the estimate is a point the fit's iteration passed, not where a solve "
-                                "ended (it fitted better than their ends at 4x-16x the photons): the fixed point is not "
-                                "found at these photons; more --photons");
-    if (r.stopped == "iteration limit" || r.stopped == "outer iteration limit")
-      result.warnings.push_back("channel " + ch + ": the full-transport iteration did not converge (" + r.stopped +
-                                "): this channel's estimate and its error are not reliable");
-    if (s.x.ls >= std::log(kSigmaHi) - 1e-9 || s.x.ls <= std::log(kSigmaLo) + 1e-9)
-      result.warnings.push_back("channel " + ch + ": the extinction ran to the full-transport fit's bound (1e-5 .. 0.2 mm^-1)");
-    // The model's Monte Carlo stops a path after max_bounces orders: in a medium thick and white
-    // enough what is left then is missing from the model's higher orders, and the fit makes up
-    // for it with a biased medium. In the paper's tank at albedo 1 (`dilute simulate`, 2^16
-    // photons): at sigma 0.2 mm^-1 (the fit's bound) 0.023 % at g 0 but 1.67 % at g -0.9, 0.53 %
-    // at sigma 0.18, g -0.9, 0.05 % at sigma 0.15 (kCappedWarnShare 0.1 %).
-    const std::string capped = capped_warning(s.at.energy, ch[0],
-                                              MonteCarloSettings{}.max_bounces, "the full model near the estimate");
-    if (!capped.empty()) result.warnings.push_back(capped + ": the estimate is biased by it");
-    if (step_left[c])
-      result.warnings.push_back("channel " + ch + ": an independent last step ran beyond the outer iteration's step bound (the "
-                                "linear model's reach; too few photons?): not taken - the estimate is the one before it, "
-                                "and its error may be too small");
-    const double bound = std::exp(s.lam);
-    if (at_bound && s.lam == 0)
-      result.warnings.push_back("channel " + ch + ": the albedo ran to its bound 1 (scattering = extinction): the extinction's "
-                                "error is one-sided (it is at least the scattering; the data allow it above by about its error); "
-                                "its errors are those of an estimate censored at the bound");
-    else if (at_bound) {
-      char buf[300];
-      std::snprintf(buf, sizeof buf, "channel %s: the albedo ran to its bound %.3g: its errors are those of an estimate censored at "
-                    "the bound", ch.c_str(), bound);
-      result.warnings.push_back(buf);
-    } else if (r.scattering > r.extinction) {
-      char buf[500];
-      std::snprintf(buf, sizeof buf, "channel %s: the albedo came out above 1 (scattering / extinction %.5f, scattering - extinction "
-                    "%.3g mm^-1, extinction's sd %.3g): the estimate is left free past 1 so that a truth at albedo 1 is not "
-                    "biased up; a medium's albedo is at most 1 (for rendering take scattering = extinction)", ch.c_str(),
-                    r.scattering / r.extinction, r.scattering - r.extinction, r.sd_extinction);
-      result.warnings.push_back(buf);
-    }
+    ChannelEnd e;
+    e.fixed_point_rms = fixed_point_rms[c], e.photons = photons[c], e.steps_taken = steps.taken[c], e.step_left = steps.left[c];
+    e.other_best_rms = ends.other_best_rms[c], e.other_best_x = ends.other_best_x[c], e.noise_decides = outer.noise_decides[c];
+    report_channel(c, a[c], e, result.pixels_used, result.channels[c], result.warnings);
   }
-  if (steps_diverged)
+  if (steps.diverged)
     result.warnings.push_back("full transport: an independent last step's Monte Carlo diverged past albedo 1 (a medium too thick "
                               "for it): the estimate is the previous step's");
   if (target_missed) {

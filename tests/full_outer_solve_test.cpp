@@ -140,7 +140,8 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
 // reports its outer step below tolerance and lies within a hundredth of its reported standard
 // error of that fixed point (measured: 4e-4 at most): the stop leaves nothing that matters beside
 // the estimate's own error. This map contracts fast (its steps shrink ~10x per iteration near the
-// end), so the Anderson steps are not what it checks: with their sign flipped it passes (checked);
+// end), so the Anderson steps are not what it checks (with their sign flipped it passes, checked;
+// the step itself is checked on an affine map below);
 // with the stop's 2e-4 made 2e-2 it fails (0.011 sd). Sea water's slow valley (~0.9 per
 // iteration, 64^2) is not reproduced by a 2^16-photon photograph at 32^2 (rms 5-11 %).
 TEST(OuterSolve, EndsAtTheFixedPointOfItsMap) {
@@ -233,6 +234,37 @@ TEST(OuterSolve, AStartStopsEarlyOnlyOnceItNoLongerTravels) {
   auto sf = states(start);
   free.outer.solve(sf, kAll, "second", free.ft.photons, kCoarse, false, &none);
   for (int c = 0; c < 3; ++c) EXPECT_FALSE(sf[c].abandoned) << c;
+}
+
+
+// The Anderson step (anderson_step, solve's acceleration) against an affine map's fixed point in
+// closed form: F(x) = A x + b, A's eigenvalues 0.9 (a slow valley, as sea water's sigma-beta one),
+// 0.5 and -0.3 in a rotated basis. Iterated as solve iterates (a plain step first, then Anderson's
+// over the secants so far), the fourth iterate is the fixed point to rounding (three independent
+// differences span the space), where the plain iteration is still ~0.6 of its start's distance
+// off.
+TEST(OuterSolve, TheAndersonStepFindsAnAffineMapsFixedPoint) {
+  const Eigen::Matrix3d Q = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -1).normalized()).toRotationMatrix();
+  const Eigen::Matrix3d A = Q * Eigen::Vector3d(0.9, 0.5, -0.3).asDiagonal() * Q.transpose();
+  const Eigen::Vector3d b(0.3, -0.2, 0.1), start(1, 1, 1);
+  const Eigen::Matrix3d I_minus_A = Eigen::Matrix3d::Identity() - A;
+  const Eigen::Vector3d fixed = I_minus_A.partialPivLu().solve(b);
+  const auto F = [&](const Eigen::Vector3d& x) -> Eigen::Vector3d { return A * x + b; };
+  std::vector<Eigen::Vector3d> xs, fs;
+  Eigen::Vector3d x = start, plain = start;
+  for (int k = 0; k < 4; ++k) {
+    xs.push_back(x), fs.push_back(F(x) - x);
+    x = xs.size() < 2 ? Eigen::Vector3d(xs.back() + fs.back()) : fit::full::anderson_step(xs, fs);
+    plain = F(plain);
+  }
+  std::printf("after 4 iterations: Anderson %.3g, plain %.3g from the fixed point (the start %.3g)\n", (x - fixed).norm(),
+              (plain - fixed).norm(), (start - fixed).norm());
+  EXPECT_LT((x - fixed).norm(), 1e-12 * (start - fixed).norm());
+
+  // Two equal iterates (a zero secant): no finite step, which solve checks for and replaces by
+  // the plain one.
+  const Eigen::Vector3d f = F(start) - start;
+  EXPECT_FALSE(fit::full::anderson_step({start, start}, {f, f}).allFinite());
 }
 
 }  // namespace
