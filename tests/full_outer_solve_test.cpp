@@ -131,18 +131,17 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
   }
 }
 
-
 // The fixed-point iteration's end (OuterSolve::solve) against its map's fixed point found
 // without it: from the end, the plain map (the Monte Carlo linearised at the iterate in the end's
 // reference, the inner problem solved) iterated until it stops moving - no Anderson step, no step
 // bound, no reference move. From a start 0.25 off in log sigma and log beta and 0.2 in atanh g
-// (travelling through three coarse outer iterations and five reference moves) every channel
+// (travelling through three coarse outer iterations and up to five reference moves) every channel
 // reports its outer step below tolerance and lies within a hundredth of its reported standard
 // error of that fixed point (measured: 4e-4 at most): the stop leaves nothing that matters beside
 // the estimate's own error. This map contracts fast (its steps shrink ~10x per iteration near the
 // end), so the Anderson steps are not what it checks (with their sign flipped it passes, checked;
-// the step itself is checked on an affine map below);
-// with the stop's 2e-4 made 2e-2 it fails (0.011 sd). Sea water's slow valley (~0.9 per
+// the step itself is checked on an affine map below); with the stop's 2e-4 made 2e-2 it fails
+// (0.011 sd). Sea water's slow valley (~0.9 per
 // iteration, 64^2) is not reproduced by a 2^16-photon photograph at 32^2 (rms 5-11 %).
 TEST(OuterSolve, EndsAtTheFixedPointOfItsMap) {
   Comparison k(Precision::FP64, 1 << 16);
