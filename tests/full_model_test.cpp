@@ -33,7 +33,6 @@ using testing::kAll;
 using testing::kTruth;
 using testing::params;
 
-
 // The inner problem's right side b (LmState's step solves H d = b) is minus half the gradient of
 // its cost, whose value inner_eval gives without a Jacobian: central differences of that value
 // against -2 b, at a point off the linearisation (dp != 0: the linear model's slopes in play)

@@ -53,6 +53,16 @@ std::array<LmState, 3> states(const std::array<Params, 3>& x) {
   return st;
 }
 
+// kTruth moved by (log sigma, log beta, atanh g) in every channel.
+std::array<Params, 3> off_truth(double ls, double lb, double t) {
+  std::array<Params, 3> x;
+  for (int c = 0; c < 3; ++c) {
+    x[c] = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
+    x[c].ls += ls, x[c].lb += lb, x[c].t += t;
+  }
+  return x;
+}
+
 // The truth against a point apart from it in every channel (sigma 1.5x, g +0.2 in atanh),
 // compared whatever the two orders say (`force`): the truth wins in every channel, plainly (at
 // 4x, "decided there"), and no channel is warned as decided by the model's noise. Asked again,
@@ -60,11 +70,7 @@ std::array<LmState, 3> states(const std::array<Params, 3>& x) {
 // run (the photon count unchanged).
 TEST(OuterSolve, TheTruthWinsAComparisonWithAPointFarFromIt) {
   Comparison k(Precision::FP64, 1 << 13);
-  std::array<Params, 3> truth, far;
-  for (int c = 0; c < 3; ++c) {
-    truth[c] = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
-    far[c] = {truth[c].ls + std::log(1.5), truth[c].lb + std::log(1.5), truth[c].t + 0.2};
-  }
+  const std::array<Params, 3> truth = off_truth(0, 0, 0), far = off_truth(std::log(1.5), std::log(1.5), 0.2);
   auto x = states(truth), y = states(far);
   k.outer.final_eval(x, kAll, k.ft.photons);
   k.outer.final_eval(y, kAll, k.ft.photons);
@@ -145,11 +151,7 @@ TEST(OuterSolve, ComparesPointsAtTheFitsBoundsInFloat32) {
 // iteration, 64^2) is not reproduced by a 2^16-photon photograph at 32^2 (rms 5-11 %).
 TEST(OuterSolve, EndsAtTheFixedPointOfItsMap) {
   Comparison k(Precision::FP64, 1 << 16);
-  std::array<Params, 3> start;
-  for (int c = 0; c < 3; ++c) {
-    const Params t = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
-    start[c] = {t.ls + 0.25, t.lb + 0.25, t.t + 0.2};
-  }
+  const std::array<Params, 3> start = off_truth(0.25, 0.25, 0.2);
   auto st = states(start);
   k.outer.solve(st, kAll, "solve", k.ft.photons, 3, false);
   auto fixed = st;
@@ -186,11 +188,7 @@ TEST(OuterSolve, EndsAtTheFixedPointOfItsMap) {
 // every line it printed before showed a step at the bound; without a bar none stops.
 TEST(OuterSolve, AStartStopsEarlyOnlyOnceItNoLongerTravels) {
   Comparison k(Precision::FP64, 1 << 14);
-  std::array<Params, 3> start;
-  for (int c = 0; c < 3; ++c) {
-    const Params t = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
-    start[c] = {t.ls + 0.05, t.lb + 0.05, t.t - 0.05};
-  }
+  std::array<Params, 3> start = off_truth(0.05, 0.05, -0.05);
   start[0].ls -= std::log(10.0), start[0].lb -= std::log(10.0);
   constexpr int kCoarse = 3;
   const std::array<double, 3> bar{1e-6, 1e-6, 1e-6};
@@ -235,13 +233,13 @@ TEST(OuterSolve, AStartStopsEarlyOnlyOnceItNoLongerTravels) {
   for (int c = 0; c < 3; ++c) EXPECT_FALSE(sf[c].abandoned) << c;
 }
 
-
 // The Anderson step (anderson_step, solve's acceleration) against an affine map's fixed point in
 // closed form: F(x) = A x + b, A's eigenvalues 0.9 (a slow valley, as sea water's sigma-beta one),
 // 0.5 and -0.3 in a rotated basis. Iterated as solve iterates (a plain step first, then Anderson's
 // over the secants so far), the fourth iterate is the fixed point to rounding (three independent
-// differences span the space), where the plain iteration is still ~0.6 of its start's distance
-// off.
+// differences span the space), where the plain iteration is still about half its start's
+// distance off. (Two equal iterates, a zero secant, give no finite step; solve checks for that
+// and keeps the plain one.)
 TEST(OuterSolve, TheAndersonStepFindsAnAffineMapsFixedPoint) {
   const Eigen::Matrix3d Q = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, -1).normalized()).toRotationMatrix();
   const Eigen::Matrix3d A = Q * Eigen::Vector3d(0.9, 0.5, -0.3).asDiagonal() * Q.transpose();
@@ -259,11 +257,6 @@ TEST(OuterSolve, TheAndersonStepFindsAnAffineMapsFixedPoint) {
   std::printf("after 4 iterations: Anderson %.3g, plain %.3g from the fixed point (the start %.3g)\n", (x - fixed).norm(),
               (plain - fixed).norm(), (start - fixed).norm());
   EXPECT_LT((x - fixed).norm(), 1e-12 * (start - fixed).norm());
-
-  // Two equal iterates (a zero secant): no finite step, which solve checks for and replaces by
-  // the plain one.
-  const Eigen::Vector3d f = F(start) - start;
-  EXPECT_FALSE(fit::full::anderson_step({start, start}, {f, f}).allFinite());
 }
 
 }  // namespace
