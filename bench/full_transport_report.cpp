@@ -184,7 +184,7 @@ int run_full_transport(const FullReportOptions& o) {
       "medium,channel,share,sigma_true,beta_true,g_true,single_sigma_err,single_beta_err,single_g_err,single_seconds,"
       "full_sigma,full_beta,full_g,full_sigma_err,full_beta_err,full_g_err,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,"
       "full_rms_percent,full_seconds,full_evaluations,full_photons,within,final_photons,mc_top_batch_share,outer_best_rms_percent,"
-      "grid_photons_per_node,grid_ran_again\n";
+      "grid_photons_per_node,grid_ran_again,sd_slope_sigma,sd_slope_beta,sd_slope_g\n";
   std::vector<std::array<double, 4>> pts;
   std::printf("%dx%d camera, photographs %.3g photons per channel, fit %.3g photons per medium and evaluation, %s, fit in %s, "
               "rho < %.3g mm left out\n", o.pixels, o.pixels, double(o.truth_photons), double(o.photons), source_name(scene).c_str(),
@@ -243,14 +243,15 @@ int run_full_transport(const FullReportOptions& o) {
                   list[i].name.c_str(), "RGB"[c], 100 * share, 100 * es[0], 100 * es[1], es[2], 100 * ef[0], 100 * sd[0], 100 * ef[1],
                   100 * sd[1], ef[2], sd[2], ok ? "ok" : "MISS", t_single, t_full);
       std::snprintf(buf, sizeof buf,
-                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d,%llu,%.3f,%.3g,%llu,%d\n",
+                    "\"%s\",%c,%.4g,%.6g,%.6g,%.4g,%.4g,%.4g,%.4g,%.2f,%.6g,%.6g,%.5g,%.4g,%.4g,%.4g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.3g,%.1f,%d,%.4g,%d,%llu,%.3f,%.3g,%llu,%d,%.3g,%.3g,%.3g\n",
                     list[i].name.c_str(), "RGB"[c], share, truth.extinction[c], truth.scattering[c], truth.g[c], es[0], es[1], es[2],
                     t_single, f.extinction, f.scattering, f.g, ef[0], ef[1], ef[2], sd[0], sd[1], sd[2],
                     f.sd_mc_extinction / truth.extinction[c], f.sd_mc_scattering / truth.scattering[c], f.sd_mc_g,
                     f.rms_error_percent, t_full, full.evaluations, double(full.monte_carlo_photons), int(ok),
                     (unsigned long long)f.photons_per_evaluation, f.mc_top_batch_share, f.outer_best_rms_percent,
                     (unsigned long long)(full.start_grid ? full.start_grid->coarse_photons_per_medium : 0),
-                    int(full.start_grid && full.start_grid->ran_again));
+                    int(full.start_grid && full.start_grid->ran_again), f.sd_slope_extinction / truth.extinction[c],
+                    f.sd_slope_scattering / truth.scattering[c], f.sd_slope_g);
       csv += buf;
       pts.push_back({share, std::abs(es[0]), std::abs(ef[0]), sd[0]});
     }
@@ -300,10 +301,10 @@ int run_full_transport_seeds(const FullReportOptions& o) {
   const Case cs = cases(one)[0];
   scene.medium = cs.medium;
   ForwardModel fm(ctx, scene, fit_precision(o), default_quadrature(fit_precision(o)));
-  std::vector<std::array<std::array<double, 9>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3
+  std::vector<std::array<std::array<double, 12>, 3>> runs;  // per seed, channel: sigma, beta, g, sd x3, sd_mc x3, sd_slope x3
   std::string csv =
       "seed,channel,sigma,beta,g,sd_sigma,sd_beta,sd_g,sd_mc_sigma,sd_mc_beta,sd_mc_g,stopped,seconds,final_photons,grid_photons_per_node,"
-      "grid_ran_again";
+      "grid_ran_again,sd_slope_sigma,sd_slope_beta,sd_slope_g";
   // --rms-check: is the estimate the better fit than the truth? The full model's rms at both,
   // each sampled in itself, with the fit's own seed at its final photons and with an
   // independent seed at 4x them (nearer the noise-free cost).
@@ -356,16 +357,16 @@ int run_full_transport_seeds(const FullReportOptions& o) {
       rms[2] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, est);
       rms[3] = fit::full_transport_rms(fm, ph.image, ph.mask, fo, at, cs.medium);
     }
-    std::array<std::array<double, 9>, 3> row;
+    std::array<std::array<double, 12>, 3> row;
     for (int c = 0; c < 3; ++c) {
       const auto& ch = r.channels[c];
       row[c] = {ch.extinction, ch.scattering, ch.g, ch.sd_extinction, ch.sd_scattering, ch.sd_g, ch.sd_mc_extinction, ch.sd_mc_scattering,
-                ch.sd_mc_g};
-      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f,%llu,%llu,%d\n", k, "RGB"[c], row[c][0],
+                ch.sd_mc_g, ch.sd_slope_extinction, ch.sd_slope_scattering, ch.sd_slope_g};
+      std::snprintf(buf, sizeof buf, "%d,%c,%.7g,%.7g,%.6g,%.4g,%.4g,%.4g,%.4g,%.4g,%.4g,%s,%.1f,%llu,%llu,%d,%.4g,%.4g,%.4g\n", k, "RGB"[c], row[c][0],
                     row[c][1], row[c][2], row[c][3], row[c][4], row[c][5], row[c][6], row[c][7], row[c][8], ch.stopped.c_str(), secs,
                     (unsigned long long)ch.photons_per_evaluation,
                     (unsigned long long)(r.start_grid ? r.start_grid->coarse_photons_per_medium : 0),
-                    int(r.start_grid && r.start_grid->ran_again));
+                    int(r.start_grid && r.start_grid->ran_again), row[c][9], row[c][10], row[c][11]);
       csv += buf;
       if (o.rms_check) {
         csv.pop_back();
@@ -387,22 +388,27 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     }
     return kExitOk;
   }
-  std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,mean_reported_sd_mc,ratio,bias_in_sd\n";
+  // ratio_without_slope: the spread against the reported error less its slope part (what the
+  // error read before the slope's noise was in it).
+  std::string summary = "channel,parameter,truth,mean,spread_sd,mean_reported_sd,mean_reported_sd_mc,ratio,bias_in_sd,"
+                        "mean_reported_sd_slope,ratio_without_slope\n";
   const char* pname[3] = {"sigma", "beta", "g"};
-  std::printf("%-8s %-6s %12s %12s %12s %12s %12s %7s %9s\n", "channel", "param", "truth", "mean", "spread sd", "reported sd",
-              "(its MC part)", "ratio", "bias/sd");
+  std::printf("%-8s %-6s %12s %12s %12s %12s %12s %7s %9s %12s %9s\n", "channel", "param", "truth", "mean", "spread sd", "reported sd",
+              "(its MC part)", "ratio", "bias/sd", "(slope part)", "ratio w/o");
   for (int c = 0; c < 3; ++c)
     for (int p = 0; p < 3; ++p) {
       const double truth = p == 0 ? cs.medium.extinction[c] : p == 1 ? cs.medium.scattering[c] : cs.medium.g[c];
-      double m = 0, v = 0, rep = 0, rep_mc = 0;
+      double m = 0, v = 0, rep = 0, rep_mc = 0, rep_slope = 0;
       for (const auto& r : runs)
-        m += r[c][p] / runs.size(), rep += r[c][3 + p] * r[c][3 + p] / runs.size(), rep_mc += r[c][6 + p] * r[c][6 + p] / runs.size();
+        m += r[c][p] / runs.size(), rep += r[c][3 + p] * r[c][3 + p] / runs.size(), rep_mc += r[c][6 + p] * r[c][6 + p] / runs.size(),
+            rep_slope += r[c][9 + p] * r[c][9 + p] / runs.size();
       for (const auto& r : runs) v += (r[c][p] - m) * (r[c][p] - m) / (runs.size() - 1);
       const double spread = std::sqrt(v), reported = std::sqrt(rep), reported_mc = std::sqrt(rep_mc);
-      std::printf("%-8c %-6s %12.6g %12.6g %12.4g %12.4g %12.4g %7.2f %+9.2f\n", "RGB"[c], pname[p], truth, m, spread, reported,
-                  reported_mc, spread / reported, (m - truth) / reported);
-      std::snprintf(buf, sizeof buf, "%c,%s,%.7g,%.7g,%.4g,%.4g,%.4g,%.3f,%.3f\n", "RGB"[c], pname[p], truth, m, spread, reported,
-                    reported_mc, spread / reported, (m - truth) / reported);
+      const double without = std::sqrt(std::max(rep - rep_slope, 0.0));
+      std::printf("%-8c %-6s %12.6g %12.6g %12.4g %12.4g %12.4g %7.2f %+9.2f %12.4g %9.2f\n", "RGB"[c], pname[p], truth, m, spread,
+                  reported, reported_mc, spread / reported, (m - truth) / reported, std::sqrt(rep_slope), spread / without);
+      std::snprintf(buf, sizeof buf, "%c,%s,%.7g,%.7g,%.4g,%.4g,%.4g,%.3f,%.3f,%.4g,%.3f\n", "RGB"[c], pname[p], truth, m, spread, reported,
+                    reported_mc, spread / reported, (m - truth) / reported, std::sqrt(rep_slope), spread / without);
       summary += buf;
     }
   if (!o.out_dir.empty()) {

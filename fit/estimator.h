@@ -38,6 +38,9 @@ struct ChannelResult {
   std::optional<double> higher_order_share, higher_order_share_se;
   // Full transport: the part of the sd above that the model's own Monte Carlo noise adds.
   double sd_mc_extinction = 0, sd_mc_scattering = 0, sd_mc_g = 0;
+  // Full transport: of sd_mc, the part from the independent last step's slope (its noise times
+  // the step taken and the residual); 0 without an independent step.
+  double sd_slope_extinction = 0, sd_slope_scattering = 0, sd_slope_g = 0;
   uint64_t photons_per_evaluation = 0;  // full transport: the Monte Carlo's at the estimate, per medium
   // Full transport: the largest share one Monte Carlo batch has of the variance of sd_mc (0.27
   // typical for normal batch means; above 0.6 the fit warns that the error is not reliable).

@@ -18,7 +18,7 @@ constexpr double kInnerGain = 1e-9;
 EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   const double dof = std::max(double(pixels) - 3.0, 1.0), data = std::max(s.at.cross_cost, 0.0) / dof;
   const Eigen::Matrix3d Hi = s.at.H.inverse();
-  EstimateCovariance free{Hi * data, Hi * s.at.mc * Hi};
+  EstimateCovariance free{Hi * data, Hi * s.at.mc * Hi, Hi * s.at.mc_slope * Hi};
   if (!at_albedo_bound(s.x, s.lam)) return free;
   // On the bound the estimator is censored there: a truth on the bound puts about half the
   // estimates on it, so its spread across the bound is that of a normal censored at its mean,
@@ -28,9 +28,10 @@ EstimateCovariance estimate_covariance(const LmState& s, size_t pixels) {
   // under-reported 7x for a truth just below it (soy milk G, albedo 0.997).
   const Eigen::Matrix<double, 3, 2> T = albedo_bound_map();
   const Eigen::Matrix3d P = T * (T.transpose() * s.at.H * T).inverse() * T.transpose();
-  const EstimateCovariance bound{P * data, P * s.at.mc * P};
+  const EstimateCovariance bound{P * data, P * s.at.mc * P, P * s.at.mc_slope * P};
   constexpr double kCensored = 0.5 - 0.5 / 3.14159265358979323846;
-  return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc)};
+  return {bound.data + kCensored * (free.data - bound.data), bound.mc + kCensored * (free.mc - bound.mc),
+          bound.slope + kCensored * (free.slope - bound.slope)};
 }
 
 bool step_at_bound(const Params& from, const Params& to) {

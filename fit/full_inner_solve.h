@@ -45,8 +45,9 @@ struct LmState {
 // own Monte Carlo noise cancels in it, so it is not counted twice). The model's Monte Carlo
 // noise propagated through the normal equations from its batches: H^-1 Cov(sum_b g_b dm_b) H^-1.
 // At the bound beta = sigma: between the bound's own and the free problem's (full_inner_solve.cpp).
+// slope: the part of mc from an independent step's slope (ChannelEval::mc_slope).
 struct EstimateCovariance {
-  Eigen::Matrix3d data, mc;
+  Eigen::Matrix3d data, mc, slope;
 };
 EstimateCovariance estimate_covariance(const LmState& s, size_t pixels);
 

@@ -42,6 +42,17 @@ std::vector<double> half_mean(const std::vector<std::vector<double>>& batches, i
   return m;
 }
 
+// The covariance of the mean of per-batch shifts.
+Eigen::Matrix3d covariance_of_mean(const std::vector<Eigen::Vector3d>& shift) {
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  const double n = double(shift.size());
+  if (n < 2) return cov;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& v : shift) mean += v / n;
+  for (const auto& v : shift) cov += (v - mean) * (v - mean).transpose() / ((n - 1) * n);
+  return cov;
+}
+
 }  // namespace
 
 std::array<double, 2> radial_extent(const Scene& scene, double innermost_mm) {
@@ -207,6 +218,8 @@ void FullModel::set_value(Linear& L, const Params& x0, const MonteCarloProfile& 
   L.m0 = p.radiance[1];
   L.se = p.std_error[1];
   L.batches = p.batch_multiple;
+  for (auto& v : L.slope) v.clear();
+  for (auto& v : L.slope_batches) v.clear();
   L.energy = static_cast<const MonteCarloEnergy&>(p);
   for (double& v : L.m0) v *= scale;
   for (double& v : L.se) v *= scale;
@@ -238,8 +251,14 @@ void FullModel::linearize_independent(const std::array<Params, 3>& x0, const std
     }
     Linear& L = lin_[c];
     set_value(L, x0[c], value[next], scale_[c]);
-    ++next;
     for (int h = 0; h < 2; ++h) spread_over_pixels(L, h, v[h], d);
+    L.slope = d;
+    for (int j = 0; j < 3; ++j) {
+      L.slope_batches[j] = slope[4 * next + 1 + j].batch_multiple;
+      for (auto& bm : L.slope_batches[j])
+        for (double& q : bm) q *= scale_[c];
+    }
+    ++next;
     L.valid = true;
   }
 }
@@ -275,6 +294,10 @@ std::array<ChannelEval, 3> FullModel::inner_eval(const std::array<Params, 3>& x,
     std::vector<double> gr(cost_noise ? kBins : 0, 0.0), qd(gr.size(), 0.0), qo(gr.size(), 0.0);
     double far_m = 0, far_all = 0;
     std::vector<double> far_pixels(kBins, 0.0);
+    // An independent step's slope noise (ChannelEval::mc_slope): per bin how its three slopes
+    // shift the right side.
+    const bool slope_noise = mc_noise && jacobian && !L.slope_batches[0].empty();
+    std::vector<Eigen::Matrix3d> cs(slope_noise ? kBins : 0, Eigen::Matrix3d::Zero());
     for (size_t i = 0; i < geo_.index.size(); ++i) {
       const uint32_t p = geo_.index[i];
       const double w = bin_weight_[c][geo_.bin[i]], E = data_[c][i];
@@ -311,6 +334,17 @@ std::array<ChannelEval, 3> FullModel::inner_eval(const std::array<Params, 3>& x,
         gb[k0] += w * d0 * Jbar;
         gb[k0 + 1] += w * d1 * Jbar;
       }
+      if (slope_noise) {
+        // Both halves go with the one slope: a change dM' of it moves the right side by
+        // w (rm dM' - Jbar (dM' . dp)) = A dM'.
+        // (The slope's own value moves dM too, through the interpolation's weights: that term
+        // changed the reported slope noise in its third digit in its test; left out.)
+        const int k0 = geo_.k0[i];
+        double d0, d1;
+        interpolate_log_log(L.slope[0][k0], L.slope[0][k0 + 1], geo_.t[i], &d0, &d1);
+        const Eigen::Matrix3d A = w * (rm * Eigen::Matrix3d::Identity() - Jbar * dp.transpose());
+        cs[k0] += d0 * A, cs[k0 + 1] += d1 * A;
+      }
       if (cost_noise) {
         const int k0 = geo_.k0[i];
         double d0, d1;
@@ -326,6 +360,10 @@ std::array<ChannelEval, 3> FullModel::inner_eval(const std::array<Params, 3>& x,
       if (L.m0[b] > 0) v += std::pow(far_pixels[b] * L.se[b] / L.m0[b], 2);
     e.share_se = far_all > 0 ? std::sqrt(v) / far_all : 0;
     if (mc_noise) e.mc = batch_covariance(gb, L.batches, L.m0, e.mc_shifts);
+    if (slope_noise) {  // independent of the value's draws: the covariances add
+      e.mc_slope = slope_batch_covariance(cs, L);
+      e.mc += e.mc_slope;
+    }
     if (cost_noise) e.cost_noise = cost_noise_of_batches(gr, qd, qo, L.batches);
   }
   return out;
@@ -611,12 +649,22 @@ Eigen::Matrix3d FullModel::batch_covariance(const std::vector<Eigen::Vector3d>& 
     for (int b = 0; b < kBins; ++b) v += gb[b] * (bm[b] - m[b]);
     shift.push_back(v);
   }
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  const double n = double(shift.size());
-  if (n < 2) return cov;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& v : shift) mean += v / n;
-  for (const auto& v : shift) cov += (v - mean) * (v - mean).transpose() / ((n - 1) * n);
-  return cov;
+  return covariance_of_mean(shift);
 }
+
+Eigen::Matrix3d FullModel::slope_batch_covariance(const std::vector<Eigen::Matrix3d>& cs, const Linear& L) {
+  std::vector<Eigen::Vector3d> shift;
+  for (size_t k = 0; k < L.slope_batches[0].size(); ++k) {
+    bool full = true;
+    for (const auto& sb : L.slope_batches) full = full && k < sb.size() && sb[k].size() == size_t(kBins);
+    if (!full) continue;
+    Eigen::Vector3d v = Eigen::Vector3d::Zero();
+    for (int b = 0; b < kBins; ++b)
+      v += cs[b] * Eigen::Vector3d(L.slope_batches[0][k][b] - L.slope[1][b], L.slope_batches[1][k][b] - L.slope[2][b],
+                                   L.slope_batches[2][k][b] - L.slope[3][b]);
+    shift.push_back(v);
+  }
+  return covariance_of_mean(shift);
+}
+
 }  // namespace dilute::fit::full

@@ -122,6 +122,12 @@ struct ChannelEval {
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero(), mc = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3d> mc_shifts;  // each batch's sum_b g_b dm_b (mc is their covariance)
+  // The part of mc from an independent step's slope (Linear::slope_batches; else zero): the
+  // covariance over the slope's batches of the right side's shift, w (r dM' - J dM' dp) summed
+  // (dM' a batch's deviation of the slope, dp the step from x0). A wrong slope moves the estimate
+  // by its step times the slope's error, so a start's own error leaks through it ("outside 4":
+  // one step left ~20 % of its fixed point's error, docs/FULL_TRANSPORT.md).
+  Eigen::Matrix3d mc_slope = Eigen::Matrix3d::Zero();
   // How the model's noise enters mean_cost (FullModel::inner_eval's cost_noise): each batch's
   // first-order shift of it, -2 sum w r dM, and its noise bias (fit/cost_comparison.h).
   CostNoise cost_noise;
@@ -155,6 +161,12 @@ struct Linear {
   MonteCarloEnergy energy;
   std::array<std::vector<float>, 2> M0;
   std::array<std::array<std::vector<float>, 3>, 2> dM;
+  // An independent step's slope (linearize_independent; cleared by set_value): its Monte Carlo's
+  // profiles [value, d/d log sigma, log beta, atanh g][bin] and the three slopes' batches
+  // [.][batch][bin] (scaled), for how the slope's own noise moves the estimate
+  // (ChannelEval::mc_slope).
+  std::array<std::vector<double>, 4> slope;
+  std::array<std::vector<std::vector<double>>, 3> slope_batches;
 };
 
 class FullModel {
@@ -275,6 +287,9 @@ class FullModel {
   // deviation in bin b), and the covariance of their mean over the batches; H^-1 . H^-1 later.
   static Eigen::Matrix3d batch_covariance(const std::vector<Eigen::Vector3d>& gb, const std::vector<std::vector<double>>& batches,
                                           const std::vector<double>& m, std::vector<Eigen::Vector3d>& shift);
+  // The same for an independent step's slope batches (L.slope_batches): cs[b] how bin b's three
+  // slopes shift the right side.
+  static Eigen::Matrix3d slope_batch_covariance(const std::vector<Eigen::Matrix3d>& cs, const Linear& L);
 
   vk::Context& ctx_;
   const Scene& scene_;

@@ -47,6 +47,9 @@ void report_channel(int c, const LmState& s, const ChannelEnd& e, size_t pixels,
     r.sd_mc_extinction = jac[0] * std::sqrt(std::max(mc(0, 0), 0.0));
     r.sd_mc_scattering = jac[1] * std::sqrt(std::max(mc(1, 1), 0.0));
     r.sd_mc_g = jac[2] * std::sqrt(std::max(mc(2, 2), 0.0));
+    r.sd_slope_extinction = jac[0] * std::sqrt(std::max(ec.slope(0, 0), 0.0));
+    r.sd_slope_scattering = jac[1] * std::sqrt(std::max(ec.slope(1, 1), 0.0));
+    r.sd_slope_g = jac[2] * std::sqrt(std::max(ec.slope(2, 2), 0.0));
   }
   const std::string ch = kChannelName[c];
   // Near g = +-1 the camera's phase factor at a collision ranges over (1 + |g|)^2 / (1 - |g|)^2

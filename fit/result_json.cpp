@@ -17,7 +17,8 @@ std::string result_json(const FitResult& r, const BulbCalibration* cal) {
     u["g"] = ch.g_defined ? json(ch.sd_g) : json(nullptr);
     if (r.transport == "full")  // the part of the above that the model's own Monte Carlo adds
       u["monte_carlo"] = {{"extinction", ch.sd_mc_extinction}, {"scattering", ch.sd_mc_scattering}, {"g", ch.sd_mc_g},
-                          {"top_batch_share", ch.mc_top_batch_share}};
+                          {"top_batch_share", ch.mc_top_batch_share},
+                          {"slope", {{"extinction", ch.sd_slope_extinction}, {"scattering", ch.sd_slope_scattering}, {"g", ch.sd_slope_g}}}};
     json one = {{"name", names[c]},
                         {"extinction", ch.extinction},
                         {"scattering", ch.scattering},

@@ -953,6 +953,12 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
     EXPECT_EQ(ch["monte_carlo_photons_per_evaluation"], 65536) << "no --target-error: the photons stay";
     const int taken = ch["independent_steps_taken"].get<int>();
     EXPECT_TRUE(taken == 0 || taken == 1) << "the default: one independent last step (0 where it left its reach, warned)";
+    // The step's slope noise is a part of the Monte Carlo's error (its size: full_model_test).
+    const auto& mc = ch["uncertainty"]["monte_carlo"];
+    for (const char* p : {"extinction", "scattering", "g"}) {
+      EXPECT_GT(mc["slope"][p].get<double>(), 0) << p << " " << ch.dump();
+      EXPECT_LE(mc["slope"][p].get<double>(), mc[p].get<double>() * (1 + 1e-12)) << p << " " << ch.dump();
+    }
   }
   // --independent-steps 0: the estimate is the fixed point - the default run's, on the same seed.
   r = run("fit " + path("dense_all.exr") + " --scene " + path("dense.json") + " --start scene --photons 65536 --max-pixels 256 " +
@@ -962,6 +968,7 @@ TEST_F(Cli, FitWithTheFullTransportSaysSoAndRefusesWhatItCannotDo) {
   for (int c = 0; c < 3; ++c) {
     const auto &ch0 = j0["channels"][c], &ch = j["channels"][c];
     EXPECT_EQ(ch0["independent_steps_taken"], 0) << ch0.dump();
+    EXPECT_EQ(ch0["uncertainty"]["monte_carlo"]["slope"]["extinction"], 0) << "no step, no slope of its own: " << ch0.dump();
     EXPECT_EQ(ch0["rms_error_percent"], ch0["fixed_point_rms_percent"]) << ch0.dump();
     std::printf("channel %d: fixed point's rms %.9g %% (steps 0) vs %.9g %% (the default's)\n", c,
                 ch0["fixed_point_rms_percent"].get<double>(), ch["fixed_point_rms_percent"].get<double>());

@@ -16,6 +16,7 @@
 #include "fit_mask.h"
 #include "forward_model.h"
 #include "full_fit_support.h"
+#include "full_inner_solve.h"
 #include "full_model.h"
 #include "full_transport.h"
 #include "scene.h"
@@ -256,6 +257,69 @@ TEST(FullModel, StaysFiniteAtTheFitsBounds) {
     fm.linearize_value(x, kAll, 1 << 12);
     const auto v = fm.inner_eval(x, kAll, false, false, true);
     for (int c = 0; c < 3; ++c) EXPECT_TRUE(std::isfinite(v[c].mean_cost) && std::isfinite(v[c].cost_noise.bias)) << c;
+    // An independent step there: its slope's noise too.
+    fm.linearize_independent(x, kAll, 1 << 12, 3, 4);
+    const auto s = fm.inner_eval(x, kAll, true);
+    for (int c = 0; c < 3; ++c) EXPECT_TRUE(s[c].mc_slope.allFinite() && s[c].mc.allFinite() && s[c].H.allFinite()) << c;
+  }
+}
+
+// An independent step's slope noise (ChannelEval::mc_slope, from the slope's batches) against the
+// step's actual spread over slope seeds: photograph, start and the value's seed held, only the
+// slope redrawn, each step solved to its linear model's minimum. The start is off the truth (0.15
+// in each coordinate) so that the slope's error times the step taken - how a start's own error
+// leaks through a wrong slope - is in play beside its error times the residual.
+TEST(FullModel, AnIndependentStepsSlopeNoiseIsItsSpreadOverSlopeSeeds) {
+  const Photograph u = photograph(kTruth);
+  FullModel fm(context(), u.scene, Precision::FP64, u.image, u.mask, Weighting::Poisson, u.ft);
+  std::array<Params, 3> x0;
+  for (int c = 0; c < 3; ++c) {
+    x0[c] = params(kTruth.extinction[c], kTruth.scattering[c], kTruth.g[c]);
+    x0[c].ls += 0.15, x0[c].lb += 0.15, x0[c].t += 0.15;
+  }
+  constexpr int kSeeds = 60;
+  constexpr uint64_t photons = 1 << 16;
+  const fit::FullTransportOptions ft;
+  const fit::full::Eval eval = [&](const std::array<Params, 3>& x, const std::array<bool, 3>& act, bool jacobian) {
+    return fm.inner_eval(x, act, false, jacobian);
+  };
+  std::array<std::vector<Eigen::Vector3d>, 3> ends;
+  std::array<Eigen::Matrix3d, 3> slope, value;
+  for (int c = 0; c < 3; ++c) slope[c].setZero(), value[c].setZero();
+  for (int k = 0; k < kSeeds; ++k) {
+    fm.linearize_independent(x0, kAll, photons, 11, 1000 + k);
+    std::array<fit::full::LmState, 3> st;
+    for (int c = 0; c < 3; ++c) st[c].x = x0[c];
+    fit::full::run_lm(eval, st, kAll, 100, 1e-12, "test", ft);
+    const auto e = fm.inner_eval({st[0].x, st[1].x, st[2].x}, kAll, true);
+    for (int c = 0; c < 3; ++c) {
+      const Eigen::Matrix3d Hi = e[c].H.inverse();
+      slope[c] += Hi * e[c].mc_slope * Hi / kSeeds, value[c] += Hi * (e[c].mc - e[c].mc_slope) * Hi / kSeeds;
+      ends[c].emplace_back(st[c].x.ls, st[c].x.lb, st[c].x.t);
+    }
+  }
+  const char* coord[3] = {"log sigma", "log beta", "atanh g"};
+  for (int c = 0; c < 3; ++c) {
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const auto& v : ends[c]) mean += v / kSeeds;
+    // The whole covariance at once: the ends' mean squared Mahalanobis distance under the
+    // reported one, per coordinate (1 where it is right; its own sd over 60 seeds ~0.11).
+    const Eigen::Matrix3d Si = slope[c].inverse();
+    double m2 = 0;
+    for (const auto& v : ends[c]) m2 += (v - mean).dot(Si * (v - mean)) / (3.0 * (kSeeds - 1));
+    std::printf("channel %c: the ends' variance under the slope's reported covariance %.2f\n", "RGB"[c], m2);
+    EXPECT_GT(m2, 0.6) << c;
+    EXPECT_LT(m2, 1.6) << c;
+    for (int j = 0; j < 3; ++j) {
+      double var = 0;
+      for (const auto& v : ends[c]) var += (v(j) - mean(j)) * (v(j) - mean(j)) / (kSeeds - 1);
+      const double spread = std::sqrt(var), predicted = std::sqrt(slope[c](j, j));
+      std::printf("channel %c, %s: step %+.4f, spread over slope seeds %.4g, slope's reported %.4g (ratio %.2f), value's %.4g\n",
+                  "RGB"[c], coord[j], mean(j) - (j == 0 ? x0[c].ls : j == 1 ? x0[c].lb : x0[c].t), spread, predicted, spread / predicted,
+                  std::sqrt(value[c](j, j)));
+      EXPECT_GT(spread / predicted, 0.6) << c << " " << j;
+      EXPECT_LT(spread / predicted, 1.5) << c << " " << j;
+    }
   }
 }
 
