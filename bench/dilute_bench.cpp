@@ -995,7 +995,11 @@ int main(int argc, char** argv) {
   seeds->add_option("--seeds", fo.seeds, "Noise seeds (default 20; 1: that seed's estimate alone, no spread)")->check(CLI::Range(1, 1000));
   seeds->add_flag("--self-independent", fo.self_independent,
                   "Photographs of the fit's own model from an independent seed at --truth-photons (the estimator alone)");
-  seeds->add_flag("--start-at-truth", fo.start_at_truth, "Start the fit at the truth instead of its start grid");
+  auto* at_truth = seeds->add_flag("--start-at-truth", fo.start_at_truth, "Start the fit at the truth instead of its start grid");
+  seeds->add_option("--start-offset", fo.start_offset,
+                    "With --start-at-truth: the start moved off the truth by LS LB T (log sigma, log beta, atanh g)")
+      ->expected(3)
+      ->needs(at_truth);
   seeds->add_flag("--rms-check", fo.rms_check,
                   "Also the full model's rms at the estimate and at the truth (the fit's seed, and an independent one at 4x photons)");
   seeds->add_option("--vary", fo.vary, "Which noise changes per seed: both (default), photo (the fit's seed fixed), fit (one photograph)")

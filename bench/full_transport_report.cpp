@@ -336,7 +336,14 @@ int run_full_transport_seeds(const FullReportOptions& o) {
     if (o.verbose) ft.progress = [](const std::string& l) { std::fprintf(stderr, "%s\n", l.c_str()); };
     const auto t0 = std::chrono::steady_clock::now();
     fit::FitOptions fo;
-    if (o.start_at_truth) fo.start = cs.medium, fo.global_start = false;
+    if (o.start_at_truth) {
+      fo.start = cs.medium, fo.global_start = false;
+      if (o.start_offset.size() == 3)
+        for (int c = 0; c < 3; ++c) {
+          fo.start->extinction[c] *= std::exp(o.start_offset[0]), fo.start->scattering[c] *= std::exp(o.start_offset[1]);
+          fo.start->g[c] = std::tanh(std::atanh(fo.start->g[c]) + o.start_offset[2]);
+        }
+    }
     const fit::FitResult r = fit::fit_full_transport(fm, ph.image, ph.mask, fo, ft);
     const double secs = since(t0);
     std::array<std::array<double, 3>, 4> rms{};  // [estimate own, truth own, estimate indep, truth indep][channel]

@@ -23,6 +23,9 @@ struct FullReportOptions {
   bool bounded_albedo = false;                  // the fit's FullTransportOptions::free_albedo off
   bool steps_only = false;                      // full-seeds: no fixed point, the independent steps from the start alone
   bool start_at_truth = false;                  // full-seeds: the fit started at the truth (no start grid)
+  // full-seeds with start_at_truth: the start moved off the truth by these in log sigma, log beta
+  // and atanh g (every channel), so that a step's dependence on its start's distance shows.
+  std::vector<double> start_offset;
   bool rms_check = false;                       // full-seeds: the full model's rms at the estimate and at the truth
   std::vector<std::string> media;           // names (Table 1, or "outside N"); empty: the default set
   int seeds = 20;                           // full-seeds
