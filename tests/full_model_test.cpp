@@ -1,8 +1,9 @@
 // The full-transport fit's model on its own (fit/full_model.h): the inner problem's gradient
 // against its cost's slope, the linear model's per-pixel slopes against differences of its value
 // on the same paths, the comparisons' value-only Monte Carlo against the full run's value, and
-// the start grid's nodes against their own runs, and the model finite at the fit's bounds. The fit
-// built on it: full_transport_test.
+// the start grid's nodes against their own runs, the model finite at the fit's bounds, and an
+// independent step's reported slope noise against its spread over slope seeds. The fit built on
+// it: full_transport_test.
 #include <gtest/gtest.h>
 
 #include <algorithm>
