@@ -999,6 +999,16 @@ int main(int argc, char** argv) {
   seeds->add_option("--start-offset", fo.start_offset,
                     "With --start-at-truth: the start moved off the truth by LS LB T (log sigma, log beta, atanh g)")
       ->expected(3)
+      ->check(CLI::Validator(
+          [](std::string& v) {
+            double x = NAN;
+            try {
+              x = std::stod(v);
+            } catch (...) {
+            }
+            return std::isfinite(x) && std::abs(x) <= 3 ? std::string() : "must be a finite number within -3..3, not " + v;
+          },
+          "-3..3"))
       ->needs(at_truth);
   seeds->add_flag("--rms-check", fo.rms_check,
                   "Also the full model's rms at the estimate and at the truth (the fit's seed, and an independent one at 4x photons)");
