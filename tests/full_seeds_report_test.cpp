@@ -124,4 +124,29 @@ TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
   fs::remove_all(dir);
 }
 
+// --start-offset (a diagnostic: the steps from a start off the truth) needs --start-at-truth and
+// three finite offsets of at most 3 (log sigma, log beta, atanh g): refused in one line, exit 2,
+// nothing written.
+TEST(FullSeedsReport, RefusesAStartOffsetItCannotUse) {
+  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_offset_" + std::to_string(getpid()));
+  for (const auto& [options, says] : std::vector<std::pair<std::string, std::string>>{
+           {"--start-offset 0.1 0 0", "dilute-bench: --start-offset requires --start-at-truth"},
+           {"--start-at-truth --start-offset nan 0 0", "dilute-bench: --start-offset: must be a finite number within -3..3, not nan"},
+           {"--start-at-truth --start-offset 0 0 4", "dilute-bench: --start-offset: must be a finite number within -3..3, not 4"},
+           {"--start-at-truth --start-offset 0 0", "dilute-bench: --start-offset: At least 3 required"}}) {
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string cmd = std::string(DILUTE_BENCH) + " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 " + options + " --out " +
+                            dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
+    const int status = std::system(cmd.c_str());
+    std::ifstream log(dir / "log.txt");
+    const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << cmd << "\n" << text;
+    EXPECT_EQ(text.rfind(says, 0), 0u) << text;
+    EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1) << text;
+    EXPECT_FALSE(fs::exists(dir / "full_seeds.csv"));
+  }
+  fs::remove_all(dir);
+}
+
 }  // namespace
