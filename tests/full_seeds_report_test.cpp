@@ -98,17 +98,11 @@ TEST(FullSeedsReport, OutsideThreeStopsItsPlainlyWorseSecondStartsAndFits) {
   }
 }
 
-// --sphere-radius must leave the bulb inside the disc every report's mask leaves out (3 pixels,
-// 14.06 mm at 64^2, or --exclude-mm): a larger one would fit pixels that see the bulb itself; and
-// --exclude-mm 0 would fit the point's own pixel. Refused before any work, in one line naming the
-// option and the disc, with no output written.
-TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
-  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_bulb_" + std::to_string(getpid()));
-  const std::string bulb = "dilute-bench: --sphere-radius must be below the disc the report leaves out around the source (";
-  for (const auto& [options, says] : std::vector<std::pair<std::string, std::string>>{
-           {"--sphere-radius 15", bulb + "14.062500 mm here; --exclude-mm, default 3 pixels)"},
-           {"--sphere-radius 13 --exclude-mm 12", bulb + "12.000000 mm here;"},
-           {"--exclude-mm 0", "dilute-bench: --exclude-mm 0.000000 must be above 0"}}) {
+// Each (options, says): `full-seeds` on "outside 3" with those options is refused before any work
+// - exit 2, one line starting with `says`, no CSV written.
+void expect_refused(const std::string& tag, const std::vector<std::pair<std::string, std::string>>& cases) {
+  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_" + tag + "_" + std::to_string(getpid()));
+  for (const auto& [options, says] : cases) {
     fs::remove_all(dir);
     fs::create_directories(dir);
     const std::string cmd = std::string(DILUTE_BENCH) + " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 " + options + " --out " +
@@ -124,29 +118,26 @@ TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
   fs::remove_all(dir);
 }
 
+// --sphere-radius must leave the bulb inside the disc every report's mask leaves out (3 pixels,
+// 14.06 mm at 64^2, or --exclude-mm): a larger one would fit pixels that see the bulb itself; and
+// --exclude-mm 0 would fit the point's own pixel. Refused before any work, in one line naming the
+// option and the disc, with no output written.
+TEST(FullSeedsReport, RefusesABulbBeyondTheExcludedPixels) {
+  const std::string bulb = "dilute-bench: --sphere-radius must be below the disc the report leaves out around the source (";
+  expect_refused("bulb", {{"--sphere-radius 15", bulb + "14.062500 mm here; --exclude-mm, default 3 pixels)"},
+                          {"--sphere-radius 13 --exclude-mm 12", bulb + "12.000000 mm here;"},
+                          {"--exclude-mm 0", "dilute-bench: --exclude-mm 0.000000 must be above 0"}});
+}
+
 // --start-offset (a diagnostic: the steps from a start off the truth) needs --start-at-truth and
 // three finite offsets of at most 3 (log sigma, log beta, atanh g): refused in one line, exit 2,
 // nothing written.
 TEST(FullSeedsReport, RefusesAStartOffsetItCannotUse) {
-  const fs::path dir = fs::temp_directory_path() / ("dilute_full_seeds_offset_" + std::to_string(getpid()));
-  for (const auto& [options, says] : std::vector<std::pair<std::string, std::string>>{
-           {"--start-offset 0.1 0 0", "dilute-bench: --start-offset requires --start-at-truth"},
-           {"--start-at-truth --start-offset nan 0 0", "dilute-bench: --start-offset: must be a finite number within -3..3, not nan"},
-           {"--start-at-truth --start-offset 0 0 4", "dilute-bench: --start-offset: must be a finite number within -3..3, not 4"},
-           {"--start-at-truth --start-offset 0 0", "dilute-bench: --start-offset: At least 3 required"}}) {
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    const std::string cmd = std::string(DILUTE_BENCH) + " full-seeds --media \"outside 3\" --seeds 1 --pixels 64 " + options + " --out " +
-                            dir.string() + " > " + (dir / "log.txt").string() + " 2>&1";
-    const int status = std::system(cmd.c_str());
-    std::ifstream log(dir / "log.txt");
-    const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
-    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 2) << cmd << "\n" << text;
-    EXPECT_EQ(text.rfind(says, 0), 0u) << text;
-    EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1) << text;
-    EXPECT_FALSE(fs::exists(dir / "full_seeds.csv"));
-  }
-  fs::remove_all(dir);
+  expect_refused("offset",
+                 {{"--start-offset 0.1 0 0", "dilute-bench: --start-offset requires --start-at-truth"},
+                  {"--start-at-truth --start-offset nan 0 0", "dilute-bench: --start-offset: must be a finite number within -3..3, not nan"},
+                  {"--start-at-truth --start-offset 0 0 4", "dilute-bench: --start-offset: must be a finite number within -3..3, not 4"},
+                  {"--start-at-truth --start-offset 0 0", "dilute-bench: --start-offset: At least 3 required"}});
 }
 
 }  // namespace
